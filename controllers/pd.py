@@ -1,0 +1,65 @@
+"""Motor-side PD with gravity compensation: the classic FJR baseline (Tomei 1991), any n.
+
+    θ_d = q_d + δ(g(q_d)),   δ: the spring deflection that carries the gravity torque
+    V   = kp (θ_d - θ) - kd θ' + (R / Km) g(q_d)
+
+kp in V/rad and kd in V s/rad act on the motor angle only (collocated, so passive); the last
+term is the voltage that holds the arm at q_d at rest (back-EMF and friction vanish there).
+With ``gravity_compensation: false`` it is plain PD on the motor with θ_d = q_d.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from fjr_mj.controllers.base import Measurement, ReferenceSample
+from fjr_mj.controllers.chain import gravity_torque, spring_deflection_for_torque
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import RobotParams
+
+__all__ = ["PDSettings", "PDController"]
+
+
+@dataclass(frozen=True)
+class PDSettings:
+    """Attributes: kp: V/rad; kd: V s/rad; gravity_compensation: add g(q_d) and its deflection."""
+
+    kp: float = 20.0
+    kd: float = 5.0
+    gravity_compensation: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.kp > 0:
+            raise ParameterError(f"pd.kp: expected a positive gain in V/rad, got {self.kp!r}")
+        if not self.kd >= 0:
+            raise ParameterError(f"pd.kd: expected a gain >= 0 in V s/rad, got {self.kd!r}")
+
+
+class PDController:
+    """Motor-side PD + gravity compensation at the reference (see module docstring)."""
+
+    def __init__(self, nominal: RobotParams, settings: PDSettings, control_dt: float) -> None:
+        self.params = nominal
+        self.settings = settings
+        self.control_dt = control_dt
+        self._gain = np.array([m.gain for m in nominal.motors])
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+        s = self.settings
+        q_d = ref.q
+        if s.gravity_compensation:
+            tau_g = gravity_torque(self.params, q_d)
+            theta_d = q_d + spring_deflection_for_torque(self.params, tau_g)
+            v_hold = tau_g / self._gain
+        else:
+            theta_d, v_hold = q_d, 0.0
+        return s.kp * (theta_d - meas.theta) - s.kd * meas.dtheta + v_hold
+
+    def info(self) -> dict[str, Any]:
+        return {"type": "pd", **asdict(self.settings)}

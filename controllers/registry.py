@@ -1,0 +1,73 @@
+"""Controller types by name: their settings dataclass and how to build them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+from fjr_mj.controllers.base import Controller
+from fjr_mj.controllers.pd import PDController, PDSettings
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import RobotParams
+
+__all__ = ["ControllerType", "CONTROLLERS", "register", "build_controller"]
+
+
+@dataclass(frozen=True)
+class ControllerType:
+    """A named control law.
+
+    Attributes:
+        name: the YAML ``type``.
+        settings: frozen dataclass of its settings (defaults in the dataclass; validation in
+            its ``__post_init__``).
+        build: ``build(nominal_params, settings, control_dt_s) -> Controller``.
+        doc: one line for ``fjr-mj list``.
+    """
+
+    name: str
+    settings: type
+    build: Callable[[RobotParams, Any, float], Controller]
+    doc: str
+
+
+CONTROLLERS: dict[str, ControllerType] = {}
+
+
+def register(ctype: ControllerType) -> ControllerType:
+    CONTROLLERS[ctype.name] = ctype
+    return ctype
+
+
+register(
+    ControllerType(
+        name="pd",
+        settings=PDSettings,
+        build=PDController,
+        doc="motor-side PD (V/rad, V s/rad) with gravity compensation at the reference",
+    )
+)
+
+
+def build_controller(
+    type_name: str, nominal: RobotParams, control_dt_s: float, settings: Mapping[str, Any]
+) -> Controller:
+    """Build controller ``type_name`` from a settings mapping (keys checked against its dataclass).
+
+    Raises:
+        ParameterError: unknown type or unknown setting key, naming the valid ones.
+    """
+    if type_name not in CONTROLLERS:
+        raise ParameterError(
+            f"controller type {type_name!r} is unknown; valid types: {', '.join(CONTROLLERS)}"
+        )
+    ctype = CONTROLLERS[type_name]
+    valid = [f.name for f in fields(ctype.settings)]
+    unknown = [k for k in settings if k not in valid]
+    if unknown:
+        raise ParameterError(
+            f"controller {type_name!r}: unknown setting(s) {', '.join(map(repr, unknown))}; "
+            f"valid settings: {', '.join(valid)}"
+        )
+    return ctype.build(nominal, ctype.settings(**settings), control_dt_s)

@@ -1,0 +1,40 @@
+"""fjr_mj: a MuJoCo testbed for flexible-joint robots (FJR) and their controllers.
+
+Public names are imported lazily so that ``import fjr_mj.controllers.hji`` (pure maths) does
+not pull in MuJoCo.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_EXPORTS: dict[str, str] = {
+    "FjrError": "fjr_mj.errors",
+    "ParameterError": "fjr_mj.errors",
+    "ScenarioError": "fjr_mj.errors",
+    "InfeasibleError": "fjr_mj.errors",
+    "RobotParams": "fjr_mj.params",
+    "LinkParams": "fjr_mj.params",
+    "JointParams": "fjr_mj.params",
+    "MotorParams": "fjr_mj.params",
+    "FrictionParams": "fjr_mj.params",
+    "WorldParams": "fjr_mj.params",
+    "preset": "fjr_mj.params",
+    "PRESETS": "fjr_mj.params",
+    "TOLERANCES": "fjr_mj.params",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'fjr_mj' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
