@@ -1,0 +1,61 @@
+"""Packaging contract (DESIGN §1): import names, shipped data, no MuJoCo in the control maths."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(code: str) -> str:
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd="/"
+    )
+    return out.stdout.strip()
+
+
+@pytest.mark.parametrize(
+    "module",
+    ["fjr_mj", "fjr_mj.params", "fjr_mj.controllers.base", "fjr_mj.controllers.pd"]
+    + [
+        f"fjr_mj.controllers.{m}"
+        for m in ("polynomial", "riccati", "hji")
+        if (ROOT / "controllers" / f"{m}.py").exists()
+    ],
+)
+def test_control_maths_does_not_import_mujoco(module: str) -> None:
+    assert _run(f"import sys, {module}; print('mujoco' in sys.modules)") == "False"
+
+
+def test_no_generic_top_level_controllers_package() -> None:
+    # run outside the repo so the working directory cannot shadow site-packages
+    assert _run("import importlib.util; print(importlib.util.find_spec('controllers'))") == "None"
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> zipfile.ZipFile:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+         "-w", str(out), str(ROOT)],
+        check=True, capture_output=True, cwd=out,
+    )
+    (whl,) = out.glob("fjr_mj-*.whl")
+    return zipfile.ZipFile(whl)
+
+
+def test_wheel_ships_models_scenarios_and_controllers(wheel: zipfile.ZipFile) -> None:
+    names = set(wheel.namelist())
+    for xml in (ROOT / "models").glob("*.xml"):
+        assert f"fjr_mj/models/{xml.name}" in names
+    for yml in (ROOT / "scenarios").rglob("*.yaml"):
+        assert f"fjr_mj/scenarios/{yml.relative_to(ROOT / 'scenarios').as_posix()}" in names
+    for py in (ROOT / "controllers").glob("*.py"):
+        assert f"fjr_mj/controllers/{py.name}" in names
+    tops = {n.split("/")[0] for n in names}
+    assert tops == {"fjr_mj", next(t for t in tops if t.endswith(".dist-info"))}
