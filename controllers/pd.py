@@ -46,6 +46,10 @@ class PDController:
         self.settings = settings
         self.control_dt = control_dt
         self._gain = np.array([m.gain for m in nominal.motors])
+        # (q_d bytes) -> (θ_d, V_hold): a set-point reference repeats q_d every call, and the
+        # gravity torque plus the spring's Newton solve dominate the call otherwise.
+        self._cache_key: bytes | None = None
+        self._cache: tuple[np.ndarray, np.ndarray | float] = (np.zeros(0), 0.0)
 
     def reset(self) -> None:
         pass
@@ -53,12 +57,16 @@ class PDController:
     def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         s = self.settings
         q_d = ref.q
-        if s.gravity_compensation:
-            tau_g = gravity_torque(self.params, q_d)
-            theta_d = q_d + spring_deflection_for_torque(self.params, tau_g)
-            v_hold = tau_g / self._gain
-        else:
-            theta_d, v_hold = q_d, 0.0
+        key = q_d.tobytes()
+        if key != self._cache_key:
+            if s.gravity_compensation:
+                tau_g = gravity_torque(self.params, q_d)
+                theta_d = q_d + spring_deflection_for_torque(self.params, tau_g)
+                self._cache = (theta_d, tau_g / self._gain)
+            else:
+                self._cache = (np.array(q_d, dtype=float), 0.0)
+            self._cache_key = key
+        theta_d, v_hold = self._cache
         return s.kp * (theta_d - meas.theta) - s.kd * meas.dtheta + v_hold
 
     def info(self) -> dict[str, Any]:

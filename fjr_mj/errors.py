@@ -14,8 +14,8 @@ class ParameterError(FjrError):
 
 
 class ScenarioError(FjrError):
-    """A scenario file is malformed; the message names the file, the key path and the expectation."""
+    """A scenario file is malformed; the message names the file, key path and expectation."""
 
 
 class InfeasibleError(FjrError):
-    """A design problem has no solution (e.g. no stabilising H-infinity Riccati solution for gamma)."""
+    """A design problem has no solution (e.g. no stabilising H-infinity Riccati solution)."""

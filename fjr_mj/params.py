@@ -88,7 +88,7 @@ class LinkParams:
         if self.inertia < self.mass * self.com**2 * (1 - 1e-12):
             raise ParameterError(
                 f"link.inertia: I = {self.inertia:g} kg m² is below m·lc² = "
-                f"{self.mass * self.com ** 2:g} kg m² (mass {self.mass:g} kg, com {self.com:g} m); "
+                f"{self.mass * self.com**2:g} kg m² (mass {self.mass:g} kg, com {self.com:g} m); "
                 "the inertia about the joint axis must be at least m·lc² (parallel-axis theorem)"
             )
 
@@ -312,7 +312,7 @@ class RobotParams:
         return [getattr(items[i], fld) for i in sel]
 
     def with_values(self, values: Mapping[str, Any]) -> RobotParams:
-        """A copy with canonical names set to new values (``link.mass``: all, ``link[2].mass``: one).
+        """A copy with canonical names set to values (``link.mass``: all, ``link[2].mass``: one).
 
         Raises:
             ParameterError: unknown name, index out of range, or an invalid resulting value.

@@ -48,17 +48,40 @@ def test_derived_motor_quantities() -> None:
 @pytest.mark.parametrize(
     ("make", "message"),
     [
-        (lambda: LinkParams(mass=-1, com=0.1, length=0.2, inertia=0.1), "link.mass: expected a positive"),
-        (lambda: LinkParams(mass=1, com=0.5, length=0.5, inertia=0.1), "link.inertia: I = 0.1 kg m² is below m·lc² = 0.25"),
-        (lambda: LinkParams(mass=1, com=0.1, length=0.2, inertia=float("nan")), "link.inertia: expected a finite number"),
+        (
+            lambda: LinkParams(mass=-1, com=0.1, length=0.2, inertia=0.1),
+            "link.mass: expected a positive",
+        ),
+        (
+            lambda: LinkParams(mass=1, com=0.5, length=0.5, inertia=0.1),
+            "link.inertia: I = 0.1 kg m² is below m·lc² = 0.25",
+        ),
+        (
+            lambda: LinkParams(mass=1, com=0.1, length=0.2, inertia=float("nan")),
+            "link.inertia: expected a finite number",
+        ),
         (lambda: JointParams(stiffness=0), "joint.stiffness: expected a positive"),
         (lambda: JointParams(stiffness=1, damping=-0.1), "joint.damping: expected a number >= 0"),
-        (lambda: MotorParams(inertia=1, resistance=0, torque_constant=1, backemf_constant=1), "motor.resistance: expected a positive"),
-        (lambda: MotorParams(inertia=1, resistance=1, torque_constant=1, backemf_constant=1, voltage_limit=-5), "motor.voltage_limit: expected a positive number of volts or null"),
-        (lambda: FrictionParams(coulomb=0.1, mu_k=1.5), "friction.mu_k: expected a number in [0, 1]"),
+        (
+            lambda: MotorParams(inertia=1, resistance=0, torque_constant=1, backemf_constant=1),
+            "motor.resistance: expected a positive",
+        ),
+        (
+            lambda: MotorParams(
+                inertia=1, resistance=1, torque_constant=1, backemf_constant=1, voltage_limit=-5
+            ),
+            "motor.voltage_limit: expected a positive number of volts or null",
+        ),
+        (
+            lambda: FrictionParams(coulomb=0.1, mu_k=1.5),
+            "friction.mu_k: expected a number in [0, 1]",
+        ),
         (lambda: WorldParams(gravity="9.8"), "world.gravity: expected a finite number, got '9.8'"),
         (lambda: preset("paper_table", 8), "model.links: expected an integer from 1 to 7, got 8"),
-        (lambda: preset("nope"), "model.preset: unknown preset 'nope'; valid presets: paper_table, paper_sec6"),
+        (
+            lambda: preset("nope"),
+            "model.preset: unknown preset 'nope'; valid presets: paper_table, paper_sec6",
+        ),
     ],
 )
 def test_validation_messages(make, message: str) -> None:
@@ -74,7 +97,9 @@ def test_parse_name() -> None:
     assert parse_name("world.gravity") == ("world", None, "gravity")
     with pytest.raises(ParameterError, match="unknown group 'lnk'; valid groups: link, joint"):
         parse_name("lnk.mass")
-    with pytest.raises(ParameterError, match="unknown field 'weight' of 'link'; valid fields: mass"):
+    with pytest.raises(
+        ParameterError, match="unknown field 'weight' of 'link'; valid fields: mass"
+    ):
         parse_name("link.weight")
     with pytest.raises(ParameterError, match=r"index 3 out of range; links are numbered 1..2"):
         parse_name("link[3].mass", 2)

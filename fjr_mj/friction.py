@@ -1,0 +1,233 @@
+"""Feeny–Moon motor-side friction (paper eq. 9) and its MuJoCo passive-force callback.
+
+    f2(v) = fc (mu_k + (1 - mu_k) sech(beta v)) tanh(alpha v)
+
+The paper's ``cosh^-1`` is 1/cosh (sech), not arccosh (undefined below 1). f2 is smooth and
+odd, f2(0) = 0, it peaks near fc at small |v| (when beta ≪ alpha) and tends to mu_k fc.
+
+MuJoCo has no native Feeny–Moon friction, so :func:`friction_callback` adds -f2(θ'_i) to
+``qfrc_passive`` of every motor dof through ``mujoco.mjcb_passive``. That hook is one global per
+process and is called once per integrator stage (4x per RK4 step) holding the GIL, so:
+
+- one dispatcher is installed for the whole process; it looks the model up by the wrapper the
+  binding hands back (``id``; the same MjModel object) or else by its ``mjModel`` pointer
+  (``MjModel._address``), so several models in one process each get their own friction;
+- it is installed only inside the :func:`friction_callback` context (try/finally; nested and
+  re-entrant use is fine) and the previous hook is restored when the outermost context exits;
+- the per-call work is a few float operations on precomputed dof addresses (measured: ~1.35 µs
+  a call, of which ~0.8 µs is the binding's Python trampoline; ~0.8x the cost of a bare RK4
+  step of the single link per step).
+
+The forces are explicit in every integrator (MuJoCo does not differentiate a callback), so a
+steep tanh(alpha v) bounds the timestep: alpha fc / J must stay well below 1 / timestep.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import FrictionParams
+
+__all__ = [
+    "feeny_moon",
+    "feeny_moon_derivative",
+    "friction_callback",
+    "installed_models",
+]
+
+
+def _sech(x: np.ndarray) -> np.ndarray:
+    # 2 e^{-|x|} / (1 + e^{-2|x|}): no overflow for large |x| (cosh would overflow past ~710).
+    e = np.exp(-np.abs(x))
+    return 2.0 * e / (1.0 + e * e)
+
+
+def feeny_moon(
+    v: ArrayLike, *, coulomb: ArrayLike, mu_k: ArrayLike, alpha: ArrayLike, beta: ArrayLike
+) -> np.ndarray:
+    """Feeny–Moon friction torque f2(v) (paper eq. 9, sech for the paper's cosh⁻¹).
+
+    Args:
+        v: motor speed θ', rad/s (any shape; the parameters broadcast against it).
+        coulomb: fc, N m. mu_k: kinetic/static ratio in [0, 1]. alpha: tanh steepness, s/rad.
+        beta: Stribeck decay rate, s/rad.
+
+    Returns:
+        f2(v) = fc (mu_k + (1 - mu_k) sech(beta v)) tanh(alpha v), N m, same shape as the
+        broadcast of the inputs. The plant feels -f2(θ').
+    """
+    v = np.asarray(v, dtype=float)
+    fc, mk, a, b = (np.asarray(x, dtype=float) for x in (coulomb, mu_k, alpha, beta))
+    return fc * (mk + (1.0 - mk) * _sech(b * v)) * np.tanh(a * v)
+
+
+def feeny_moon_derivative(
+    v: ArrayLike, *, coulomb: ArrayLike, mu_k: ArrayLike, alpha: ArrayLike, beta: ArrayLike
+) -> np.ndarray:
+    """df2/dv, N m s/rad (same arguments as :func:`feeny_moon`).
+
+    d/dv [fc s(v) tanh(alpha v)] with s = mu_k + (1 - mu_k) sech(beta v):
+    fc [-(1 - mu_k) beta sech(beta v) tanh(beta v) tanh(alpha v) + s alpha sech²(alpha v)].
+    At v = 0 it is fc alpha (the slope that bounds an explicit integrator's timestep).
+    """
+    v = np.asarray(v, dtype=float)
+    fc, mk, a, b = (np.asarray(x, dtype=float) for x in (coulomb, mu_k, alpha, beta))
+    sb = _sech(b * v)
+    sa = _sech(a * v)
+    s = mk + (1.0 - mk) * sb
+    return fc * (-(1.0 - mk) * b * sb * np.tanh(b * v) * np.tanh(a * v) + s * a * sa * sa)
+
+
+class _Entry:
+    """Friction of one model: precomputed dof addresses and parameters, and a cheap ``apply``."""
+
+    __slots__ = ("apply", "data")
+
+    def __init__(
+        self, dofs: Sequence[int], frictions: Sequence[FrictionParams], data: Any | None
+    ) -> None:
+        self.data = data
+        rows = tuple(
+            (int(d), float(f.coulomb), float(f.mu_k), float(f.alpha), float(f.beta))
+            for d, f in zip(dofs, frictions, strict=True)
+        )
+        exp, tanh = math.exp, math.tanh
+        # Views into the MjData we were given (stable for its lifetime): saves two wrapper
+        # creations per call. Other MjData of the same model take the general path.
+        cached = (data.qvel, data.qfrc_passive) if data is not None else None
+
+        # Scalar math beats numpy for 1..7 dofs (no temporaries); this runs 4x per RK4 step.
+        # sech(x) = 2 e^{-|x|} / (1 + e^{-2|x|}) cannot overflow.
+        if len(rows) == 1:
+            ((dof, fc, mk, a, b),) = rows
+            one_minus = 1.0 - mk
+
+            def apply(d: Any) -> None:
+                qvel, qfrc = (
+                    cached if (cached is not None and d is data) else (d.qvel, d.qfrc_passive)
+                )
+                v = qvel.item(dof)  # Python floats: faster than numpy scalars
+                e = exp(-abs(b * v))
+                f2 = fc * (mk + one_minus * 2.0 * e / (1.0 + e * e)) * tanh(a * v)
+                qfrc[dof] = qfrc.item(dof) - f2
+
+        else:
+
+            def apply(d: Any) -> None:
+                qvel, qfrc = (
+                    cached if (cached is not None and d is data) else (d.qvel, d.qfrc_passive)
+                )
+                for dof, fc, mk, a, b in rows:
+                    v = qvel.item(dof)
+                    e = exp(-abs(b * v))
+                    f2 = fc * (mk + (1.0 - mk) * 2.0 * e / (1.0 + e * e)) * tanh(a * v)
+                    qfrc[dof] = qfrc.item(dof) - f2
+
+        self.apply = apply
+
+
+# Process-wide state of the one mjcb_passive dispatcher. Registrations are stacks (re-entrant
+# use) keyed by the Python wrapper's id (the binding passes the same MjModel object back: fast
+# path) and by the model pointer ``_address`` (any other wrapper of the same mjModel).
+_LOCK = threading.RLock()
+_BY_ID: dict[int, list[_Entry]] = {}
+_BY_ADDR: dict[int, list[_Entry]] = {}
+_DEPTH = 0
+_PREVIOUS: Callable[[Any, Any], None] | None = None
+
+
+def _model_address(model: Any) -> int:
+    return int(getattr(model, "_address", id(model)))
+
+
+def _dispatch(model: Any, data: Any) -> None:
+    stack = _BY_ID.get(id(model)) or _BY_ADDR.get(_model_address(model))
+    if stack:
+        stack[-1].apply(data)
+    elif _PREVIOUS is not None:
+        # A model we do not know: leave it to whatever hook was there before us.
+        _PREVIOUS(model, data)
+
+
+def installed_models() -> int:
+    """How many models currently have friction registered (0 outside every context)."""
+    with _LOCK:
+        return sum(1 for v in _BY_ID.values() if v)
+
+
+@contextmanager
+def friction_callback(
+    model: mujoco.MjModel,
+    frictions: Sequence[FrictionParams],
+    dofs: Sequence[int],
+    *,
+    data: mujoco.MjData | None = None,
+) -> Iterator[bool]:
+    """Add -f2(θ'_i) to ``qfrc_passive[dofs[i]]`` of ``model``'s steps while the context is open.
+
+    Args:
+        model: the MjModel whose steps feel the friction (dispatch is per model).
+        frictions: one FrictionParams per motor dof.
+        dofs: the motor dof addresses (``model.jnt_dofadr`` of the motor joints).
+        data: optional, the MjData that will be stepped: its arrays are looked up once (faster);
+            other MjData of the same model still work.
+
+    Yields:
+        True when the hook is active for this model, False when every coulomb is 0 (then nothing
+        is installed: friction off costs nothing).
+
+    Raises:
+        ParameterError: frictions and dofs differ in length, or a dof is out of range.
+
+    The global ``mjcb_passive`` is set when the outermost context opens and restored (to what it
+    was before) when it closes, also on an exception. Re-entering for the same model stacks: the
+    innermost registration wins until it exits.
+    """
+    global _DEPTH, _PREVIOUS
+    if len(frictions) != len(dofs):
+        raise ParameterError(
+            f"friction: expected one FrictionParams per motor dof ({len(dofs)}), "
+            f"got {len(frictions)}"
+        )
+    for d in dofs:
+        if not 0 <= int(d) < model.nv:
+            raise ParameterError(f"friction: dof address {d} out of range 0..{model.nv - 1}")
+    active = [(int(d), f) for d, f in zip(dofs, frictions, strict=True) if f.coulomb != 0.0]
+    if not active:
+        yield False
+        return
+    entry = _Entry([d for d, _ in active], [f for _, f in active], data)
+    keys = ((_BY_ID, id(model)), (_BY_ADDR, _model_address(model)))
+    with _LOCK:
+        if _DEPTH == 0:
+            _PREVIOUS = mujoco.get_mjcb_passive()
+            mujoco.set_mjcb_passive(_dispatch)
+        _DEPTH += 1
+        for table, key in keys:
+            table.setdefault(key, []).append(entry)
+    try:
+        yield True
+    finally:
+        with _LOCK:
+            for table, key in keys:
+                stack = table.get(key, [])
+                # Remove this registration (normally the last one: contexts nest).
+                for i in range(len(stack) - 1, -1, -1):
+                    if stack[i] is entry:
+                        del stack[i]
+                        break
+                if not stack:
+                    table.pop(key, None)
+            _DEPTH -= 1
+            if _DEPTH == 0:
+                mujoco.set_mjcb_passive(_PREVIOUS)
+                _PREVIOUS = None
