@@ -42,6 +42,7 @@ __all__ = [
     "feeny_moon_derivative",
     "friction_callback",
     "installed_models",
+    "hook_suspended",
 ]
 
 
@@ -231,3 +232,24 @@ def friction_callback(
             if _DEPTH == 0:
                 mujoco.set_mjcb_passive(_PREVIOUS)
                 _PREVIOUS = None
+
+
+@contextmanager
+def hook_suspended() -> Iterator[None]:
+    """Take any installed mjcb_passive off while MuJoCo compiles a model, then restore it.
+
+    The binding cannot hand a model that is still being compiled to a Python callback (the
+    compiler's forward pass raises "engine error: Python exception raised"), so building a
+    model while a friction context is open elsewhere (another run in the same process) would
+    fail. :func:`fjr_mj.model.build_model` compiles inside this context.
+    """
+    with _LOCK:
+        current = mujoco.get_mjcb_passive()
+        if current is None:
+            yield
+            return
+        mujoco.set_mjcb_passive(None)
+        try:
+            yield
+        finally:
+            mujoco.set_mjcb_passive(current)

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from fjr_mj.errors import ParameterError
+from fjr_mj.friction import hook_suspended
 from fjr_mj.params import RobotParams
 
 __all__ = [
@@ -200,7 +201,10 @@ def build_model(
     params: RobotParams, *, timestep_s: float = 0.0005, integrator: str = "RK4"
 ) -> mujoco.MjModel:
     """Compile :func:`build_spec` (same arguments) into an MjModel."""
-    return build_spec(params, timestep_s=timestep_s, integrator=integrator).compile()
+    spec = build_spec(params, timestep_s=timestep_s, integrator=integrator)
+    # A passive hook open in this process (another run's friction) must not see the compile.
+    with hook_suspended():
+        return spec.compile()
 
 
 def _named_id(model: mujoco.MjModel, obj: int, name: str, what: str) -> int:

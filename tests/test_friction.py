@@ -193,3 +193,26 @@ def test_bad_arguments_are_rejected() -> None:
     with pytest.raises(ParameterError, match="dof address 5 out of range"):
         with friction_callback(model, params.frictions, [5]):
             pass
+
+
+def test_building_a_model_inside_an_open_friction_context() -> None:
+    # The binding cannot pass a model under compilation to a Python passive hook; build_model
+    # suspends the hook while compiling, and the open context keeps working afterwards.
+    p = preset("paper_sec6")
+    m = build_model(p)
+    d = mujoco.MjData(m)
+    dof = [int(m.joint("motor1").dofadr[0])]
+    d.qvel[dof[0]] = 0.3
+    mujoco.mj_forward(m, d)
+    without = float(d.qfrc_passive[dof[0]])
+    with friction_callback(m, p.frictions, dof, data=d):
+        hook = mujoco.get_mjcb_passive()
+        other = build_model(preset("paper_table", 2))
+        assert other.nu == 2
+        assert mujoco.get_mjcb_passive() is hook
+        mujoco.mj_forward(m, d)
+        f = p.frictions[0]
+        expected = -feeny_moon(0.3, coulomb=f.coulomb, mu_k=f.mu_k, alpha=f.alpha, beta=f.beta)
+        # same operations in the same order up to the hook's scalar sech: round-off only
+        np.testing.assert_allclose(d.qfrc_passive[dof[0]] - without, expected, rtol=1e-12)
+    assert mujoco.get_mjcb_passive() is None
