@@ -1,0 +1,271 @@
+"""The ``fjr-mj`` command line: run scenarios, list what is built in, benchmark.
+
+    fjr-mj run SCENARIO --out DIR [--workers N] [--duration S] [--no-recording]
+    fjr-mj check SCENARIO                 validate and list the runs, run nothing
+    fjr-mj list                           models, presets, controllers, scenarios
+    fjr-mj bench [hji]                    timing figures (fjr_mj.bench / fjr_mj.bench_hji)
+
+Exit status: 0 when every run completed or diverged (a diverged run is a result), 1 when a run
+crashed with an internal error, 2 for bad input (the message on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import importlib.resources
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from fjr_mj.errors import FjrError
+
+__all__ = ["main", "build_parser"]
+
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so main() returns 2 in-process."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _UsageError(f"{self.prog}: error: {message}\n{self.format_usage().rstrip()}")
+
+
+class _UsageError(Exception):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="fjr-mj",
+        description="MuJoCo testbed for flexible-joint robots: run scenario files headless, "
+        "read the metrics table, view the time series in rerun (rerun DIR/recording.rrd).",
+    )
+    from fjr_mj import __version__
+
+    p.add_argument("--version", action="version", version=f"fjr-mj {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    r = sub.add_parser("run", help="run a scenario: summary.json, <id>.npz, recording.rrd")
+    r.add_argument("scenario", help="a YAML file, or a built-in name such as examples/step_pd")
+    r.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes for the runs (default: CPU count; 1 = serial)",
+    )
+    r.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="override duration_s (quick looks; later impacts are dropped)",
+    )
+    r.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
+    r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+
+    c = sub.add_parser("check", help="validate a scenario and list its runs without running")
+    c.add_argument("scenario")
+
+    sub.add_parser("list", help="built-in models, presets, controllers and scenarios")
+
+    b = sub.add_parser("bench", help="timing figures (see fjr_mj.bench)")
+    b.add_argument(
+        "which",
+        nargs="?",
+        default=None,
+        choices=["hji"],
+        help="'hji': the Taylor-series HJI solver benchmark (fjr_mj.bench_hji)",
+    )
+    b.add_argument("--quick", action="store_true", help="shorter runs (rough figures)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``fjr-mj``; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(list(argv) if argv is not None else None)
+    except _UsageError as e:
+        print(str(e), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SystemExit as e:  # --help
+        return int(e.code or 0)
+    try:
+        if args.command == "run":
+            return _cmd_run(args)
+        if args.command == "check":
+            return _cmd_check(args)
+        if args.command == "list":
+            return _cmd_list()
+        if args.command == "bench":
+            return _cmd_bench(args)
+    except FjrError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return EXIT_BAD_INPUT  # pragma: no cover
+
+
+def _load(name: str, duration: float | None = None):
+    from fjr_mj.scenario import expand, load_scenario, with_duration
+
+    scn = load_scenario(name)
+    if duration is not None:
+        scn = with_duration(scn, duration)
+    return scn, expand(scn)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    scn, specs = _load(args.scenario)
+    name = scn.resolved().name
+    print(f"{scn.source}: scenario {name!r} is valid: {len(specs)} run(s)")
+    for s in specs:
+        print(f"  {s.id}")
+    return EXIT_OK
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from fjr_mj.sweep import format_table, run_all, write_outputs
+
+    if args.workers is not None and args.workers < 1:
+        print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.duration is not None and not args.duration > 0:
+        print(
+            f"error: --duration: expected a positive number of seconds, got {args.duration}",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    scn, specs = _load(args.scenario, args.duration)
+    name = scn.resolved().name
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"error: --out {out}: cannot create the folder: {e.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, len(specs))
+    if not args.quiet:
+        print(
+            f"scenario {name!r}: {len(specs)} run(s), {scn.duration_s:g} s each, "
+            f"{workers} worker(s)",
+            file=sys.stderr,
+        )
+    t0 = time.perf_counter()
+    outcomes = run_all(specs, workers=workers, progress=not args.quiet)
+    wall = time.perf_counter() - t0
+    write_outputs(name, outcomes, out, recording=not args.no_recording)
+    if not args.quiet:
+        print(format_table(outcomes))
+    crashed = [o for o in outcomes if o.failed]
+    for o in outcomes:
+        if o.status == "diverged":
+            print(f"{o.id}: diverged: {o.reason}", file=sys.stderr)
+    for o in crashed:
+        print(f"{o.id}: FAILED (internal error): {o.reason}", file=sys.stderr)
+        if o.traceback:
+            print(o.traceback.rstrip(), file=sys.stderr)
+    if not args.quiet:
+        extra = "" if args.no_recording else f"; view: rerun {out / 'recording.rrd'}"
+        print(f"wrote {out} in {wall:.1f} s{extra}", file=sys.stderr)
+    return EXIT_RUN_FAILED if crashed else EXIT_OK
+
+
+def _settings_text(cls: type) -> str:
+    """``kp=20.0, kd=5.0, ...``: the defaults as they would be written in YAML (JSON flow)."""
+    from fjr_mj.scenario import _jsonable
+
+    parts = []
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            value: Any = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            value = f.default_factory()
+        else:
+            parts.append(f"{f.name} (required)")
+            continue
+        parts.append(f"{f.name}={json.dumps(_jsonable(value))}")
+    return ", ".join(parts) or "(none)"
+
+
+def _scenario_description(name: str) -> str:
+    import yaml
+
+    from fjr_mj.scenario import _locate
+
+    try:
+        data = yaml.safe_load(_locate(name)[0].read_text(encoding="utf-8"))
+    except Exception:
+        return "(unreadable)"
+    if isinstance(data, dict):
+        text = str(data.get("description") or "").strip().splitlines()
+        return text[0] if text else ""
+    return ""
+
+
+def _cmd_list() -> int:
+    from fjr_mj.controllers.registry import CONTROLLERS
+    from fjr_mj.params import PRESETS
+    from fjr_mj.scenario import builtin_scenarios
+
+    lines: list[str] = ["models:"]
+    try:
+        xmls = sorted(
+            p.name
+            for p in importlib.resources.files("fjr_mj.models").iterdir()
+            if p.name.endswith(".xml")
+        )
+    except (ModuleNotFoundError, FileNotFoundError):
+        xmls = []
+    for x in xmls:
+        lines.append(f"  {x}")
+    lines.append(
+        "  n-link chain 1..7 (model.links; built from single_link.xml by fjr_mj.model.build_spec)"
+    )
+    lines.append("presets:")
+    for name, p in PRESETS.items():
+        lines.append(f"  {name}: {p.get('doc', '')}")
+    lines.append("controllers:")
+    for name, ct in CONTROLLERS.items():
+        lines.append(f"  {name}: {ct.doc}")
+        lines.append(f"      settings: {_settings_text(ct.settings)}")
+    lines.append("scenarios:")
+    for s in builtin_scenarios():
+        desc = _scenario_description(s)
+        lines.append(f"  {s}" + (f": {desc}" if desc else ""))
+    print("\n".join(lines))
+    return EXIT_OK
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.which == "hji":
+        try:
+            mod: Any = importlib.import_module("fjr_mj.bench_hji")
+        except ModuleNotFoundError as e:
+            if e.name in ("fjr_mj.bench_hji",):
+                print(
+                    "error: fjr_mj.bench_hji is not available in this installation", file=sys.stderr
+                )
+                return EXIT_RUN_FAILED
+            raise
+        rc = mod.main()
+        return int(rc or 0)
+    from fjr_mj import bench
+
+    return bench.main(quick=args.quick)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

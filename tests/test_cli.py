@@ -1,0 +1,207 @@
+"""fjr-mj in-process: run writes its files, bad input exits 2 without a traceback, list."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjr_mj.cli import main
+from fjr_mj.sweep import ARRAY_NAMES
+
+TINY = """\
+name: tiny
+model: {links: 2, preset: paper_table}
+controllers:
+  - {type: pd, kp: 40, kd: 10}
+reference: {type: step, target_deg: [[30, 10], 20]}
+duration_s: 0.3
+"""
+
+
+def test_run_writes_summary_npz_and_recording(tmp_path, capsys):
+    scn = tmp_path / "tiny.yaml"
+    scn.write_text(TINY)
+    out = tmp_path / "out"
+    assert main(["run", str(scn), "--out", str(out), "--workers", "1"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == "tiny"
+    ids = [r["id"] for r in summary["runs"]]
+    assert ids == ["000-pd-30_10deg", "001-pd-20deg"]
+    run = summary["runs"][0]
+    assert run["status"] == "completed" and run["reason"] is None
+    assert run["controller"] == {"type": "pd", "kp": 40.0, "kd": 10.0, "gravity_compensation": True}
+    assert run["reference"] == {"type": "step", "target_deg": [30.0, 10.0]}
+    assert run["metrics"]["bounded"] is True and "per_link" in run["metrics"]
+    for rid in ids:
+        with np.load(out / f"{rid}.npz") as z:
+            assert set(z.files) == set(ARRAY_NAMES) | {"meta"}
+            n = z["t"].shape[0]
+            assert z["t"].shape == (300,) and n == 300
+            for name in ARRAY_NAMES[1:]:
+                assert z[name].shape == (n, 2), name
+            meta = json.loads(str(z["meta"]))
+        assert set(meta["params"]) == {"link", "joint", "motor", "friction", "gravity"}
+        for key in (
+            "nominal_params",
+            "timestep",
+            "control_dt",
+            "integrator",
+            "disturbances",
+            "controller",
+            "reference",
+            "seed",
+        ):
+            assert key in meta
+    assert (out / "recording.rrd").stat().st_size > 0
+    # The table: a header, a rule, one row per run.
+    lines = captured.out.strip().splitlines()
+    assert lines[0].split()[:2] == ["id", "status"]
+    assert lines[2].startswith("000-pd-30_10deg  completed")
+
+
+def test_duration_override(tmp_path):
+    scn = tmp_path / "tiny.yaml"
+    scn.write_text(TINY)
+    out = tmp_path / "o"
+    assert (
+        main(
+            [
+                "run",
+                str(scn),
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "--duration",
+                "0.1",
+                "--no-recording",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    with np.load(out / "001-pd-20deg.npz") as z:
+        assert z["t"].shape == (100,)
+    assert not (out / "recording.rrd").exists()
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (
+            TINY.replace("kp: 40", "kp: forty"),
+            "controllers[0].kp: expected a valid number, got 'forty'",
+        ),
+        (TINY + "colour: red\n", "colour: unknown key"),
+        (
+            TINY.replace("target_deg: [[30, 10], 20]", "target_deg: [[30]]"),
+            "reference.target_deg[0]: expected a list of 2 numbers",
+        ),
+    ],
+)
+def test_bad_file_exits_2_without_traceback(tmp_path, capsys, text, expected):
+    scn = tmp_path / "bad.yaml"
+    scn.write_text(text)
+    assert main(["run", str(scn), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {scn}: {expected}")
+    assert "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_file_and_bad_usage_exit_2(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "none.yaml"), "--out", str(tmp_path)]) == 2
+    assert "no such scenario file" in capsys.readouterr().err
+    assert main(["run"]) == 2
+    assert "the following arguments are required" in capsys.readouterr().err
+    assert main(["frobnicate"]) == 2
+
+
+def test_crashed_run_exits_1(tmp_path, capsys, monkeypatch):
+    import fjr_mj.sweep as sweep
+
+    def boom(*a, **k):
+        raise RuntimeError("internal")
+
+    monkeypatch.setattr(sweep, "_simulate", boom)
+    scn = tmp_path / "tiny.yaml"
+    scn.write_text(TINY)
+    assert main(["run", str(scn), "--out", str(tmp_path / "o"), "--workers", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "000-pd-30_10deg: FAILED (internal error): RuntimeError: internal" in err
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert [r["status"] for r in summary["runs"]] == ["failed", "failed"]
+
+
+def test_list_mentions_models_presets_controllers_scenarios(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for text in (
+        "models:",
+        "single_link.xml",
+        "n-link chain 1..7",
+        "presets:",
+        "paper_table",
+        "paper_sec6",
+        "controllers:",
+        "pd:",
+        "kp=20.0",
+        "scenarios:",
+        "examples/step_pd",
+    ):
+        assert text in out, text
+
+
+def test_check_lists_runs(capsys):
+    assert main(["check", "examples/sweep_pd"]) == 0
+    out = capsys.readouterr().out
+    assert "3 run(s)" in out and "002-pd-90deg-link.mass=x1.5" in out
+
+
+def test_bench_hji_missing_is_reported(capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "fjr_mj.bench_hji", None)  # makes the import fail
+    assert main(["bench", "hji"]) == 1
+    assert "fjr_mj.bench_hji is not available" in capsys.readouterr().err
+
+
+def test_builtin_name_runs(tmp_path):
+    assert (
+        main(
+            [
+                "run",
+                "examples/step_pd",
+                "--out",
+                str(tmp_path),
+                "--duration",
+                "0.05",
+                "--workers",
+                "1",
+                "--quiet",
+                "--no-recording",
+            ]
+        )
+        == 0
+    )
+    assert Path(tmp_path / "summary.json").exists()
+
+
+def test_diverged_run_is_a_result_exit_0(tmp_path, capsys):
+    scn = tmp_path / "div.yaml"
+    # A 50 ms control period with a huge gain: the sampled loop is unstable.
+    scn.write_text(
+        "model: {links: 1, preset: paper_sec6}\n"
+        "controllers: [{type: pd, kp: 20000, kd: 0}]\n"
+        "reference: {type: step, target_deg: 90}\n"
+        "control_dt_s: 0.05\nduration_s: 2\n"
+    )
+    assert main(["run", str(scn), "--out", str(tmp_path / "o"), "--workers", "1"]) == 0
+    assert "000-pd-90deg: diverged: speeds beyond the bound" in capsys.readouterr().err
+    run = json.loads((tmp_path / "o" / "summary.json").read_text())["runs"][0]
+    assert run["status"] == "diverged" and run["metrics"]["bounded"] is False
+    assert run["reason"].startswith("speeds beyond the bound")

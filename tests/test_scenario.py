@@ -1,0 +1,389 @@
+"""Scenario schema: bad input with pinned messages (file, key path, expectation), expansion."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from fjr_mj.controllers.registry import CONTROLLERS
+from fjr_mj.errors import ScenarioError
+from fjr_mj.params import TOLERANCES, preset
+from fjr_mj.reference import SmoothStepReference, StepReference
+from fjr_mj.scenario import (
+    INTEGRATORS,
+    builtin_scenarios,
+    expand,
+    load_scenario,
+    parse_scenario,
+    with_duration,
+)
+from fjr_mj.sweep import run_one
+
+BASE = """\
+model: {links: 2, preset: paper_sec6}
+controllers:
+  - {type: pd, kp: 20, kd: 5}
+reference: {type: step, target_deg: 90}
+duration_s: 1
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "scn.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _error(tmp_path: Path, text: str) -> tuple[str, str]:
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        expand(load_scenario(path))
+    return str(info.value), str(path)
+
+
+# (case id, YAML text, the message after "<file>: " -- pinned verbatim or by its start)
+BAD = [
+    (
+        "unknown top-level key",
+        BASE + "colour: red\n",
+        "colour: unknown key; valid keys: name, description, model, overrides, controllers,",
+    ),
+    (
+        "unknown controller type",
+        BASE.replace("type: pd", "type: pid"),
+        "controllers[0].type: unknown controller type 'pid'; valid types: pd",
+    ),
+    (
+        "unknown controller setting",
+        BASE.replace("kd: 5", "kd: 5, ki: 1"),
+        "controllers[0].ki: unknown setting of controller 'pd'; valid settings: kp, kd, "
+        "gravity_compensation",
+    ),
+    (
+        "string for a number",
+        BASE.replace("kp: 20", "kp: twenty"),
+        "controllers[0].kp: expected a valid number, got 'twenty'",
+    ),
+    (
+        "bool for a number",
+        BASE.replace("kp: 20", "kp: true"),
+        "controllers[0].kp: expected a valid number, got True",
+    ),
+    (
+        "bad setting value",
+        BASE.replace("kp: 20", "kp: -20"),
+        "controllers[0].kp: expected a positive gain in V/rad, got -20.0",
+    ),
+    (
+        "negative duration",
+        BASE.replace("duration_s: 1", "duration_s: -1"),
+        "duration_s: expected a value greater than 0, got -1",
+    ),
+    (
+        "control_dt not a multiple",
+        BASE + "timestep_s: 0.0004\ncontrol_dt_s: 0.001\n",
+        "control_dt_s: expected a whole multiple of timestep_s = 0.0004 s, got 0.001 s (ratio 2.5)",
+    ),
+    (
+        "unknown parameter name",
+        BASE + "overrides: {link.weight: 1}\n",
+        "overrides[\"link.weight\"]: unknown field 'weight' of 'link'; valid fields: mass, com, "
+        "length, inertia, viscous",
+    ),
+    (
+        "index out of range",
+        BASE + 'overrides: {"link[3].mass": 1}\n',
+        'overrides["link[3].mass"]: index 3 out of range; links are numbered 1..2',
+    ),
+    (
+        "I < m lc² from an override",
+        BASE + "overrides: {link.inertia: 0.01}\n",
+        'overrides["link.inertia"]: link[1].inertia: I = 0.01 kg m² is below m·lc² = '
+        "0.0529375 kg m²",
+    ),
+    (
+        "I < m lc² from a sweep point",
+        BASE + "sweep: {set: {link.mass: [0.7, 2.0]}}\n",
+        "sweep point {link.mass=2}: gives invalid plant parameters: link[1].inertia: "
+        "I = 0.083 kg m² is below m·lc² = 0.15125 kg m²",
+    ),
+    (
+        "impact link out of range",
+        BASE + "disturbances: [{type: impact, link: 3, at_s: 0.5, torque_Nm: 1}]\n",
+        "disturbances[0].link: expected a link number from 1 to 2 (model.links = 2), got 3",
+    ),
+    (
+        "impact beyond duration",
+        BASE + "disturbances: [{type: impact, link: 1, at_s: 2.0, torque_Nm: 1}]\n",
+        "disturbances[0].at_s: expected a time within the run, 0 <= at_s < duration_s = 1 s, got 2",
+    ),
+    (
+        "unknown preset",
+        BASE.replace("paper_sec6", "paper_sec7"),
+        "model.preset: expected one of paper_table, paper_sec6, got 'paper_sec7'",
+    ),
+    (
+        "links = 9",
+        BASE.replace("links: 2", "links: 9"),
+        "model.links: expected a value less than or equal to 7, got 9",
+    ),
+    (
+        "wrong target shape",
+        BASE.replace("target_deg: 90", "target_deg: [[90, 0, 0]]"),
+        "reference.target_deg[0]: expected a list of 2 numbers (one angle per link, "
+        "model.links = 2), got [90, 0, 0]",
+    ),
+    (
+        "unknown reference type",
+        BASE.replace("type: step", "type: ramp"),
+        "reference.type: unknown type 'ramp'; expected one of 'step', 'smooth_step', 'sine', "
+        "'multisine'",
+    ),
+    (
+        "missing controllers",
+        "model: {links: 1}\nreference: {type: step, target_deg: 90}\n",
+        "controllers: required key is missing",
+    ),
+    (
+        "initial angles shape",
+        BASE + "initial: {q_link_deg: [1, 2, 3]}\n",
+        "initial.q_link_deg: expected a number or a list of 2 numbers (one per link), "
+        "got [1, 2, 3]",
+    ),
+    (
+        "indexed tolerance",
+        BASE + 'monte_carlo: {samples: 2, tolerances: {"link[1].mass": 0.1}}\n',
+        'monte_carlo.tolerances["link[1].mass"]: expected an unindexed name',
+    ),
+    (
+        "unknown integrator",
+        BASE + "integrator: RK45\n",
+        "integrator: expected one of Euler, RK4, implicit, implicitfast, got 'RK45'",
+    ),
+    (
+        "empty controller list",
+        BASE.replace("controllers:\n  - {type: pd, kp: 20, kd: 5}", "controllers: []"),
+        "controllers: expected at least 1 entry, got 0",
+    ),
+    (
+        "null for a required parameter",
+        BASE + "overrides: {world.gravity: null}\n",
+        'overrides["world.gravity"]: expected a number, got None (null only for optional '
+        "parameters such as motor.voltage_limit)",
+    ),
+    ("negative seed", BASE + "seed: -1\n", "seed: expected a value greater than or equal to 0"),
+    ("top level not a mapping", "- 1\n- 2\n", "(top level): expected a mapping of scenario keys"),
+]
+
+
+@pytest.mark.parametrize("text, expected", [(t, e) for _, t, e in BAD], ids=[i for i, _, _ in BAD])
+def test_bad_input_names_file_key_and_expectation(tmp_path, text, expected):
+    msg, path = _error(tmp_path, text)
+    assert msg.startswith(f"{path}: {expected}"), msg
+
+
+def test_malformed_yaml_names_file_and_line(tmp_path):
+    msg, path = _error(tmp_path, BASE + "sweep: {scale: [1, 2\n")
+    assert msg == (
+        f"{path}:7:1: invalid YAML: while parsing a flow sequence, expected ',' or "
+        "']', but got '<stream end>'"
+    )
+
+
+def test_duplicate_key_is_an_error(tmp_path):
+    msg, path = _error(tmp_path, BASE + "duration_s: 2\n")
+    assert msg == f"{path}:6:1: invalid YAML: duplicate key 'duration_s'"
+
+
+def test_all_problems_reported_together(tmp_path):
+    msg, path = _error(tmp_path, BASE.replace("duration_s: 1", "duration_s: -1") + "colour: 1\n")
+    lines = msg.splitlines()
+    assert lines[0] == f"{path}: 2 problems:"
+    assert lines[1] == "  duration_s: expected a value greater than 0, got -1"
+    assert lines[2].startswith("  colour: unknown key; valid keys:")
+
+
+def test_messages_are_not_a_raw_validation_dump(tmp_path):
+    msg, _ = _error(tmp_path, BASE.replace("duration_s: 1", "duration_s: x") + "colour: 1\n")
+    for raw in ("errors.pydantic.dev", "validation error", "[type=", "input_value"):
+        assert raw not in msg
+
+
+def test_missing_file_lists_builtins(tmp_path):
+    with pytest.raises(ScenarioError, match=r"no such scenario file.*examples/step_pd"):
+        load_scenario(tmp_path / "nope.yaml")
+
+
+# ---------------------------------------------------------------------------- expansion
+
+
+SWEEP = """\
+name: grid
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: pd, kp: 40, kd: 10}
+  - {type: pd, label: soft, kp: 10, kd: 2}
+reference: {type: step, target_deg: [90, 180]}
+duration_s: 1
+sweep:
+  scale: {link.mass: [0.5, 1.0, 1.5]}
+  set: {joint.stiffness: [3.0, 4.0]}
+"""
+
+
+def test_expansion_counts_ids_and_order(tmp_path):
+    specs = expand(load_scenario(_write(tmp_path, SWEEP)))
+    assert len(specs) == 2 * 2 * 3 * 2
+    ids = [s.id for s in specs]
+    assert len(set(ids)) == len(ids)
+    assert ids[:3] == [
+        "000-pd-90deg-link.mass=x0.5-joint.stiffness=3",
+        "001-pd-90deg-link.mass=x0.5-joint.stiffness=4",
+        "002-pd-90deg-link.mass=x1-joint.stiffness=3",
+    ]
+    assert ids[-1] == "023-soft-180deg-link.mass=x1.5-joint.stiffness=4"
+    assert all(s.scenario == "grid" for s in specs)
+    # Stable: expanding again gives the same ids; picklable for process pools.
+    assert [s.id for s in expand(load_scenario(_write(tmp_path, SWEEP)))] == ids
+    assert pickle.loads(pickle.dumps(specs[5])) == specs[5]
+
+
+def test_controller_uses_nominal_params_under_a_sweep(tmp_path, monkeypatch):
+    specs = expand(load_scenario(_write(tmp_path, SWEEP)))
+    nominal = preset("paper_sec6", 1)
+    s = specs[0]  # mass x0.5, stiffness set to 3
+    assert s.nominal_params() == nominal
+    plant = s.plant_params()
+    assert plant.links[0].mass == pytest.approx(0.35)
+    assert plant.joints[0].stiffness == 3.0
+    assert s.applied() == {"set": {"joint.stiffness": 3.0}, "scale": {"link.mass": 0.5}}
+
+    # And the controller run_one builds sees the nominal mass (gravity compensation).
+    seen = []
+    ctype = CONTROLLERS["pd"]
+
+    def spy(p, settings, dt):
+        seen.append(p)
+        return ctype.build(p, settings, dt)
+
+    monkeypatch.setitem(CONTROLLERS, "pd", dataclasses.replace(ctype, build=spy))
+    out = run_one(dataclasses.replace(s, duration_s=0.05))
+    assert out.status == "completed", out.reason
+    assert seen == [nominal]
+    assert out.result.meta["params"]["link"][0]["mass"] == pytest.approx(0.35)
+
+
+def test_overrides_reach_both_plant_and_controller(tmp_path):
+    text = BASE + 'overrides:\n  "link[2].mass": 0.5\n  motor.voltage_limit: 24\n'
+    s = expand(load_scenario(_write(tmp_path, text)))[0]
+    for p in (s.nominal_params(), s.plant_params()):
+        assert [x.mass for x in p.links] == [0.7, 0.5]
+        assert [m.voltage_limit for m in p.motors] == [24, 24]
+
+
+MC = """\
+model: {links: 1, preset: paper_sec6}
+controllers: [{type: pd}]
+reference: {type: step, target_deg: 90}
+duration_s: 1
+monte_carlo: {samples: 5, seed: 7}
+"""
+
+
+def test_monte_carlo_is_deterministic_and_within_tolerances(tmp_path):
+    a = expand(load_scenario(_write(tmp_path, MC)))
+    b = expand(load_scenario(_write(tmp_path, MC)))
+    assert len(a) == 5
+    assert [s.mc_scale for s in a] == [s.mc_scale for s in b]
+    assert a[0].mc_scale != a[1].mc_scale
+    assert a[0].id == "000-pd-90deg-mc000"
+    nominal = preset("paper_sec6", 1)
+    for s in a:
+        assert s.nominal_params() == nominal
+        for name, factor in s.mc_scale:
+            base = name.replace("[1]", "")
+            assert abs(factor - 1) <= TOLERANCES[base], name
+        p = s.plant_params()
+        assert abs(p.links[0].mass / nominal.links[0].mass - 1) <= TOLERANCES["link.mass"]
+    other = expand(load_scenario(_write(tmp_path, MC.replace("seed: 7", "seed: 8"))))
+    assert other[0].mc_scale != a[0].mc_scale
+
+
+def test_monte_carlo_tolerances_override(tmp_path):
+    text = MC.replace("seed: 7}", "seed: 7, tolerances: {link.mass: 0.5}}")
+    specs = expand(load_scenario(_write(tmp_path, text)))
+    assert all([k for k, _ in s.mc_scale] == ["link[1].mass"] for s in specs)
+    assert any(abs(v - 1) > 0.09 for s in specs for _, v in s.mc_scale)
+
+
+def test_target_forms(tmp_path):
+    one = expand(load_scenario(_write(tmp_path, BASE)))
+    assert [s.reference for s in one] == [StepReference((np.pi / 2, np.pi / 2))]
+    text = BASE.replace("target_deg: 90", "target_deg: [[90, 0], 45]")
+    refs = [s.reference for s in expand(load_scenario(_write(tmp_path, text)))]
+    assert refs == [StepReference((np.pi / 2, 0.0)), StepReference((np.pi / 4, np.pi / 4))]
+
+
+def test_smooth_step_starts_at_initial_angles(tmp_path):
+    text = (
+        BASE.replace("type: step, target_deg: 90", "type: smooth_step, target_deg: 90, ramp_s: 0.5")
+        + "initial: {q_link_deg: [10, 20]}\n"
+    )
+    ref = expand(load_scenario(_write(tmp_path, text)))[0].reference
+    assert isinstance(ref, SmoothStepReference)
+    np.testing.assert_allclose(ref.sample(0).q, np.radians([10, 20]))
+    assert ref.ramp_s == 0.5
+
+
+def test_defaults_and_name_from_file_stem(tmp_path):
+    scn = load_scenario(_write(tmp_path, BASE, name="my_case.yaml"))
+    assert scn.resolved().name == "my_case"
+    assert scn.timestep_s == 0.0005 and scn.control_dt_s == 0.001 and scn.integrator == "RK4"
+    assert scn.seed == 0 and scn.sweep is None and scn.disturbances == []
+
+
+def test_schema_is_frozen(tmp_path):
+    scn = load_scenario(_write(tmp_path, BASE))
+    with pytest.raises(ValidationError, match="frozen"):
+        scn.duration_s = 3  # type: ignore[misc]
+
+
+def test_builtin_names_resolve():
+    names = builtin_scenarios()
+    assert "examples/step_pd" in names
+    a = load_scenario("examples/step_pd")
+    b = load_scenario("examples/step_pd.yaml")
+    assert a.resolved().name == b.resolved().name == "step_pd"
+
+
+def test_with_duration_drops_late_impacts():
+    scn = load_scenario("examples/impact_pd")
+    short = with_duration(scn, 1.0)
+    assert short.duration_s == 1.0 and short.disturbances == []
+    assert short.resolved().name == "impact_pd"
+    assert [s.id for s in expand(short)] == [s.id for s in expand(scn)]
+
+
+def test_parse_scenario_from_a_mapping():
+    scn = parse_scenario(
+        {
+            "controllers": [{"type": "pd"}],
+            "reference": {"type": "sine", "amplitude_deg": 5, "frequency_hz": 0.5},
+        },
+        source="<test>",
+        default_name="x",
+    )
+    (spec,) = expand(scn)
+    assert spec.id == "000-pd-sine0.5Hz"
+    assert spec.step_target_rad is None
+
+
+def test_integrators_match_the_model_builder():
+    from fjr_mj.model import INTEGRATORS as MODEL_INTEGRATORS
+
+    assert set(INTEGRATORS) == set(MODEL_INTEGRATORS)
