@@ -71,3 +71,30 @@ def build_controller(
             f"valid settings: {', '.join(valid)}"
         )
     return ctype.build(nominal, ctype.settings(**settings), control_dt_s)
+
+
+def _register_fl_lqr() -> None:
+    # Imported here, after ControllerType/register exist (fl and lqr import nothing from here).
+    from fjr_mj.controllers.fl import FLController, FLSettings
+    from fjr_mj.controllers.lqr import LQRController, LQRSettings
+
+    register(
+        ControllerType(
+            name="fl",
+            settings=FLSettings,
+            build=FLController,
+            doc="feedback linearization (exact | paper) + linear outer loop (poles | lqr | hinf)",
+        )
+    )
+    register(
+        ControllerType(
+            name="lqr",
+            settings=LQRSettings,
+            build=LQRController,
+            doc="LQR on the plant linearised at the target, holding voltage as feed-forward",
+        )
+    )
+
+
+_register_fl_lqr()
+

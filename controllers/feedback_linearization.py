@@ -1,0 +1,527 @@
+"""Feedback linearization of flexible-joint robots: the closed forms and the jet method.
+
+State s = (q, q', θ, θ') per joint (link angle from hanging down, motor angle on the link side),
+voltage V. Single link (paper eq. 40 with the motor friction of eq. 11.c)::
+
+    I q'' + mgl sin q + fv q' = Uc,        Uc = K (θ - q) + D (θ' - q')
+    J θ'' + Bm θ' + f2(θ') + Uc = G V,      Bm = B + Km Kb / R,  G = Km / R
+
+Three linearizations live here (the controller :mod:`fjr_mj.controllers.fl` wraps them):
+
+1. :class:`SingleLinkFJR` ``flat_*`` — exact, single link, any D ≥ 0. The linear flat output
+
+       y = q + a q' + b θ,   a = D I / den,   b = -D² / den,   den = D² + D fv - I K
+
+   has relative degree 4: y'''' = α(s) + β(s) V. Derivation: V enters y'' through θ'' with
+   coefficient (G/J)(a D / I + b) (q''' carries D θ''/I), so b = -a D / I; then y'' =
+   c1 q'' + (a/I)(K(θ' - q') - mgl cos q q') with c1 = 1 - a (D + fv)/I, and θ'' enters y''' with
+   coefficient c1 D / I + a K / I, which vanishes for a = D I / den. The coefficient of θ'' in
+   y'''' is κ(q) = c1 K/I - c1 (D + fv) D / I² - a (K + mgl cos q) D / I², β = κ G / J; for D > 0
+   κ = (a/I)(K fv/I - K²/D - D mgl cos q / I), which vanishes exactly on the singular set
+   D² mgl cos q = D K fv - I K². With D = 0, a = b = 0, y = q and κ = K/I (Spong). Motor
+   friction f2(θ') enters through θ'' only (matched) and is cancelled by V. For the presets the
+   singular set is unreachable: |D K fv - I K²| / (D² mgl) = 5.8 (paper_table), 1.9
+   (paper_sec6) > 1, also at m × 1.5. It is reachable when D² mgl ≥ |D K fv - I K²|, e.g.
+   m = 2 kg, I = 0.2 kg m², lc = 0.275 m (β = 0 at ±59.9°), where
+   :meth:`SingleLinkFJR.check_flat_regular` raises at construction (use the jet form there).
+
+2. :class:`SingleLinkFJR` ``paper_*`` — the paper's 4-chain (eq. 41–46), x = [q, q', q'', q''']:
+
+       q'''' = -a1N q''' - a2N q'' - a3N q' - b1N sin q - b2N q' cos q
+               - b3N (q'' cos q - q'² sin q) - (K/(JI)) f2(θ') + g V + c2 θ'' + c1 θ'''
+
+   with a1N = Bm/J + (fv + D)/I, a2N = (K (J + I) + Bm (fv + D))/(JI), a3N = K (Bm + fv)/(JI),
+   b1N = K mgl/(JI), b2N = mgl Bm/(JI), b3N = mgl/I, c1 = D/I, c2 = D Bm/(JI), g = K G/(JI).
+   Table V of the paper is this with fv = 0 (its a1N = Bm/J + D/I, a2N = ((J+I)K + D Bm)/(JI),
+   a3N = K Bm/(JI)); with Table II's fv = 1.53 it is wrong, the general form above is used (b2N
+   and c2 agree with the table). The paper drops c2 θ'' + c1 θ''' as the disturbances w8, w7.
+   The trap: with D > 0 the true q''' = (K(θ'-q') + D(θ''-q'') - mgl cos q q' - fv q'')/I holds
+   D θ''/I, i.e. the voltage being applied; feeding it back with the held voltage closes an
+   algebraic loop across samples of gain ≈ (a1N - k3) D/K (≈ 9: divergence). Here the loop is
+   broken as eq. 43 does: x4 is q''' with the D θ'' term dropped,
+   x4 = (K(θ'-q') - D q'' - mgl cos q q' - fv q'')/I, and the rest is left to the disturbance.
+   The friction term is measured (θ') and cancelled. Single link only.
+
+3. :class:`ChainJet` — exact, n links, from a nominal MjModel: the link-side inverse dynamics
+   T(q, q', q'') = M(q) q'' + n(q, q') + fv q' (``mj_inverse`` with the spring and damper
+   switched off) is differentiated along the polynomial jet q(t) = q + q' t + q'' t²/2 +
+   q''' t³/6 by 5-point central differences (O(h⁴), ~1e-9 relative). With T = Uc:
+   D = 0: q'''' = M⁻¹(K (θ'' - q'') - T''|_{q''''=0}), β = M⁻¹ K J⁻¹ G (relative degree 4);
+   D > 0: q''' = M⁻¹(K(θ' - q') + D(θ'' - q'') - T'|_{q'''=0}), β3 = M⁻¹ D J⁻¹ G (relative
+   degree 3, zero dynamics D(θ' - q') + K(θ - q) = T: exponentially stable at rate K/D). The
+   rotor bodies' own inertia couples M's motor and link rows; the model keeps it at 1e-12 kg m²
+   (Spong's assumption), and it is ignored here.
+
+This module imports MuJoCo only inside :class:`ChainJet`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fjr_mj.errors import FjrError, ParameterError
+from fjr_mj.params import RobotParams
+
+__all__ = [
+    "LinearizationSingularError",
+    "SingleLinkFJR",
+    "PaperCoefficients",
+    "table_v_coefficients",
+    "ChainJet",
+    "ChainJetEvaluation",
+    "f2_friction",
+]
+
+
+class LinearizationSingularError(FjrError):
+    """The linearizing decoupling gain β vanishes (or nearly) where the law is needed."""
+
+
+def _sech(x: np.ndarray | float) -> np.ndarray:
+    e = np.exp(-np.abs(x))
+    return 2.0 * e / (1.0 + e * e)
+
+
+def f2_friction(v: np.ndarray | float, fc: Any, mu_k: Any, alpha: Any, beta: Any) -> np.ndarray:
+    """Feeny–Moon f2(v) = fc (mu_k + (1 - mu_k) sech(beta v)) tanh(alpha v) (paper eq. 9).
+
+    Same formula as :func:`fjr_mj.friction.feeny_moon` (tested equal); repeated here so that the
+    control maths does not import MuJoCo.
+    """
+    v = np.asarray(v, dtype=float)
+    return fc * (mu_k + (1.0 - mu_k) * _sech(beta * v)) * np.tanh(alpha * v)
+
+
+def _friction_arrays(params: RobotParams) -> tuple[np.ndarray, ...]:
+    fr = params.frictions
+    return tuple(
+        np.array([getattr(f, k) for f in fr], dtype=float)
+        for k in ("coulomb", "mu_k", "alpha", "beta")
+    )
+
+
+def _require_linear_springs(params: RobotParams) -> None:
+    for i, j in enumerate(params.joints):
+        if j.stiffness_cubic != 0.0:
+            raise ParameterError(
+                f"joint[{i + 1}].stiffness_cubic: feedback linearization here assumes a linear "
+                f"spring (K3 = 0), got {j.stiffness_cubic!r}"
+            )
+
+
+@dataclass(frozen=True)
+class PaperCoefficients:
+    """The coefficients of the paper's 4-chain (eq. 43, Table V in its general fv form).
+
+    Attributes (units 1/s, 1/s², 1/s³ ... as their place in q'''' requires):
+        a1N, a2N, a3N: of q''', q'', q'. b1N: of sin q. b2N: of q' cos q.
+        b3N: of (q'' cos q - q'² sin q). c1: of θ''' (dropped, w7). c2: of θ'' (dropped, w8).
+        g: of V. f2: of the friction f2(θ') (K/(JI)).
+    """
+
+    a1N: float
+    a2N: float
+    a3N: float
+    b1N: float
+    b2N: float
+    b3N: float
+    c1: float
+    c2: float
+    g: float
+    f2: float
+
+
+@dataclass(frozen=True)
+class SingleLinkFJR:
+    """Scalar nominal parameters of a single-link FJR and its closed-form linearizations.
+
+    Build with :meth:`from_params`. All state functions take s = (q, q', θ, θ') as floats.
+    """
+
+    inertia: float
+    mgl: float
+    fv: float
+    stiffness: float
+    damping: float
+    motor_inertia: float
+    bm: float
+    gain: float
+    friction: tuple[float, float, float, float]
+
+    @classmethod
+    def from_params(cls, params: RobotParams) -> SingleLinkFJR:
+        """Raises: ParameterError for n ≠ 1 or a cubic spring."""
+        if params.n_links != 1:
+            raise ParameterError(
+                f"model.links: the single-link closed form needs 1 link, got {params.n_links}"
+            )
+        _require_linear_springs(params)
+        link, joint, motor, fr = (
+            params.links[0],
+            params.joints[0],
+            params.motors[0],
+            params.frictions[0],
+        )
+        return cls(
+            inertia=link.inertia,
+            mgl=link.mass * params.world.gravity * link.com,
+            fv=link.viscous,
+            stiffness=joint.stiffness,
+            damping=joint.damping,
+            motor_inertia=motor.inertia,
+            bm=motor.damping_total,
+            gain=motor.gain,
+            friction=(fr.coulomb, fr.mu_k, fr.alpha, fr.beta),
+        )
+
+    # --- common pieces -------------------------------------------------------------------
+    def f2(self, dtheta: float) -> float:
+        return float(f2_friction(dtheta, *self.friction))
+
+    def spring_torque(self, q: float, dq: float, theta: float, dtheta: float) -> float:
+        """Uc = K (θ - q) + D (θ' - q'), N m."""
+        return self.stiffness * (theta - q) + self.damping * (dtheta - dq)
+
+    def ddq(self, q: float, dq: float, theta: float, dtheta: float) -> float:
+        """q'' = (Uc - mgl sin q - fv q') / I, rad/s²."""
+        uc = self.spring_torque(q, dq, theta, dtheta)
+        return (uc - self.mgl * math.sin(q) - self.fv * dq) / self.inertia
+
+    def ddtheta(self, q: float, dq: float, theta: float, dtheta: float, v: float) -> float:
+        """θ'' = (G V - Bm θ' - f2(θ') - Uc) / J, rad/s²."""
+        uc = self.spring_torque(q, dq, theta, dtheta)
+        return (self.gain * v - self.bm * dtheta - self.f2(dtheta) - uc) / self.motor_inertia
+
+    def dddq_without_dtheta2(self, q: float, dq: float, theta: float, dtheta: float) -> float:
+        """q''' with the D θ'' term dropped: (K(θ'-q') - D q'' - mgl cos q q' - fv q'')/I."""
+        q2 = self.ddq(q, dq, theta, dtheta)
+        return (
+            self.stiffness * (dtheta - dq)
+            - self.damping * q2
+            - self.mgl * math.cos(q) * dq
+            - self.fv * q2
+        ) / self.inertia
+
+    def dddq(self, q: float, dq: float, theta: float, dtheta: float, v: float) -> float:
+        """The true q''' = (above) + D θ''(V) / I, rad/s³ (depends on the applied V if D > 0)."""
+        return (
+            self.dddq_without_dtheta2(q, dq, theta, dtheta)
+            + self.damping * self.ddtheta(q, dq, theta, dtheta, v) / self.inertia
+        )
+
+    def static_theta(self, q: float) -> float:
+        """θ that holds the link at rest at q: q + mgl sin q / K."""
+        return q + self.mgl * math.sin(q) / self.stiffness
+
+    def holding_voltage(self, q: float) -> float:
+        """V that holds the arm at rest at q: mgl sin q / G."""
+        return self.mgl * math.sin(q) / self.gain
+
+    # --- 1. exact: the flat output -------------------------------------------------------
+    @property
+    def flat_denominator(self) -> float:
+        """den = D² + D fv - I K."""
+        d = self.damping
+        return d * d + d * self.fv - self.inertia * self.stiffness
+
+    def flat_coefficients(self) -> tuple[float, float]:
+        """(a, b) of y = q + a q' + b θ. Raises ParameterError when den = 0 (no such output)."""
+        d = self.damping
+        if d == 0.0:
+            return 0.0, 0.0
+        den = self.flat_denominator
+        if abs(den) <= 1e-9 * (d * d + d * self.fv + self.inertia * self.stiffness):
+            raise ParameterError(
+                "joint.damping: the flat output y = q + a q' + b θ needs D² + D fv ≠ I K, got "
+                f"D² + D fv - I K = {den:g}; use exact_form 'jet' (output q, relative degree 3)"
+            )
+        return d * self.inertia / den, -d * d / den
+
+    def flat_kappa(self, q: float) -> float:
+        """κ(q): the coefficient of θ'' in y''''; β = κ G / J."""
+        a, _ = self.flat_coefficients()
+        i, k, d, fv = self.inertia, self.stiffness, self.damping, self.fv
+        c1 = 1.0 - a * (d + fv) / i
+        return c1 * k / i - c1 * (d + fv) * d / i**2 - a * (k + self.mgl * math.cos(q)) * d / i**2
+
+    def flat_singular_angles(self) -> tuple[float, ...]:
+        """Link angles in [0, π] where β = 0 (D² mgl cos q = D K fv - I K²); empty if none."""
+        d = self.damping
+        if d == 0.0 or self.mgl == 0.0:
+            return ()
+        c = (d * self.stiffness * self.fv - self.inertia * self.stiffness**2) / (d * d * self.mgl)
+        if abs(c) > 1.0:
+            return ()
+        return (math.acos(c),)
+
+    def check_flat_regular(self, margin: float = 0.05) -> None:
+        """Raise when |κ(q)| falls below ``margin`` × its D = 0 value K/I for some angle q.
+
+        Raises:
+            LinearizationSingularError: with the singular angles and the remedy.
+        """
+        a, _ = self.flat_coefficients()
+        kappa_min = min(abs(self.flat_kappa(0.0)), abs(self.flat_kappa(math.pi)))
+        crosses = np.sign(self.flat_kappa(0.0)) != np.sign(self.flat_kappa(math.pi))
+        scale = self.stiffness / self.inertia
+        if crosses or kappa_min < margin * scale:
+            ang = ", ".join(f"±{math.degrees(x):.1f}°" for x in self.flat_singular_angles())
+            raise LinearizationSingularError(
+                "linearization 'exact' (flat output): the decoupling gain β vanishes at link "
+                f"angle(s) {ang or 'near 0 or 180°'} (D² mgl cos q = D K fv - I K² with mgl = "
+                f"{self.mgl:g} N m); use exact_form 'jet' (output q, relative degree 3)"
+            )
+
+    def flat_jet(self, q: float, dq: float, theta: float, dtheta: float) -> np.ndarray:
+        """[y, y', y'', y'''] of the flat output at state s (none depends on V), shape (4,)."""
+        a, b = self.flat_coefficients()
+        i, k, d, fv, mgl = self.inertia, self.stiffness, self.damping, self.fv, self.mgl
+        c1 = 1.0 - a * (d + fv) / i
+        q2 = self.ddq(q, dq, theta, dtheta)
+        cq, sq = math.cos(q), math.sin(q)
+        y0 = q + a * dq + b * theta
+        y1 = dq + a * q2 + b * dtheta
+        y2 = c1 * q2 + (a / i) * (k * (dtheta - dq) - mgl * cq * dq)
+        q3_0 = self.dddq_without_dtheta2(q, dq, theta, dtheta)
+        y3 = c1 * q3_0 + (a / i) * (-k * q2 - mgl * (cq * q2 - sq * dq * dq))
+        return np.array([y0, y1, y2, y3])
+
+    def flat_alpha_beta(
+        self, q: float, dq: float, theta: float, dtheta: float
+    ) -> tuple[float, float]:
+        """(α, β) of y'''' = α(s) + β(s) V."""
+        a, _ = self.flat_coefficients()
+        i, k, d, fv, mgl = self.inertia, self.stiffness, self.damping, self.fv, self.mgl
+        c1 = 1.0 - a * (d + fv) / i
+        q2 = self.ddq(q, dq, theta, dtheta)
+        th2 = self.ddtheta(q, dq, theta, dtheta, 0.0)
+        q3 = self.dddq_without_dtheta2(q, dq, theta, dtheta) + d * th2 / i
+        cq, sq = math.cos(q), math.sin(q)
+        y4 = (
+            c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq * dq * dq - cq * q2)) / i
+            + (a / i) * mgl * sq * dq * q2
+            - (a / i) * (k + mgl * cq) * q3
+            + (a / i) * mgl * (cq * dq**3 + 2.0 * sq * dq * q2)
+        )
+        beta = self.flat_kappa(q) * self.gain / self.motor_inertia
+        return y4, beta
+
+    # --- 2. the paper's 4-chain ------------------------------------------------------------
+    def paper_coefficients(self) -> PaperCoefficients:
+        """Eq. 43 / Table V in the general (fv ≠ 0) form, see the module docstring."""
+        i, j, k, d, fv, bm = (
+            self.inertia,
+            self.motor_inertia,
+            self.stiffness,
+            self.damping,
+            self.fv,
+            self.bm,
+        )
+        ji = j * i
+        return PaperCoefficients(
+            a1N=bm / j + (fv + d) / i,
+            a2N=(k * (j + i) + bm * (fv + d)) / ji,
+            a3N=k * (bm + fv) / ji,
+            b1N=k * self.mgl / ji,
+            b2N=self.mgl * bm / ji,
+            b3N=self.mgl / i,
+            c1=d / i,
+            c2=d * bm / ji,
+            g=k * self.gain / ji,
+            f2=k / ji,
+        )
+
+    def paper_state(self, q: float, dq: float, theta: float, dtheta: float) -> np.ndarray:
+        """x = [q, q', q'', q''' without the D θ'' term] (the loop-breaking choice), (4,)."""
+        return np.array(
+            [
+                q,
+                dq,
+                self.ddq(q, dq, theta, dtheta),
+                self.dddq_without_dtheta2(q, dq, theta, dtheta),
+            ]
+        )
+
+    def paper_alpha_beta(self, x: np.ndarray, dtheta: float) -> tuple[float, float]:
+        """(f_L + f_NL - (K/JI) f2(θ'), g) of eq. 42–45 at the chain state x (disturbance out)."""
+        c = self.paper_coefficients()
+        x1, x2, x3, x4 = (float(v) for v in x)
+        s1, c1 = math.sin(x1), math.cos(x1)
+        f = (
+            -c.a1N * x4
+            - c.a2N * x3
+            - c.a3N * x2
+            - c.b1N * s1
+            - c.b2N * x2 * c1
+            - c.b3N * (x3 * c1 - x2 * x2 * s1)
+            - c.f2 * self.f2(dtheta)
+        )
+        return f, c.g
+
+
+def table_v_coefficients(params: RobotParams) -> dict[str, float]:
+    """The paper's Table V as printed (the fv = 0 derivation), for comparison only."""
+    p = SingleLinkFJR.from_params(params)
+    i, j, k, d, bm = p.inertia, p.motor_inertia, p.stiffness, p.damping, p.bm
+    return {
+        "a1N": bm / j + d / i,
+        "a2N": ((j + i) * k + d * bm) / (j * i),
+        "a3N": k * bm / (j * i),
+        "b2N": p.mgl * bm / (j * i),
+        "c2": d * bm / (j * i),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. n links from the MJCF model
+
+
+@dataclass(frozen=True)
+class ChainJetEvaluation:
+    """What :meth:`ChainJet.evaluate` returns at one state.
+
+    Attributes:
+        order: relative degree r per joint (4 for D = 0, 3 for D > 0).
+        jet: (r, n) rows q, q', ..., q^(r-1).
+        alpha, beta: q^(r) = alpha + beta @ V; alpha (n,), beta (n, n).
+        mass_matrix: M(q) of the links, (n, n).
+    """
+
+    order: int
+    jet: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    mass_matrix: np.ndarray
+
+
+# 5-point central stencils (error O(h⁴)): f'(0) and f''(0) from f(-2h..2h).
+_D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
+_D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
+_NODES = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
+
+
+class ChainJet:
+    """Jets of the link angles of an n-link FJR from its nominal MjModel (see module docstring).
+
+    Args:
+        nominal: the controller's nominal parameters (never the plant's).
+        step: the jet's time step h = step / (1 + max_k |q^(k)|^(1/k)), s.
+
+    Raises:
+        ParameterError: mixed D = 0 and D > 0 joints, or a cubic spring.
+    """
+
+    def __init__(self, nominal: RobotParams, *, step: float = 5e-3) -> None:
+        import mujoco
+
+        from fjr_mj.model import ModelIndex, build_model
+
+        _require_linear_springs(nominal)
+        d = np.array([j.damping for j in nominal.joints])
+        if np.any(d > 0) and not np.all(d > 0):
+            raise ParameterError(
+                f"joint.damping: the n-link linearization needs every D = 0 or every D > 0, "
+                f"got {d.tolist()}"
+            )
+        self._mj = mujoco
+        self.params = nominal
+        self.n = nominal.n_links
+        self.order = 3 if np.all(d > 0) else 4
+        self.step = float(step)
+        model = build_model(nominal)
+        # Springs, dampers and the passive callback (friction) are off: T is M q'' + bias only;
+        # fv, K, D and f2 are added here per joint.
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SPRING) | int(
+            mujoco.mjtDisableBit.mjDSBL_DAMPER
+        )
+        self.model = model
+        self.data = mujoco.MjData(model)
+        idx = ModelIndex.from_model(model)
+        self._lq, self._lv = np.asarray(idx.link_qpos), np.asarray(idx.link_dof)
+        self._mq, self._mv = np.asarray(idx.motor_qpos), np.asarray(idx.motor_dof)
+        self._full = np.zeros((model.nv, model.nv))
+        self.k = np.array([j.stiffness for j in nominal.joints])
+        self.d = d
+        self.fv = np.array([lk.viscous for lk in nominal.links])
+        self.j = np.array([m.inertia for m in nominal.motors])
+        self.bm = np.array([m.damping_total for m in nominal.motors])
+        self.g = np.array([m.gain for m in nominal.motors])
+        self._fr = _friction_arrays(nominal)
+
+    def link_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """T(q, q', q'') = M(q) q'' + C + g(q) + fv q' on the link joints, N m, (n,)."""
+        d = self.data
+        d.qpos[:] = 0.0
+        d.qvel[:] = 0.0
+        d.qacc[:] = 0.0
+        d.qpos[self._lq] = q
+        d.qpos[self._mq] = q
+        d.qvel[self._lv] = dq
+        d.qacc[self._lv] = ddq
+        self._mj.mj_inverse(self.model, d)
+        return d.qfrc_inverse[self._lv] + self.fv * dq
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of the link joints, (n, n)."""
+        self.link_torque(q, np.zeros(self.n), np.zeros(self.n))
+        self._mj.mj_fullM(self.model, self.data, self._full)
+        return self._full[np.ix_(self._lv, self._lv)].copy()
+
+    def _h(self, jet: list[np.ndarray]) -> float:
+        w = max(
+            (float(np.max(np.abs(x))) ** (1.0 / k) for k, x in enumerate(jet[1:], start=1)),
+            default=0.0,
+        )
+        return self.step / (1.0 + w)
+
+    def _along(self, jet: list[np.ndarray], h: float) -> np.ndarray:
+        """T at the 5 nodes t = -2h..2h along q(t) = Σ q^(k) t^k / k!, shape (5, n)."""
+        out = np.empty((5, self.n))
+        m = len(jet)
+        for r, node in enumerate(_NODES):
+            t = node * h
+            # q^(i)(t) = Σ_{k≥i} q^(k) t^(k-i)/(k-i)!
+            derivs = []
+            for i in range(3):
+                acc = np.zeros(self.n)
+                for k in range(i, m):
+                    acc = acc + jet[k] * t ** (k - i) / math.factorial(k - i)
+                derivs.append(acc)
+            out[r] = self.link_torque(*derivs)
+        return out
+
+    def evaluate(
+        self, q: np.ndarray, dq: np.ndarray, theta: np.ndarray, dtheta: np.ndarray
+    ) -> ChainJetEvaluation:
+        """Output jet and q^(r) = α + β V at the state (see :class:`ChainJetEvaluation`)."""
+        q, dq, theta, dtheta = (np.asarray(x, dtype=float) for x in (q, dq, theta, dtheta))
+        m = self.mass_matrix(q)
+        uc = self.k * (theta - q) + self.d * (dtheta - dq)
+        bias = self.link_torque(q, dq, np.zeros(self.n))
+        q2 = np.linalg.solve(m, uc - bias)
+        f2 = f2_friction(dtheta, *self._fr)
+        th2_0 = (-self.bm * dtheta - f2 - uc) / self.j  # θ'' at V = 0
+        dth2_dv = self.g / self.j
+        jet2 = [q, dq, q2]
+        h = self._h(jet2)
+        t1 = _D1 @ self._along(jet2, h) / h  # dT/dt with q''' = 0
+        if self.order == 3:
+            alpha = np.linalg.solve(m, self.k * (dtheta - dq) + self.d * (th2_0 - q2) - t1)
+            beta = np.linalg.solve(m, np.diag(self.d * dth2_dv))
+            return ChainJetEvaluation(3, np.array(jet2), alpha, beta, m)
+        q3 = np.linalg.solve(m, self.k * (dtheta - dq) - t1)
+        jet3 = [q, dq, q2, q3]
+        h = self._h(jet3)
+        t2 = _D2 @ self._along(jet3, h) / (h * h)  # d²T/dt² with q'''' = 0
+        alpha = np.linalg.solve(m, self.k * (th2_0 - q2) - t2)
+        beta = np.linalg.solve(m, np.diag(self.k * dth2_dv))
+        return ChainJetEvaluation(4, np.array(jet3), alpha, beta, m)
+
+    def static_theta(self, q: np.ndarray) -> np.ndarray:
+        """θ holding the chain at rest at q: q + K⁻¹ T(q, 0, 0)."""
+        q = np.asarray(q, dtype=float)
+        return q + self.link_torque(q, np.zeros(self.n), np.zeros(self.n)) / self.k

@@ -1,0 +1,246 @@
+"""LQR baseline ``lqr``: state feedback on the plant linearised at the target equilibrium, any n.
+
+At rest at q_d the motors sit at θ_d = q_d + δ(g(q_d)) and hold V_hold = (R/Km) g(q_d). With
+x = [q - q_d, q', θ - θ_d, θ'] (each block n long, joint order inside a block) and u = V - V_hold
+the nominal dynamics linearise to (velocity products drop out at rest)
+
+    M(q_d) δq'' = -G_q δq - fv q' + K (δθ - δq) + D (θ' - q')
+    J θ''       = -(Bm + c_f) θ' - K (δθ - δq) - D (θ' - q') + G u
+
+with G_q = ∂g/∂q (:func:`gravity_jacobian`), Bm = B + Km Kb/R, G = Km/R, and c_f = f2'(0) = fc α
+the Feeny–Moon slope (only with ``friction_slope: true``: it holds for |θ'| ≲ 1/α, a few
+hundredths of a rad/s). M(q_d) comes from the nominal MjModel for n > 1 (M = I for one link).
+The law is V = V_hold - K_lqr x with K_lqr = R⁻¹ Bᵀ P from the continuous Riccati equation;
+it is re-designed (and cached) whenever the set-point changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from fjr_mj.controllers.base import Measurement, ReferenceSample
+from fjr_mj.controllers.chain import (
+    gravity_jacobian,
+    gravity_torque,
+    spring_deflection_for_torque,
+)
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import RobotParams
+
+__all__ = ["LQRSettings", "LQRController", "linearize_at_rest", "link_mass_matrix"]
+
+
+def _tuple(name: str, value: Any) -> tuple[float, ...]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = (value,)
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"{name}: expected a number or a list of numbers, got {value!r}"
+        ) from None
+    if not out or not all(np.isfinite(out)):
+        raise ParameterError(f"{name}: expected finite numbers, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class LQRSettings:
+    """Settings of the ``lqr`` controller.
+
+    Attributes:
+        q: state weights on [q - q_d, q', θ - θ_d, θ'] (rad, rad/s): a scalar (all), 4 numbers
+            (the same per joint) or 4 n numbers (the full diagonal, blocks of n).
+        r: voltage weight, 1/V²: a scalar or n numbers.
+        friction_slope: include f2'(0) = fc α in the linearization.
+    """
+
+    q: Any = (100.0, 1.0, 1.0, 1.0)
+    r: Any = 0.1
+    friction_slope: bool = False
+
+    def __post_init__(self) -> None:
+        q = _tuple("lqr.q", self.q)
+        if any(not v >= 0 for v in q):
+            raise ParameterError(f"lqr.q: expected weights >= 0, got {list(q)}")
+        object.__setattr__(self, "q", q)
+        r = _tuple("lqr.r", self.r)
+        if any(not v > 0 for v in r):
+            raise ParameterError(f"lqr.r: expected positive weights, got {list(r)}")
+        object.__setattr__(self, "r", r)
+        if not isinstance(self.friction_slope, bool):
+            raise ParameterError(
+                f"lqr.friction_slope: expected true or false, got {self.friction_slope!r}"
+            )
+
+    def weights(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(Q (4n, 4n), R (n, n)) for n joints. Raises ParameterError on a wrong length."""
+        q = np.asarray(self.q)
+        if q.size == 1:
+            qd = np.full(4 * n, q[0])
+        elif q.size == 4:
+            qd = np.repeat(q, n)
+        elif q.size == 4 * n:
+            qd = q
+        else:
+            raise ParameterError(
+                f"lqr.q: expected 1, 4 or {4 * n} weights for {n} links, got {q.size}"
+            )
+        r = np.asarray(self.r)
+        if r.size == 1:
+            rd = np.full(n, r[0])
+        elif r.size == n:
+            rd = r
+        else:
+            raise ParameterError(f"lqr.r: expected 1 or {n} weights for {n} links, got {r.size}")
+        return np.diag(qd), np.diag(rd)
+
+
+class _MassMatrix:
+    """M(q) of the links from the nominal MjModel (built once: compiling a model while the
+    simulator's friction hook is installed fails, so never build inside the control loop)."""
+
+    def __init__(self, params: RobotParams) -> None:
+        import mujoco
+
+        from fjr_mj.model import ModelIndex, build_model
+
+        self._mj = mujoco
+        self.n = params.n_links
+        self.single = params.links[0].inertia if self.n == 1 else None
+        if self.n == 1:
+            return
+        self.model = build_model(params)
+        self.data = mujoco.MjData(self.model)
+        idx = ModelIndex.from_model(self.model)
+        self._lq, self._mq = np.asarray(idx.link_qpos), np.asarray(idx.motor_qpos)
+        self._lv = np.asarray(idx.link_dof)
+        self._full = np.zeros((self.model.nv, self.model.nv))
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        if self.single is not None:
+            return np.array([[self.single]])
+        d = self.data
+        d.qpos[self._lq] = q
+        d.qpos[self._mq] = q
+        self._mj.mj_fwdPosition(self.model, d)  # computes qM; no passive forces, no callback
+        self._mj.mj_fullM(self.model, d, self._full)
+        return self._full[np.ix_(self._lv, self._lv)].copy()
+
+
+def link_mass_matrix(params: RobotParams, q: np.ndarray) -> np.ndarray:
+    """M(q) of the links, (n, n): I for one link, the nominal MjModel's for n > 1."""
+    if params.n_links == 1:
+        return np.array([[params.links[0].inertia]])
+    return _MassMatrix(params)(np.asarray(q, dtype=float))
+
+
+def linearize_at_rest(
+    params: RobotParams,
+    q_d: np.ndarray,
+    *,
+    friction_slope: bool = False,
+    mass_matrix: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(A (4n, 4n), B (4n, n)) of the nominal plant at rest at q_d (see module docstring)."""
+    q_d = np.asarray(q_d, dtype=float)
+    n = params.n_links
+    m = link_mass_matrix(params, q_d) if mass_matrix is None else mass_matrix
+    minv = np.linalg.inv(m)
+    gq = gravity_jacobian(params, q_d)
+    k = np.diag([j.stiffness for j in params.joints])
+    if any(j.stiffness_cubic != 0.0 for j in params.joints):
+        tau = gravity_torque(params, q_d)
+        dl = spring_deflection_for_torque(params, tau)
+        k = np.diag(
+            [
+                j.stiffness + 3 * j.stiffness_cubic * x**2
+                for j, x in zip(params.joints, dl, strict=True)
+            ]
+        )
+    d = np.diag([j.damping for j in params.joints])
+    fv = np.diag([lk.viscous for lk in params.links])
+    jm = np.diag([mo.inertia for mo in params.motors])
+    cf = np.diag([f.coulomb * f.alpha if friction_slope else 0.0 for f in params.frictions])
+    bm = np.diag([mo.damping_total for mo in params.motors]) + cf
+    g = np.diag([mo.gain for mo in params.motors])
+    jinv = np.linalg.inv(jm)
+    z, eye = np.zeros((n, n)), np.eye(n)
+    a = np.block(
+        [
+            [z, eye, z, z],
+            [-minv @ (gq + k), -minv @ (fv + d), minv @ k, minv @ d],
+            [z, z, z, eye],
+            [jinv @ k, jinv @ d, -jinv @ k, -jinv @ (bm + d)],
+        ]
+    )
+    b = np.vstack([z, z, z, jinv @ g])
+    return a, b
+
+
+class LQRController:
+    """LQR about the target equilibrium + holding voltage (see the module docstring)."""
+
+    def __init__(
+        self, nominal: RobotParams, settings: LQRSettings | Mapping[str, Any], control_dt: float
+    ) -> None:
+        if not isinstance(settings, LQRSettings):
+            settings = LQRSettings(**dict(settings))
+        self.params = nominal
+        self.settings = settings
+        self.control_dt = control_dt
+        self.n = nominal.n_links
+        self.Q, self.R = settings.weights(self.n)
+        self._gain_v = np.array([mo.gain for mo in nominal.motors])
+        self._mass = _MassMatrix(nominal) if self.n > 1 else None
+        self._cache: dict[tuple[float, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._last: tuple[float, ...] | None = None
+
+    def design(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K_lqr (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached)."""
+        q_d = np.asarray(q_d, dtype=float).reshape(self.n)
+        # Set-points equal to 1e-12 rad share a design (the first one seen).
+        key = tuple(np.round(q_d, 12).tolist())
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._last = key
+            return hit
+        mass = None if self._mass is None else self._mass(q_d)
+        a, b = linearize_at_rest(
+            self.params, q_d, friction_slope=self.settings.friction_slope, mass_matrix=mass
+        )
+        p = sla.solve_continuous_are(a, b, self.Q, self.R)
+        k = np.linalg.solve(self.R, b.T @ p)
+        tau = gravity_torque(self.params, q_d)
+        theta_d = q_d + spring_deflection_for_torque(self.params, tau)
+        out = (k, theta_d, tau / self._gain_v)
+        if len(self._cache) > 256:
+            self._cache.clear()
+        self._cache[key] = out
+        self._last = key
+        return out
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+        k, theta_d, v_hold = self.design(ref.q)
+        x = np.concatenate([meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta])
+        return v_hold - k @ x
+
+    def info(self) -> dict[str, Any]:
+        s = self.settings
+        out: dict[str, Any] = {
+            "type": "lqr",
+            "q": list(s.q),
+            "r": list(s.r),
+            "friction_slope": s.friction_slope,
+        }
+        if self._last is not None:
+            out["gain_at_last_target"] = self._cache[self._last][0].tolist()
+        return out

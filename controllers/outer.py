@@ -1,0 +1,249 @@
+"""Outer loops on the linear chain left by feedback linearization (pure numpy/scipy).
+
+After linearization each joint's output obeys the integrator chain y^(r) = v (r = 4 for the
+paper's 4-chain and for the flat output, r = 3 for the link angle of a damped chain). The outer
+loop is a linear state feedback on the error jet e^(i) = y^(i) - y_d^(i):
+
+    v = y_d^(r) - Σ_{i<r} k_i e^(i),        closed error chain  e^(r) + Σ k_i e^(i) = 0.
+
+Three designs of the gain row k = [k_0, ..., k_{r-1}]:
+
+- ``poles``: pole placement, Π(s - p_i) = s^r + k_{r-1} s^{r-1} + ... + k_0 (real or complex
+  conjugate poles, all in the open left half plane);
+- ``lqr``: LQR on the chain, state weights ``q`` (scalar or r diagonal entries), input weight r;
+- ``hinf``: linear H∞ state feedback from the game Riccati equation
+  (:func:`fjr_mj.controllers.riccati.hinf_care`) with a disturbance entering the last
+  integrator (``bw`` default e_r, paper eq. 31's g_j(x) = [0, 0, 0, d_j]) and attenuation
+  ``gamma``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from fjr_mj.errors import InfeasibleError, ParameterError
+
+__all__ = [
+    "OuterLoopSettings",
+    "chain_matrices",
+    "chain_gains",
+    "closed_chain",
+    "DEFAULT_POLE",
+]
+
+#: Default repeated real pole of the error chain, rad/s. -6 rather than a gentler -4: with the
+#: paper's soft spring and heavy rotor the exact loop at -4 loses stability for a 20 % error in
+#: K, D or fv (measured: tests/test_fl.py); -6 keeps every single ±20 % error stable.
+DEFAULT_POLE = -6.0
+
+_TYPES = ("poles", "lqr", "hinf")
+_KEYS = {
+    "poles": ("type", "poles", "integral"),
+    "lqr": ("type", "q", "r", "integral"),
+    "hinf": ("type", "gamma", "q", "r", "bw", "integral"),
+}
+
+
+def _floats(name: str, value: Any) -> tuple[float, ...]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value]
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"{name}: expected a number or a list of numbers, got {value!r}"
+        ) from None
+    if not all(np.isfinite(out)):
+        raise ParameterError(f"{name}: expected finite numbers, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class OuterLoopSettings:
+    """The outer loop's design (validated; build it from YAML with :meth:`from_mapping`).
+
+    Attributes:
+        type: ``poles``, ``lqr`` or ``hinf``.
+        poles: (poles) closed-loop poles of the error chain, rad/s; complex ones as
+            ``"a+bj"``-parsable strings or Python complex numbers, in conjugate pairs. None: r
+            repeated poles at :data:`DEFAULT_POLE`. Its length must equal the relative degree.
+        q: (lqr, hinf) state weights on [e, e', ..., e^(r-1)]: a scalar (all) or r numbers;
+            for hinf the penalty output is C = diag(sqrt(q)).
+        r: (lqr, hinf) weight on v (> 0).
+        gamma: (hinf) attenuation level γ (> 0).
+        bw: (hinf) disturbance input matrix entries, r numbers (default e_r: disturbance on
+            the last integrator).
+        integral: add integral action: the chain is augmented with ∫e (order r + 1, the
+            gains' first entry multiplies ∫e, the poles list then has r + 1 entries). It
+            removes the steady error that model mismatch leaves (the plain law has none).
+    """
+
+    type: str = "poles"
+    poles: tuple[complex, ...] | None = None
+    q: tuple[float, ...] = (1.0,)
+    r: float = 1e-3
+    gamma: float | None = None
+    bw: tuple[float, ...] | None = None
+    integral: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.integral, bool):
+            raise ParameterError(f"outer.integral: expected true or false, got {self.integral!r}")
+        if self.type not in _TYPES:
+            raise ParameterError(
+                f"outer.type: unknown outer loop {self.type!r}; valid types: {', '.join(_TYPES)}"
+            )
+        if self.poles is not None:
+            try:
+                poles = tuple(complex(p) for p in self.poles)  # type: ignore[union-attr]
+            except (TypeError, ValueError):
+                raise ParameterError(
+                    f"outer.poles: expected a list of numbers, got {self.poles!r}"
+                ) from None
+            if not poles:
+                raise ParameterError("outer.poles: expected at least one pole, got an empty list")
+            if any(not np.isfinite(p) or not p.real < 0 for p in poles):
+                raise ParameterError(
+                    f"outer.poles: expected poles with negative real part (rad/s), got "
+                    f"{list(self.poles)}"  # type: ignore[arg-type]
+                )
+            coeffs = np.poly(poles)
+            if np.max(np.abs(coeffs.imag)) > 1e-9 * np.max(np.abs(coeffs)):
+                raise ParameterError(
+                    f"outer.poles: complex poles must come in conjugate pairs, got {list(poles)}"
+                )
+            object.__setattr__(self, "poles", poles)
+        q = _floats("outer.q", self.q)
+        if not q or any(not v >= 0 for v in q) or not any(v > 0 for v in q):
+            raise ParameterError(f"outer.q: expected weights >= 0, not all zero, got {self.q!r}")
+        object.__setattr__(self, "q", q)
+        if not (isinstance(self.r, (int, float)) and not isinstance(self.r, bool) and self.r > 0):
+            raise ParameterError(f"outer.r: expected a positive weight, got {self.r!r}")
+        if self.type == "hinf":
+            g = self.gamma
+            if not (isinstance(g, (int, float)) and not isinstance(g, bool) and g > 0):
+                raise ParameterError(
+                    f"outer.gamma: expected a positive attenuation level for type 'hinf', got {g!r}"
+                )
+        if self.bw is not None:
+            object.__setattr__(self, "bw", _floats("outer.bw", self.bw))
+
+    @classmethod
+    def from_mapping(cls, value: Mapping[str, Any] | OuterLoopSettings | None) -> OuterLoopSettings:
+        """Validate a YAML/dict ``outer`` block (unknown keys are errors)."""
+        if value is None:
+            return cls()
+        if isinstance(value, OuterLoopSettings):
+            return value
+        if not isinstance(value, Mapping):
+            raise ParameterError(
+                f"outer: expected a mapping such as {{type: poles, poles: [-4, -4, -4, -4]}}, "
+                f"got {value!r}"
+            )
+        kind = value.get("type", "poles")
+        if kind not in _TYPES:
+            raise ParameterError(
+                f"outer.type: unknown outer loop {kind!r}; valid types: {', '.join(_TYPES)}"
+            )
+        unknown = [k for k in value if k not in _KEYS[kind]]
+        if unknown:
+            raise ParameterError(
+                f"outer: unknown key(s) {', '.join(map(repr, unknown))} for type {kind!r}; "
+                f"valid keys: {', '.join(_KEYS[kind])}"
+            )
+        kw = dict(value)
+        if "poles" in kw and kw["poles"] is not None:
+            kw["poles"] = (
+                tuple(kw["poles"]) if not isinstance(kw["poles"], (int, float)) else (kw["poles"],)
+            )
+        return cls(**kw)
+
+    def to_meta(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.type, "integral": self.integral}
+        if self.type == "poles":
+            out["poles"] = (
+                None
+                if self.poles is None
+                else [p.real if p.imag == 0 else str(p) for p in self.poles]
+            )
+        else:
+            out["q"] = list(self.q)
+            out["r"] = self.r
+        if self.type == "hinf":
+            out["gamma"] = self.gamma
+            out["bw"] = None if self.bw is None else list(self.bw)
+        return out
+
+
+def chain_matrices(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The integrator chain y^(r) = v: A (r, r) with ones above the diagonal, B = e_r (r, 1)."""
+    a = np.eye(order, k=1)
+    b = np.zeros((order, 1))
+    b[-1, 0] = 1.0
+    return a, b
+
+
+def _weights(settings: OuterLoopSettings, order: int) -> np.ndarray:
+    q = settings.q
+    if len(q) == 1:
+        return np.full(order, q[0])
+    if len(q) != order:
+        raise ParameterError(
+            f"outer.q: expected 1 or {order} weights (one per derivative of the error chain of "
+            f"relative degree {order}), got {len(q)}"
+        )
+    return np.asarray(q)
+
+
+def chain_gains(settings: OuterLoopSettings, order: int) -> np.ndarray:
+    """Gain row k (order,) of v = y_d^(r) - Σ k_i e^(i) for the chosen design.
+
+    With ``integral`` pass order = r + 1 (the state is [∫e, e, ..., e^(r-1)]).
+
+    Raises:
+        ParameterError: poles of the wrong count, weights of the wrong length.
+        InfeasibleError: hinf with no stabilising Riccati solution at this γ.
+    """
+    a, b = chain_matrices(order)
+    s = settings
+    if s.type == "poles":
+        poles = (complex(DEFAULT_POLE),) * order if s.poles is None else s.poles
+        if len(poles) != order:
+            raise ParameterError(
+                f"outer.poles: expected {order} poles (the relative degree of the linearized "
+                f"output, plus one with integral action), got {len(poles)}: {list(poles)}"
+            )
+        # Π(s - p) = s^r + c_1 s^{r-1} + ... + c_r;  k_i multiplies e^(i): k_i = c_{r-i}.
+        c = np.real(np.poly(poles))
+        return c[1:][::-1].copy()
+    qd = _weights(s, order)
+    if s.type == "lqr":
+        p = sla.solve_continuous_are(a, b, np.diag(qd), np.array([[s.r]]))
+        return (b.T @ p / s.r).ravel()
+    try:
+        from fjr_mj.controllers.riccati import hinf_care
+    except ImportError as e:  # pragma: no cover - the Riccati module ships with the package
+        raise ParameterError(
+            f"outer.type 'hinf': the H-infinity Riccati solver is not available ({e})"
+        ) from None
+    bw = b if s.bw is None else np.asarray(s.bw, dtype=float).reshape(order, -1)
+    if bw.shape[0] != order:
+        raise ParameterError(f"outer.bw: expected {order} entries, got {len(s.bw or ())}")
+    c = np.diag(np.sqrt(qd))
+    try:
+        res = hinf_care(a, b, c, gamma=s.gamma, r=np.array([[s.r]]), bw=bw)
+    except InfeasibleError as e:
+        raise InfeasibleError(f"outer (hinf, gamma={s.gamma:g}): {e}") from None
+    return np.asarray(res.gain, dtype=float).ravel()
+
+
+def closed_chain(gains: np.ndarray) -> np.ndarray:
+    """Companion matrix of the closed error chain e' = A_cl e, e = [e, e', ..., e^(r-1)]."""
+    k = np.asarray(gains, dtype=float)
+    a, b = chain_matrices(k.size)
+    return a - b @ k[None, :]

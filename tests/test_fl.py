@@ -1,0 +1,296 @@
+"""The ``fl`` controller in the MuJoCo simulator.
+
+Reference for the nominal loop: with the exact linearization the output error obeys the chosen
+linear chain e' = A_cl e, so the simulated error must equal expm(A_cl t) e(0) up to the
+zero-order hold, whose effect is O(control_dt).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from fjr_mj.controllers.base import Measurement
+from fjr_mj.controllers.fl import FLController, FLSettings
+from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain
+from fjr_mj.controllers.registry import build_controller
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import preset
+from fjr_mj.reference import SmoothStepReference, StepReference
+from fjr_mj.simulator import simulate
+
+
+def _nominal(name: str = "paper_sec6", n: int = 1, **values: float):
+    # No friction, no saturation (presets have none), no impacts: the plant IS the model.
+    return preset(name, n).with_values({"friction.coulomb": 0.0, **values})
+
+
+def _jets(ctrl: FLController, res, ks: np.ndarray) -> np.ndarray:
+    return np.array(
+        [
+            ctrl.output_jet(
+                Measurement(
+                    t=float(res.t[k]),
+                    q=res.q_link[k],
+                    dq=res.dq_link[k],
+                    theta=res.q_motor[k],
+                    dtheta=res.dq_motor[k],
+                )
+            )
+            for k in ks
+        ]
+    )  # (len(ks), r, n)
+
+
+def _zoh_deviation(params, target_rad, control_dt: float, duration: float, **settings) -> float:
+    ctrl = FLController(params, FLSettings(**settings), control_dt)
+    ref = StepReference(target_rad=tuple(target_rad))
+    res = simulate(
+        params, ctrl, ref, duration_s=duration, timestep_s=control_dt / 2, control_dt_s=control_dt
+    )
+    assert res.status.value == "completed", res.reason
+    # Every 5 ms (the error is smooth; the hold's ripple is what we measure, not missed).
+    ks = np.arange(0, res.t.size, max(1, round(5e-3 / control_dt)))
+    jets = _jets(ctrl, res, ks)
+    yd = ctrl._desired(ref.sample(0.0), 0.0)[: ctrl.order]  # (r, n): set-point jet
+    e = jets - yd[None]
+    phi = expm(closed_chain(ctrl.gains) * (res.t[ks[1]] - res.t[ks[0]]))
+    e_lin = np.empty_like(e)
+    e_lin[0] = e[0]
+    for i in range(1, ks.size):
+        e_lin[i] = phi @ e_lin[i - 1]
+    return float(np.max(np.abs(e[:, 0, :] - e_lin[:, 0, :])))
+
+
+@pytest.mark.parametrize(
+    ("n", "targets_deg", "damping"),
+    [
+        (1, [90.0], 1.2),
+        (1, [180.0], 1.2),
+        (1, [180.0], 0.0),
+        (2, [90.0, -45.0], 1.2),
+        pytest.param(2, [90.0, -45.0], 0.0, marks=pytest.mark.slow),
+        (3, [90.0, -45.0, 30.0], 1.2),
+        pytest.param(3, [90.0, -45.0, 30.0], 0.0, marks=pytest.mark.slow),
+    ],
+)
+def test_exact_loop_follows_linear_chain_up_to_zero_order_hold(n, targets_deg, damping) -> None:
+    params = _nominal("paper_sec6", n, **{"joint.damping": damping})
+    target = np.radians(targets_deg)
+    duration = 1.5 if n > 1 else 3.0
+    outer = {"type": "poles", "poles": [-4.0] * (4 if (n == 1 or damping == 0) else 3)}
+    dev_1ms = _zoh_deviation(params, target, 1e-3, duration, outer=outer)
+    dev_05ms = _zoh_deviation(params, target, 5e-4, duration, outer=outer)
+    # The hold's error is first order in control_dt: measured 3.5e-4 (90°) to 4.5e-3 (3 links,
+    # relative degree 3, whose first sample jumps q''') at 1 ms; bound 5e-3 rad.
+    assert dev_1ms < 5e-3
+    assert 1.6 < dev_1ms / dev_05ms < 2.5
+
+
+def test_paper_equals_exact_without_coupling_damping() -> None:
+    params = preset("paper_sec6").with_values({"joint.damping": 0.0})  # friction kept: cancelled
+    exact = build_controller("fl", params, 1e-3, {"linearization": "exact"})
+    paper = build_controller("fl", params, 1e-3, {"linearization": "paper"})
+    ref = StepReference(target_rad=(math.radians(120.0),))
+    res = simulate(params, exact, ref, duration_s=2.0)
+    for k in range(0, res.t.size, 97):
+        meas = Measurement(
+            t=float(res.t[k]),
+            q=res.q_link[k],
+            dq=res.dq_link[k],
+            theta=res.q_motor[k],
+            dtheta=res.dq_motor[k],
+        )
+        r = ref.sample(float(res.t[k]))
+        ve, vp = exact(meas, r), paper(meas, r)
+        # Same formula in two arrangements: round-off of terms ≲ 1e4 V.
+        np.testing.assert_allclose(vp, ve, rtol=1e-11, atol=1e-9)
+
+
+def test_smooth_trajectory_is_tracked_with_feedforward() -> None:
+    params = _nominal()
+    ref = SmoothStepReference(initial_rad=(0.0,), target_rad=(math.radians(150.0),), ramp_s=2.0)
+    errs = {}
+    for ff in (True, False):
+        ctrl = build_controller("fl", params, 1e-3, {"feedforward": ff})
+        res = simulate(params, ctrl, ref, duration_s=4.0)
+        errs[ff] = np.max(np.abs(res.q_link[:, 0] - res.q_ref[:, 0]))
+    # With the derivatives and the θ_d zero dynamics the error is the hold's O(dt) alone
+    # (measured 2e-4 rad); without them the loop lags by degrees.
+    assert errs[True] < 2e-3
+    assert errs[False] > 10 * errs[True]
+
+
+def _final(params, nominal, target_deg: float, duration: float = 8.0, **settings):
+    ctrl = build_controller("fl", nominal, 1e-3, settings)
+    res = simulate(
+        params, ctrl, StepReference(target_rad=(math.radians(target_deg),)), duration_s=duration
+    )
+    return res
+
+
+_PERTURB = [
+    ("link.mass", 1.2),
+    ("joint.stiffness", 0.8),
+    ("joint.damping", 0.8),
+    ("link.viscous", 1.2),
+]
+
+
+@pytest.mark.parametrize(("key", "scale"), _PERTURB)
+def test_exact_loop_stable_under_20_percent_errors_sec6(key: str, scale: float) -> None:
+    nominal = preset("paper_sec6")
+    res = _final(nominal.scaled({key: scale}), nominal, 90.0, duration=6.0)
+    assert res.status.value == "completed", res.reason
+    q = np.degrees(res.q_link[:, 0])
+    # Bounded and settled (last second within 0.5°); the plain law has no integral action, so
+    # the gravity mismatch leaves a steady error ~ (K/JI) Δ(mgl) / k0 (measured ≤ 9.4°).
+    assert np.abs(q).max() < 200.0
+    assert np.ptp(q[-1000:]) < 0.5
+    assert abs(q[-1] - 90.0) < 12.0
+    if key not in ("link.mass", "joint.stiffness"):
+        return
+    # With integral action on the link error the steady error vanishes.
+    res_i = _final(
+        nominal.scaled({key: scale}),
+        nominal,
+        90.0,
+        duration=10.0,
+        outer={"type": "poles", "poles": [-6.0] * 5, "integral": True},
+    )
+    assert res_i.status.value == "completed", res_i.reason
+    # Integral poles at -6: the residual after 10 s is below the 0.05° the test allows.
+    assert abs(math.degrees(res_i.q_link[-1, 0]) - 90.0) < 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper_sec6", "paper_table"])
+@pytest.mark.parametrize(
+    "key",
+    [
+        "link.mass",
+        "link.inertia",
+        "link.viscous",
+        "joint.stiffness",
+        "joint.damping",
+        "motor.inertia",
+        "motor.resistance",
+        "motor.torque_constant",
+    ],
+)
+@pytest.mark.parametrize("scale", [0.8, 1.2])
+@pytest.mark.parametrize("target_deg", [90.0, 180.0])
+def test_exact_loop_stable_under_20_percent_errors_all(name, key, scale, target_deg) -> None:
+    nominal = preset(name)
+    res = _final(nominal.scaled({key: scale}), nominal, target_deg)
+    assert res.status.value == "completed", res.reason
+    q = np.degrees(res.q_link[:, 0])
+    assert np.ptp(q[-1000:]) < 0.5
+    assert abs(q[-1] - target_deg) < 15.0
+
+
+def test_paper_mode_with_coupling_damping_tracks_poorly() -> None:
+    """The paper's 4-chain (D θ'' dropped), poles 4 × -4: measured with /tmp scripts like this.
+
+    Measured over 10 s (paper_sec6, friction on): 90° ends +0.6° still ringing 8.5° p-p;
+    180° ends +31° ringing 20° p-p; m × 0.5 spins away (errors of hundreds of degrees).
+    """
+    nominal = preset("paper_sec6")
+    outer = {"type": "poles", "poles": [-4.0] * 4}
+    res90 = _final(nominal, nominal, 90.0, duration=10.0, linearization="paper", outer=outer)
+    res180 = _final(nominal, nominal, 180.0, duration=10.0, linearization="paper", outer=outer)
+    light = _final(
+        nominal.scaled({"link.mass": 0.5}),
+        nominal,
+        90.0,
+        duration=10.0,
+        linearization="paper",
+        outer=outer,
+    )
+    q90, q180 = np.degrees(res90.q_link[:, 0]), np.degrees(res180.q_link[:, 0])
+    assert np.ptp(q90[-1000:]) > 2.0  # still ringing after 9 s
+    assert abs(q180[-1] - 180.0) > 10.0  # 180° missed
+    assert abs(math.degrees(light.q_link[-1, 0]) - 90.0) > 90.0  # m × 0.5: lost
+    # The exact law with the same poles settles the 180° step.
+    ex = _final(nominal, nominal, 180.0, duration=10.0, outer=outer)
+    assert abs(math.degrees(ex.q_link[-1, 0]) - 180.0) < 0.01
+
+
+def test_paper_mode_with_held_voltage_jerk_diverges_at_the_predicted_rate() -> None:
+    """x4 = q''' with θ'' of the held voltage: V_{k+1} ≈ (a1N - k3)(D/K) V_k (the trap)."""
+    from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+
+    nominal = preset("paper_sec6")
+    outer = {"type": "poles", "poles": [-4.0] * 4}
+    ctrl = build_controller(
+        "fl", nominal, 1e-3, {"linearization": "paper", "paper_jerk": "held", "outer": outer}
+    )
+    ref = StepReference(target_rad=(math.radians(90.0),))
+    # 10 samples: long enough to see the growth, short of MuJoCo's huge-control warning.
+    res = simulate(nominal, ctrl, ref, duration_s=0.01)
+    c = SingleLinkFJR.from_params(nominal).paper_coefficients()
+    gain = (c.a1N - ctrl.gains[3]) * 1.2 / 3.33  # (33.85 - 16) · 1.2/3.33 = 6.4
+    v = res.voltage_command[:, 0]
+    # Geometric growth once the loop dominates: the ratio of successive voltages is the loop
+    # gain; measured 6.195, the state's own response within each 1 ms sample (terms of order
+    # dt·K·G/(J I)) lowers it by ~4 % from the dt -> 0 value.
+    ratios = v[4:9] / v[3:8]
+    np.testing.assert_allclose(ratios, gain, rtol=0.05)
+    assert abs(v[-1]) > 1e6 * abs(v[0])
+
+
+def test_hinf_and_lqr_outer_loops() -> None:
+    params = _nominal()
+    for outer in (
+        {"type": "lqr", "q": [1e4, 1e2, 1.0, 1e-2], "r": 1.0},
+        {"type": "hinf", "gamma": 5.0, "q": [1e4, 1e2, 1.0, 1e-2], "r": 1.0},
+    ):
+        ctrl = build_controller("fl", params, 1e-3, {"outer": outer})
+        assert np.all(np.linalg.eigvals(closed_chain(ctrl.gains)).real < 0)
+        res = simulate(
+            params, ctrl, StepReference(target_rad=(math.radians(90.0),)), duration_s=8.0
+        )
+        assert abs(math.degrees(res.q_link[-1, 0]) - 90.0) < 0.05
+
+
+def test_pole_placement_gains_give_the_poles() -> None:
+    poles = [-2.0, -3.0, complex(-4.0, 1.0), complex(-4.0, -1.0)]
+    k = chain_gains(OuterLoopSettings(type="poles", poles=tuple(poles)), 4)
+    got = np.sort_complex(np.linalg.eigvals(closed_chain(k)))
+    # Eigenvalues of a 4x4 companion matrix: round-off ~1e-13.
+    np.testing.assert_allclose(got, np.sort_complex(np.array(poles)), rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    ("settings", "match"),
+    [
+        ({"linearization": "exactly"}, "fl.linearization: expected one of exact, paper"),
+        ({"outer": {"type": "pole"}}, "fl.outer.type: unknown outer loop 'pole'"),
+        ({"outer": {"type": "poles", "poles": [-1, 2, -3, -4]}}, "negative real part"),
+        ({"outer": {"type": "poles", "poles": [-1, -2]}}, "expected 4 poles"),
+        ({"outer": {"type": "lqr", "gamma": 1}}, "unknown key\\(s\\) 'gamma' for type 'lqr'"),
+        ({"outer": {"type": "hinf"}}, "outer.gamma: expected a positive attenuation"),
+        ({"outer": {"type": "lqr", "r": 0}}, "outer.r: expected a positive weight"),
+        ({"exact_form": "closed"}, "fl.exact_form"),
+    ],
+)
+def test_settings_validation(settings, match) -> None:
+    with pytest.raises(ParameterError, match=match):
+        build_controller("fl", preset("paper_sec6"), 1e-3, settings)
+
+
+def test_paper_mode_is_single_link_only() -> None:
+    with pytest.raises(ParameterError, match="derived for a single link, got 2 links"):
+        build_controller("fl", preset("paper_sec6", 2), 1e-3, {"linearization": "paper"})
+
+
+def test_info_is_json_ready() -> None:
+    import json
+
+    ctrl = build_controller("fl", preset("paper_sec6"), 1e-3, {})
+    info = ctrl.info()
+    json.dumps(info)
+    assert info["relative_degree"] == 4 and info["form"] == "flat"
