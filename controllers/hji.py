@@ -46,6 +46,8 @@ from functools import lru_cache
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg.lapack import ztrsyl
+
 from fjr_mj.controllers.polynomial import (
     TaylorPoly,
     kron_eval,
@@ -54,8 +56,6 @@ from fjr_mj.controllers.polynomial import (
     symmetrize,
 )
 from fjr_mj.controllers.riccati import HinfCareResult, gamma_vector, hinf_care
-from scipy.linalg.lapack import ztrsyl
-
 from fjr_mj.errors import FjrError
 
 __all__ = [

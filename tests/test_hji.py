@@ -9,6 +9,7 @@ import tracemalloc
 import control
 import numpy as np
 import pytest
+
 from fjr_mj.controllers.hji import (
     PolynomialGame,
     kron_sum_matrix,
@@ -17,7 +18,6 @@ from fjr_mj.controllers.hji import (
 )
 from fjr_mj.controllers.polynomial import TaylorPoly, stack, symmetrize, variables
 from fjr_mj.controllers.riccati import gamma_min, hinf_care
-
 from fjr_mj.errors import FjrError, InfeasibleError
 
 

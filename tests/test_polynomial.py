@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+
 from fjr_mj.controllers.polynomial import (
     TaylorPoly,
     kron_eval,
@@ -21,7 +22,6 @@ from fjr_mj.controllers.polynomial import (
     symmetrize,
     variables,
 )
-
 from fjr_mj.errors import FjrError
 
 # Tolerances: pure coefficient arithmetic (a few roundings of O(1) numbers) is

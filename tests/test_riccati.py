@@ -6,8 +6,8 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from fjr_mj.controllers.riccati import gamma_min, hinf_care
 
+from fjr_mj.controllers.riccati import gamma_min, hinf_care
 from fjr_mj.errors import FjrError, InfeasibleError
 
 # Riccati solutions of well-conditioned O(1) problems agree to ~1e-12 between
