@@ -98,3 +98,32 @@ def _register_fl_lqr() -> None:
 
 _register_fl_lqr()
 
+
+def _register_hinf() -> None:
+    # The Taylor-series nonlinear H-infinity controllers (paper §4-6).
+    from fjr_mj.controllers.hinf import (
+        FLHinfController,
+        FLHinfSettings,
+        NLHinfController,
+        NLHinfSettings,
+    )
+
+    register(
+        ControllerType(
+            name="fl_hinf",
+            settings=FLHinfSettings,
+            build=FLHinfController,
+            doc="feedback linearization + Taylor-series nonlinear H-inf (paper eq. 27-46)",
+        )
+    )
+    register(
+        ControllerType(
+            name="nl_hinf",
+            settings=NLHinfSettings,
+            build=NLHinfController,
+            doc="Taylor-series nonlinear H-inf on the nonlinear plant (the paper's comparator)",
+        )
+    )
+
+
+_register_hinf()

@@ -119,6 +119,9 @@ def run_one(spec: RunSpec) -> RunOutcome:
             )
             info = _jsonable(ctrl.info())
             res = _simulate(simulate, Impact, spec, plant, ctrl)
+            # again after the run: controllers that design lazily (one H-inf design per
+            # set-point) only know their designs once they have been called
+            info = _jsonable(ctrl.info())
         completed = res.status == RunStatus.COMPLETED
         metrics = compute_metrics(
             res.t,

@@ -1,0 +1,431 @@
+"""Uncertain models of the FJR and the disturbance fields of the H∞ games (paper eq. 28–31).
+
+Every uncertain parameter follows eq. 28,
+
+    P = P0 (1 + α w)          (form ``multiply``)      or
+    P = P0 (1 + α w)⁻¹        (form ``divide``, for a parameter that divides: 1/P affine in w),
+
+with |w| ≤ 1, and each w_j gets the disturbance field of eq. 31,
+
+    g_j(x) = d(x, w)|_{w = 0, w_j = 1} = F(x; P_j = P0 (1 ± α_j)^{±1}) − F(x; P0),
+
+the difference between the model's right-hand side with that one parameter at its extreme and
+with every parameter nominal. The fields are *built*, not typed in: F is evaluated with exact
+:class:`~fjr_mj.controllers.polynomial.TaylorPoly` arithmetic (sin, cos exact) as a polynomial
+in the error state about the set-point, so sin(x1) becomes sin(e1 + q_d) expanded about q_d.
+Two models are covered:
+
+* :func:`chain_fields` — the paper's 4-chain of a single link (eq. 42–43), last row
+
+      F(x) = −a1N x4 − a2N x3 − a3N x2 − b1N sin x1 − b2N x2 cos x1
+             − b3N (x3 cos x1 − x2² sin x1) + g V,
+
+  with uncertain chain coefficients (``a1N`` … ``b3N``, ``g``; eq. 43, Table III's α), the
+  dropped D-terms ``w7`` (c1 θ''' with |θ'''| ≤ β4) and ``w8`` (c2 θ'' with |θ''| ≤ β5) as
+  bounded signals, or physical parameters (canonical names such as ``link.mass``, whose α
+  defaults to the Tables I–II tolerance :data:`fjr_mj.params.TOLERANCES`): the chain
+  coefficients are then recomputed from the perturbed parameters. With the paper's default set
+  the fields are exactly Table IV (d1 = −a1N α1 x4, …, d7 = c1 β4, d8 = c2 β5). The voltage
+  term's change Δg V is taken with the voltage the linearization applies at u = 0 (``voltage``
+  argument; eq. 22's Δg·u with the new input u left out, as Table IV does).
+* :func:`plant_fields` — the nonlinear single-link plant itself (eq. 40) in the state
+  [q − q_d, q', θ − θ_d, θ'] with the holding voltage V_hold(q_d) as feed-forward (the
+  comparator ``nl_hinf``); Δ(G V) is taken at V = V_hold (the feedback part left out). The
+  Feeny–Moon friction is not part of either polynomial model (its tanh(α v) has radius of
+  convergence π/(2α) ≈ 0.03 rad/s for α = 50 s/rad), so it carries no field.
+
+Fields are columns of ``n_state`` outputs: the chain row (index 3) or the plant's rows, zero
+elsewhere (an integral-of-error state, when present, is last and carries no disturbance).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from fjr_mj.controllers.feedback_linearization import PaperCoefficients, SingleLinkFJR
+from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import TOLERANCES, RobotParams, parse_name
+
+__all__ = [
+    "TABLE_III",
+    "PAPER_UNCERTAIN",
+    "CHAIN_COEFFICIENTS",
+    "DIVIDING_PARAMETERS",
+    "UncertainParameter",
+    "DisturbanceField",
+    "parse_uncertain",
+    "perturb_params",
+    "perturb_coefficients",
+    "chain_rhs",
+    "chain_fields",
+    "plant_rhs",
+    "plant_fields",
+]
+
+#: Table III of the paper: α1..3 on a1N..a3N, β1..3 on b1N..b3N; β4 = max|θ'''| (rad/s³) and
+#: β5 = max|θ''| (rad/s²) bound the dropped D-terms w7 (c1 θ''') and w8 (c2 θ'').
+TABLE_III: dict[str, float] = {
+    "a1N": 0.12,
+    "a2N": 0.1,
+    "a3N": 0.2,
+    "b1N": 0.12,
+    "b2N": 0.1,
+    "b3N": 0.2,
+    "w7": 0.23,
+    "w8": 0.43,
+}
+
+#: The paper's uncertain set (eq. 43, Table IV), in its order w1..w8.
+PAPER_UNCERTAIN: tuple[str, ...] = ("a1N", "a2N", "a3N", "b1N", "b2N", "b3N", "w7", "w8")
+
+#: Chain coefficients that may be declared uncertain (``g``: the input gain, no Table III α).
+CHAIN_COEFFICIENTS: tuple[str, ...] = ("a1N", "a2N", "a3N", "b1N", "b2N", "b3N", "g")
+
+#: Bounded dropped signals of the paper's chain (eq. 43–44): name -> (coefficient, signal).
+_SIGNALS = {"w7": ("c1", "θ'''"), "w8": ("c2", "θ''")}
+
+#: Physical parameters that divide in the models (1/I, 1/J, Km/R): eq. 28's second form.
+DIVIDING_PARAMETERS: tuple[str, ...] = ("link.inertia", "motor.inertia", "motor.resistance")
+
+_FORMS = ("multiply", "divide")
+
+
+@dataclass(frozen=True)
+class UncertainParameter:
+    """One uncertain parameter (eq. 28).
+
+    Attributes:
+        name: a chain coefficient (``a1N`` … ``b3N``, ``g``), a dropped signal (``w7``, ``w8``)
+            or a canonical physical name (``link.mass``, ``link[1].mass``, ``joint.stiffness``).
+        alpha: α > 0: the relative deviation, or for ``w7``/``w8`` the bound β4/β5 of the signal.
+        form: ``multiply`` (P0 (1 + α w)), ``divide`` (P0 (1 + α w)⁻¹) or ``bound`` (w7, w8).
+    """
+
+    name: str
+    alpha: float
+    form: str = "multiply"
+
+    @property
+    def kind(self) -> str:
+        """``coefficient``, ``signal`` or ``physical``."""
+        if self.name in _SIGNALS:
+            return "signal"
+        if self.name in CHAIN_COEFFICIENTS:
+            return "coefficient"
+        return "physical"
+
+    def value(self, p0: float, w: float) -> float:
+        """The parameter at disturbance w: P0 (1 + α w) or P0 / (1 + α w)."""
+        s = 1.0 + self.alpha * w
+        return p0 * s if self.form == "multiply" else p0 / s
+
+    def to_meta(self) -> dict[str, Any]:
+        return {"name": self.name, "alpha": self.alpha, "form": self.form}
+
+
+def _number(setting: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(f"{setting}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_uncertain(
+    spec: Sequence[Any] | None,
+    *,
+    allowed: str,
+    setting: str = "uncertain",
+    n_links: int = 1,
+) -> tuple[UncertainParameter, ...]:
+    """Validate the ``uncertain`` setting: a list of names or ``{name, alpha, form}`` mappings.
+
+    Args:
+        spec: e.g. ``["a1N", "w7", "link.mass", {"name": "joint.stiffness", "alpha": 0.2}]``;
+            None: the paper's set :data:`PAPER_UNCERTAIN` (``allowed="chain"``) or every
+            toleranced physical parameter of :data:`TOLERANCES` (``allowed="plant"``).
+        allowed: ``chain`` (chain coefficients, w7/w8 and physical names) or ``plant``
+            (physical names only: the nonlinear plant has no chain coefficients).
+        setting: the setting's name, for messages.
+        n_links: for checking indexed physical names.
+
+    Returns:
+        The parameters; α from the entry, else Table III, else the Tables I–II tolerance.
+
+    Raises:
+        ParameterError: unknown name, missing α (a parameter without a tolerance), α ≤ 0 (or
+            α ≥ 1 for ``divide``/``multiply`` forms, which would flip the parameter's sign),
+            unknown form, duplicates. The message names the setting, the expectation and what came.
+    """
+    if spec is None:
+        names: Sequence[Any] = PAPER_UNCERTAIN if allowed == "chain" else tuple(TOLERANCES)
+    elif isinstance(spec, (str, Mapping)) or not isinstance(spec, Sequence):
+        raise ParameterError(
+            f"{setting}: expected a list of parameter names or {{name, alpha, form}} mappings, "
+            f"got {spec!r}"
+        )
+    else:
+        names = spec
+    out: list[UncertainParameter] = []
+    for i, entry in enumerate(names):
+        where = f"{setting}[{i}]"
+        alpha: float | None = None
+        form: str | None = None
+        if isinstance(entry, str):
+            name = entry
+        elif isinstance(entry, Mapping):
+            unknown = [k for k in entry if k not in ("name", "alpha", "form")]
+            if unknown or "name" not in entry:
+                raise ParameterError(
+                    f"{where}: expected a mapping with keys name, alpha (optional), form "
+                    f"(optional), got {dict(entry)!r}"
+                )
+            name = entry["name"]
+            if not isinstance(name, str):
+                raise ParameterError(f"{where}.name: expected a parameter name, got {name!r}")
+            if entry.get("alpha") is not None:
+                alpha = _number(f"{where}.alpha", entry["alpha"])
+            form = entry.get("form")
+        else:
+            raise ParameterError(
+                f"{where}: expected a parameter name or a {{name, alpha, form}} mapping, "
+                f"got {entry!r}"
+            )
+        name = name.strip()
+        if name in _SIGNALS or name in CHAIN_COEFFICIENTS:
+            if allowed != "chain":
+                raise ParameterError(
+                    f"{where}: {name!r} is a coefficient of the paper's linearized chain; the "
+                    f"nonlinear plant takes physical names such as 'link.mass' "
+                    f"(toleranced: {', '.join(TOLERANCES)})"
+                )
+            default_form = "bound" if name in _SIGNALS else "multiply"
+            alpha = TABLE_III.get(name) if alpha is None else alpha
+        else:
+            try:
+                group, _idx, fld = parse_name(name, n_links)
+            except ParameterError as e:
+                valid = ", ".join(PAPER_UNCERTAIN + ("g",)) if allowed == "chain" else ""
+                extra = f"; or a chain name: {valid}" if valid else ""
+                raise ParameterError(f"{where}: {e}{extra}") from None
+            base = f"{group}.{fld}"
+            if group == "friction":
+                raise ParameterError(
+                    f"{where}: {name!r}: the Feeny–Moon friction is not part of the polynomial "
+                    "model (its tanh has a tiny radius of convergence); choose another parameter"
+                )
+            default_form = "divide" if base in DIVIDING_PARAMETERS else "multiply"
+            alpha = TOLERANCES.get(base) if alpha is None else alpha
+        if alpha is None:
+            raise ParameterError(
+                f"{where}: {name!r} has no tolerance in Tables I–III; give its alpha, e.g. "
+                f"{{name: {name}, alpha: 0.2}}"
+            )
+        form = default_form if form is None else form
+        if default_form == "bound":
+            if form != "bound":
+                raise ParameterError(
+                    f"{where}.form: {name!r} is a bounded signal (form 'bound'), got {form!r}"
+                )
+            if not alpha > 0:
+                raise ParameterError(f"{where}.alpha: expected a positive bound, got {alpha!r}")
+        else:
+            if form not in _FORMS:
+                raise ParameterError(
+                    f"{where}.form: expected one of {', '.join(_FORMS)}, got {form!r}"
+                )
+            if not 0 < alpha < 1:
+                raise ParameterError(
+                    f"{where}.alpha: expected a relative deviation in (0, 1), got {alpha!r}"
+                )
+        if any(u.name == name for u in out):
+            raise ParameterError(f"{where}: {name!r} is listed twice")
+        out.append(UncertainParameter(name=name, alpha=float(alpha), form=form))
+    return tuple(out)
+
+
+def perturb_params(params: RobotParams, u: UncertainParameter, w: float) -> RobotParams:
+    """The physical parameters with ``u`` at disturbance ``w`` (eq. 28), every other nominal.
+
+    Raises:
+        ParameterError: ``u`` is not a physical name, or the perturbed set is invalid.
+    """
+    if u.kind != "physical":
+        raise ParameterError(f"{u.name!r} is not a physical parameter name")
+    group, idx, fld = parse_name(u.name, params.n_links)
+    if group == "world":
+        return params.with_values({u.name: u.value(float(params.get(u.name)[0]), w)})
+    sel = range(params.n_links) if idx is None else [idx]
+    vals = params.get(f"{group}.{fld}")
+    return params.with_values(
+        {f"{group}[{i + 1}].{fld}": u.value(float(vals[i]), w) for i in sel}  # type: ignore[arg-type]
+    )
+
+
+def perturb_coefficients(
+    c: PaperCoefficients, u: UncertainParameter, w: float
+) -> PaperCoefficients:
+    """Chain coefficients with coefficient ``u`` at disturbance ``w`` (eq. 28)."""
+    return replace(c, **{u.name: u.value(getattr(c, u.name), w)})
+
+
+# ----------------------------------------------------------------------------------------------
+# The paper's chain
+
+
+def _chain_x(e: TaylorPoly, q_d: float) -> list[TaylorPoly]:
+    """Chain state x = [e1 + q_d, e2, e3, e4] from the error variables e (first 4 used)."""
+    return [e[0] + q_d, e[1], e[2], e[3]]
+
+
+def chain_rhs(c: PaperCoefficients, x: Sequence[TaylorPoly], *, linear: bool = True) -> TaylorPoly:
+    """f_L + f_NL of eq. 43 (``linear=False``: f_NL only), a 1-output polynomial.
+
+    f_L = −a1N x4 − a2N x3 − a3N x2,
+    f_NL = −b1N sin x1 − b2N x2 cos x1 − b3N (x3 cos x1 − x2² sin x1).
+    """
+    s, co = x[0].sin(), x[0].cos()
+    out = -c.b1N * s - c.b2N * x[1] * co - c.b3N * (x[2] * co - x[1] ** 2 * s)
+    if linear:
+        out = out - c.a1N * x[3] - c.a2N * x[2] - c.a3N * x[1]
+    return out
+
+
+@dataclass(frozen=True)
+class DisturbanceField:
+    """One disturbance channel: g_j(x) (``column``, ``n_state`` outputs) and its parameter.
+
+    Attributes:
+        param: the uncertain parameter.
+        column: g_j as a polynomial in the error state, ``n_state`` outputs.
+        row: the state row the field acts on (3 for the chain; the plant's fields act on rows
+            1 and 3).
+    """
+
+    param: UncertainParameter
+    column: TaylorPoly
+    row: int
+
+    def to_meta(self, *, upto: int = 2, tol: float = 1e-12) -> dict[str, Any]:
+        """JSON-ready: the parameter and the field's monomials up to degree ``upto`` per row."""
+        terms = self.column.truncate(min(upto, self.column.degree)).to_monomials()
+        rows = {
+            str(i): {"".join(map(str, k)): v for k, v in t.items() if abs(v) > tol}
+            for i, t in enumerate(terms)
+            if any(abs(v) > tol for v in t.values())
+        }
+        return {**self.param.to_meta(), "monomials": rows}
+
+
+def _column(n_state: int, row: int, d: TaylorPoly, degree: int, rows: int = 1) -> TaylorPoly:
+    items: list[TaylorPoly | float] = [0.0] * n_state
+    for k in range(rows):
+        items[row + k] = d[k]
+    return (
+        stack(items)
+        if any(isinstance(v, TaylorPoly) for v in items)
+        else TaylorPoly.constant(np.zeros(n_state), n_state, degree)
+    )
+
+
+def chain_fields(
+    model: SingleLinkFJR,
+    uncertain: Sequence[UncertainParameter],
+    *,
+    q_d: float,
+    n_state: int = 4,
+    degree: int = 4,
+    voltage: TaylorPoly | None = None,
+    params: RobotParams | None = None,
+) -> list[DisturbanceField]:
+    """Fields g_j(e) = [0, 0, 0, d_j(e), 0...] of the paper's chain about set-point q_d (eq. 31).
+
+    Args:
+        model: the nominal single link (its chain coefficients, eq. 43 in the fv form).
+        uncertain: the parameters (:func:`parse_uncertain`).
+        q_d: set-point link angle, rad (x1 = e1 + q_d).
+        n_state: number of state variables (4, or 5 with the integral of e1 last).
+        degree: truncation degree of the polynomials.
+        voltage: the voltage (V) the linearization applies at u = 0 as a polynomial in e, for
+            the Δg V term of a ``g`` or physical uncertainty; None: V0 = −(f_L + f_NL)/g.
+        params: the nominal physical parameters (needed for physical names).
+
+    Returns:
+        One :class:`DisturbanceField` per parameter, in order.
+
+    Raises:
+        ParameterError: a physical name without ``params``.
+    """
+    e = variables(n_state, degree)
+    x = _chain_x(e, q_d)
+    c0 = model.paper_coefficients()
+    f0 = chain_rhs(c0, x)
+    v0 = voltage if voltage is not None else (-1.0 / c0.g) * f0
+    out = []
+    for u in uncertain:
+        if u.kind == "signal":
+            coef, _sig = _SIGNALS[u.name]
+            d = TaylorPoly.constant(getattr(c0, coef) * u.alpha, n_state, degree)
+        else:
+            if u.kind == "coefficient":
+                c1 = perturb_coefficients(c0, u, 1.0)
+            else:
+                if params is None:
+                    raise ParameterError(f"uncertain: {u.name!r} needs the physical parameters")
+                c1 = SingleLinkFJR.from_params(perturb_params(params, u, 1.0)).paper_coefficients()
+            d = chain_rhs(c1, x) - f0 + (c1.g - c0.g) * v0
+        out.append(DisturbanceField(u, _column(n_state, 3, d, degree), 3))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The nonlinear plant (nl_hinf)
+
+
+def plant_rhs(
+    model: SingleLinkFJR, e: TaylorPoly, *, q_d: float, theta_d: float, v: float
+) -> TaylorPoly:
+    """Drift of eq. 40 (friction left out) in s = [q − q_d, q', θ − θ_d, θ'] at constant voltage v.
+
+    Returns the 4-output polynomial [q', q'', θ', θ''] with
+    q'' = (Uc − mgl sin q − fv q')/I and θ'' = (G v − Bm θ' − Uc)/J.
+    """
+    q = e[0] + q_d
+    dq, th, dth = e[1], e[2] + theta_d, e[3]
+    uc = model.stiffness * (th - q) + model.damping * (dth - dq)
+    ddq = (uc - model.mgl * q.sin() - model.fv * dq) / model.inertia
+    ddth = (model.gain * v - model.bm * dth - uc) / model.motor_inertia
+    return stack([dq, ddq, dth, ddth])
+
+
+def plant_fields(
+    params: RobotParams,
+    uncertain: Sequence[UncertainParameter],
+    *,
+    q_d: float,
+    n_state: int = 4,
+    degree: int = 4,
+) -> list[DisturbanceField]:
+    """Fields of the nonlinear single-link plant about (q_d, θ_d, V_hold) (eq. 31 on eq. 40).
+
+    g_j(e) = f(e; P_j at w_j = 1, V_hold) − f(e; P0, V_hold): the nominal holding voltage and
+    the nominal θ_d (the controller's feed-forward) on both sides; rows 1 (q'') and 3 (θ'').
+    """
+    model = SingleLinkFJR.from_params(params)
+    theta_d = model.static_theta(q_d)
+    v_hold = model.holding_voltage(q_d)
+    e = variables(n_state, degree)
+    f0 = plant_rhs(model, e, q_d=q_d, theta_d=theta_d, v=v_hold)
+    out = []
+    for u in uncertain:
+        if u.kind != "physical":
+            raise ParameterError(f"uncertain: {u.name!r} is not a physical parameter name")
+        m1 = SingleLinkFJR.from_params(perturb_params(params, u, 1.0))
+        d = plant_rhs(m1, e, q_d=q_d, theta_d=theta_d, v=v_hold) - f0
+        items: list[TaylorPoly | float] = [d[k] for k in range(4)] + [0.0] * (n_state - 4)
+        out.append(DisturbanceField(u, stack(items), 1))
+    return out

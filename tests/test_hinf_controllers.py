@@ -1,0 +1,350 @@
+"""fl_hinf and nl_hinf: the games, the Taylor laws, and the paper's claims (§6.1, Fig. 5–7)."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+from fjr_mj.controllers.hinf import (
+    FLHinfController,
+    FLHinfSettings,
+    NLHinfController,
+    NLHinfSettings,
+    chain_drift,
+    design_game,
+)
+from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
+from fjr_mj.controllers.riccati import hinf_care
+from fjr_mj.controllers.uncertainty import DisturbanceField, chain_fields, parse_uncertain
+from fjr_mj.errors import InfeasibleError, ParameterError
+from fjr_mj.metrics import overshoot_pct, settling_time
+from fjr_mj.params import TOLERANCES, preset
+from fjr_mj.reference import StepReference
+from fjr_mj.simulator import RunStatus, simulate
+
+
+@pytest.fixture(scope="module")
+def sec6():
+    return preset("paper_sec6")
+
+
+def _step(plant, ctrl, deg, *, duration_s=6.0, initial_deg=None):
+    init = None if initial_deg is None else [math.radians(initial_deg)]
+    return simulate(
+        plant, ctrl, StepReference((math.radians(deg),)), duration_s=duration_s, initial_q=init
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# The game
+
+
+def test_degree2_is_the_linear_hinf_design(sec6):
+    """Degree 2 = hinf_care with A, B, C and the fields' constant columns (same gain)."""
+    ctrl = FLHinfController(sec6, {"degree": 2, "q6": 1.0}, 0.001)
+    q_d = math.radians(120)
+    (d,) = ctrl.design_for(np.array([q_d]))
+    game = d.solution.game
+    A, B, C = game.f[0], game.g[0], game.h[0]
+    # Independent: A from the paper's f_L (eq. 46) + integrator, C = diag weights, Bw the
+    # constant parts of Table IV at q_d (d4 = -b1N β1 sin q_d, d7 = c1 β4, d8 = c2 β5).
+    c = SingleLinkFJR.from_params(sec6).paper_coefficients()
+    s = ctrl.settings
+    A_ref = np.zeros((5, 5))
+    A_ref[0, 1] = A_ref[1, 2] = A_ref[2, 3] = 1.0
+    A_ref[3, 1:4] = [-c.a3N, -c.a2N, -c.a1N]
+    A_ref[4, 0] = 1.0
+    np.testing.assert_allclose(A, A_ref, rtol=1e-14, atol=0)
+    C_ref = np.zeros((3, 5))
+    C_ref[0, 0], C_ref[1, 1], C_ref[2, 4] = s.q1, s.q2, s.q6
+    np.testing.assert_allclose(C, C_ref, rtol=0, atol=0)
+    bw = np.zeros((5, 8))
+    bw[3, 3] = -c.b1N * 0.12 * math.sin(q_d)
+    bw[3, 6] = c.c1 * 0.23
+    bw[3, 7] = c.c2 * 0.43
+    ref = hinf_care(A_ref, B, C_ref, gamma=s.gamma, r=np.array([[s.r]]), bw=bw)
+    # Same Riccati problem: both solvers agree to round-off of a 5x5 Hamiltonian (1e-9 rel).
+    np.testing.assert_allclose(d.gain, -ref.gain, rtol=1e-8, atol=1e-9 * np.abs(ref.gain).max())
+    assert len(d.solution.control_coefs) == 1  # degree 2: a linear law only
+
+
+@pytest.mark.parametrize("degree", [3, 4, 5])
+def test_hji_residual_falls_at_order_degree_plus_one(sec6, degree):
+    """Along rays x = s v, the HJI residual of the degree-d value is O(s^(d+1)) (eq. 35–37)."""
+    model = SingleLinkFJR.from_params(sec6)
+    q_d = math.radians(120)
+    true_deg = degree + 3  # the game's own polynomials carry terms beyond the solved degree
+    e = variables(4, true_deg)
+    c = model.paper_coefficients()
+    f = chain_drift(e, 4, -c.a1N * e[3] - c.a2N * e[2] - c.a3N * e[1])
+    fields = chain_fields(model, parse_uncertain(None, allowed="chain"), q_d=q_d, degree=true_deg)
+    g = TaylorPoly.constant(np.array([0, 0, 0, 1.0]), 4, true_deg)
+    d = design_game(f, [g], fields, stack([5 * e[0], e[1]]), r=1e-3, gamma=2.0, degree=degree)
+    rng = np.random.default_rng(7)
+    # |e| in [0.006, 0.03]: above the round-off floor (~1e-17 absolute, reached near 0.003 for
+    # d = 5) and small enough for the d+1 term to lead.
+    scales = np.geomspace(0.006, 0.03, 5)
+    slopes = []
+    for _ in range(9):
+        v = rng.normal(size=4)
+        v /= np.linalg.norm(v)
+        res = np.abs([d.solution.residual(s * v) for s in scales])
+        slopes.append(np.polyfit(np.log(scales), np.log(res), 1)[0])
+    # In a few directions the degree d+1 and d+2 terms of the residual nearly cancel (the
+    # local slope wanders); the median over 9 rays is within 0.3 of d+1. A wrong coefficient
+    # of degree <= d would give a slope <= d.
+    assert abs(np.median(slopes) - (degree + 1)) < 0.3, slopes
+
+
+def test_coupled_equals_stacked_decoupled(sec6):
+    """Two dynamically independent single-link chains: the coupled HJI law is the stacked laws."""
+    model = SingleLinkFJR.from_params(sec6)
+    c = model.paper_coefficients()
+    deg = 4
+    q_ds = (math.radians(90), math.radians(150))
+    us = parse_uncertain(None, allowed="chain")
+
+    def single(q_d):
+        e = variables(4, deg)
+        f = chain_drift(e, 4, -c.a1N * e[3] - c.a2N * e[2] - c.a3N * e[1])
+        flds = chain_fields(model, us, q_d=q_d, degree=deg)
+        g = TaylorPoly.constant(np.array([0, 0, 0, 1.0]), 4, deg)
+        return design_game(f, [g], flds, stack([5 * e[0], e[1]]), r=1e-3, gamma=3.0, degree=deg)
+
+    dec = [single(q) for q in q_ds]
+    # Coupled: 8 states, each link's fields re-expressed in its own block of variables.
+    E = variables(8, deg)
+    rows = []
+    for o in (0, 4):
+        rows += [
+            E[o + 1],
+            E[o + 2],
+            E[o + 3],
+            -c.a1N * E[o + 3] - c.a2N * E[o + 2] - c.a3N * E[o + 1],
+        ]
+    f = stack(rows)
+    fields = []
+    for o, q_d in zip((0, 4), q_ds, strict=True):
+        x = [E[o] + q_d, E[o + 1], E[o + 2], E[o + 3]]
+        for fl in chain_fields(model, us, q_d=q_d, degree=deg):
+            # Rebuild the field on the stacked variables by composing the single-link
+            # polynomial: evaluate its monomials with x -> block o (exact).
+            d = _compose(fl.column[3], x, q_d)
+            col = [0.0] * 8
+            col[o + 3] = d
+            fields.append(DisturbanceField(fl.param, stack(col), o + 3))
+    g = [TaylorPoly.constant(np.eye(8)[3], 8, deg), TaylorPoly.constant(np.eye(8)[7], 8, deg)]
+    h = stack([5 * E[0], E[1], 5 * E[4], E[5]])
+    t0 = time.perf_counter()
+    cpl = design_game(f, g, fields, h, r=1e-3, gamma=3.0, degree=deg)
+    assert time.perf_counter() - t0 < 30
+    pts = np.random.default_rng(1).uniform(-0.3, 0.3, (10, 8))
+    for p in pts:
+        want = [dec[0].law(p[:4])[0], dec[1].law(p[4:])[0]]
+        # Same polynomial equations, solved on 4 vs 8 states: round-off of the Schur solves.
+        np.testing.assert_allclose(cpl.law(p), want, rtol=1e-7, atol=1e-7)
+
+
+def _compose(poly: TaylorPoly, x: list[TaylorPoly], q_d: float) -> TaylorPoly:
+    """Substitute the 4 variables of a polynomial by the polynomials x (minus q_d on x1)."""
+    out = 0.0 * x[1]
+    args = [x[0] - q_d, x[1], x[2], x[3]]
+    for alpha, coef in poly.to_monomials()[0].items():
+        term = TaylorPoly.constant(coef, x[1].n_vars, x[1].degree)
+        for var, a in enumerate(alpha):
+            if a:
+                term = term * args[var] ** a
+        out = out + term
+    return out
+
+
+def test_polynomial_law_matches_solution(sec6):
+    ctrl = FLHinfController(sec6, {}, 0.001)
+    (d,) = ctrl.design_for(np.array([math.radians(150)]))
+    pts = np.random.default_rng(2).uniform(-0.5, 0.5, (20, ctrl.n_state))
+    # Same polynomial, monomial vs Kronecker evaluation: round-off only.
+    np.testing.assert_allclose(
+        [d.law(p)[0] for p in pts], d.solution.control(pts)[:, 0], rtol=1e-10, atol=1e-8
+    )
+
+
+def test_infeasible_gamma_is_reported(sec6):
+    ctrl = FLHinfController(sec6, {"gamma": 0.01}, 0.001)
+    with pytest.raises(InfeasibleError, match=r"gamma=0.01 .*raise gamma"):
+        ctrl.design_for(np.array([1.0]))
+
+
+def test_info_is_compact_json(sec6):
+    ctrl = FLHinfController(sec6, {"design_targets_deg": [[90], [180]]}, 0.001)
+    info = ctrl.info()
+    text = json.dumps(info)
+    assert len(text) < 20000
+    d = info["designs"][0]
+    assert {"P", "linear_gain", "closed_loop_poles", "fields", "gammas", "degree"} <= set(d)
+    assert all(p[0] < 0 for p in d["closed_loop_poles"])
+    assert [f["name"] for f in d["fields"]][:2] == ["a1N", "a2N"]
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        (
+            {"linearization": "flat"},
+            r"fl_hinf.linearization: expected one of auto, exact, paper, got 'flat'",
+        ),
+        ({"degree": 1}, r"fl_hinf.degree: expected an integer from 2 to 8, got 1"),
+        ({"gamma": [1, -1]}, r"fl_hinf.gamma\[1\]: expected a positive number, got -1"),
+        ({"drift": "none"}, r"fl_hinf.drift: expected one of f_L, chain"),
+        ({"uncertain": ["a1N", "zz"]}, r"uncertain\[1\]"),
+    ],
+)
+def test_bad_settings(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        FLHinfSettings(**kw)
+
+
+def test_nl_bad_settings():
+    with pytest.raises(ParameterError, match="coefficient of the paper's linearized chain"):
+        NLHinfSettings(uncertain=["a1N"])
+
+
+# ------------------------------------------------------------------------------------------
+# The paper's claims
+
+
+@pytest.mark.parametrize("target_deg", [90, 120, 180])
+def test_fl_hinf_settles_by_5s(sec6, target_deg):
+    """Paper Fig. 5: the proposal settles by t = 5 s (2 % band), nominal, no disturbance."""
+    ctrl = FLHinfController(sec6, {}, 0.001)
+    res = _step(sec6, ctrl, target_deg, duration_s=7.0)
+    assert res.status is RunStatus.COMPLETED
+    q = res.q_link[:, 0]
+    ts = settling_time(res.t, q, q[0], math.radians(target_deg))
+    assert ts is not None and ts < 5.0, ts
+
+
+@pytest.mark.parametrize("w", [-1.0, 1.0])
+def test_bounded_at_the_uncertainty_extremes(sec6, w):
+    """Every toleranced physical parameter at P0(1 + α w) (eq. 28, Tables I–II), at once."""
+    us = parse_uncertain(list(TOLERANCES), allowed="chain")
+    factors = {
+        u.name: (1 + u.alpha * w) if u.form == "multiply" else 1 / (1 + u.alpha * w) for u in us
+    }
+    plant = sec6.scaled(factors)
+    ctrl = FLHinfController(sec6, {"uncertain": list(TOLERANCES)}, 0.001)
+    res = _step(plant, ctrl, 150, duration_s=6.0)
+    assert res.status is RunStatus.COMPLETED
+    err = np.abs(res.q_link[-500:, 0] - math.radians(150))
+    # Bounded and near the target: within 5 % of the step over the last 0.5 s.
+    assert err.max() < 0.05 * math.radians(150), np.degrees(err.max())
+
+
+@pytest.mark.parametrize("w", [-1.0, 1.0])
+def test_bounded_with_table_iii_extremes_on_the_plant(sec6, w):
+    """The paper's uncertain set (Table III) mapped onto the plant: m l (b-terms) and J at ±."""
+    # b1N, b3N ∝ m g lc; a-terms ∝ 1/J (Bm/J) and 1/I: perturb m by β1 and J by α1 together.
+    plant = sec6.scaled({"link.mass": 1 + 0.12 * w, "motor.inertia": 1 / (1 + 0.12 * w)})
+    ctrl = FLHinfController(sec6, {}, 0.001)
+    res = _step(plant, ctrl, 120, duration_s=6.0)
+    assert res.status is RunStatus.COMPLETED
+    assert np.all(np.isfinite(res.voltage))
+    assert np.abs(res.q_link[-1, 0] - math.radians(120)) < 0.05 * math.radians(120)
+
+
+def test_nl_hinf_near_expansion_point_is_its_linear_design(sec6):
+    """Small step about the design point: degree 4 and degree 2 laws give nearly the same run."""
+    out = []
+    for deg in (2, 4):
+        ctrl = NLHinfController(sec6, {"degree": deg}, 0.001)
+        res = _step(sec6, ctrl, 90, duration_s=4.0, initial_deg=88)
+        out.append(res.q_link[:, 0])
+    # 2° step: the higher-order terms act at O(e²) ~ (0.035 rad)² relative: 2 % of the step.
+    assert np.max(np.abs(out[0] - out[1])) < 0.02 * math.radians(2)
+
+
+def test_nl_hinf_degrades_far_from_expansion_point(sec6):
+    """Paper Fig. 5–6: at 180° the comparator overshoots more than the proposal; at 90° it lags.
+
+    Measured with the defaults (see the report / EVIDENCE): overshoot at 180° 3.2 % (nl_hinf)
+    vs 1.9 % (fl_hinf); settling at 90° 3.3 s vs 2.4 s. The comparator's peak voltage and
+    voltage variation are *smaller* than the proposal's here (the paper claims larger): not
+    asserted. Margins: the overshoots differ by ~1.3 points, the settling times by ~0.9 s;
+    the simulation is deterministic.
+    """
+    out = {}
+    for name, cls in (("fl", FLHinfController), ("nl", NLHinfController)):
+        for deg in (90, 180):
+            res = _step(sec6, cls(sec6, {}, 0.001), deg, duration_s=6.0)
+            assert res.status is RunStatus.COMPLETED
+            q = res.q_link[:, 0]
+            tgt = math.radians(deg)
+            out[name, deg] = (settling_time(res.t, q, q[0], tgt), overshoot_pct(q, q[0], tgt))
+    assert out["nl", 180][1] > out["fl", 180][1] + 0.5
+    assert out["nl", 90][0] > out["fl", 90][0] + 0.3
+
+
+@pytest.mark.slow
+def test_two_links_decoupled_and_coupled():
+    p = preset("paper_sec6", n_links=2)
+    for coupled in (False, True):
+        ctrl = FLHinfController(p, {"linearization": "exact", "coupled": coupled}, 0.001)
+        res = simulate(p, ctrl, StepReference((math.radians(60), math.radians(30))), duration_s=4.0)
+        assert res.status is RunStatus.COMPLETED
+        assert np.all(np.abs(res.q_link[-1] - np.radians([60, 30])) < math.radians(3))
+
+
+def test_n_link_fields_match_the_exact_single_link_fields():
+    """The n-link (finite-difference, affine) fields reduce to the exact chain fields for one link.
+
+    D = 0 so that the paper's chain is the exact linearization and both describe the same
+    last row (eq. 31); the jet method is forced on one link.
+    """
+    from fjr_mj.controllers.fl import FLController
+
+    p = preset("paper_sec6").with_values({"joint.damping": 0.0, "friction.coulomb": 0.0})
+    names = ["link.mass", "motor.inertia"]
+    ctrl = FLHinfController(p, {"linearization": "exact", "uncertain": names}, 0.001)
+    ctrl._fl = FLController(p, {"linearization": "exact", "exact_form": "jet"}, 0.001)
+    q_d = 1.0
+    lin = ctrl._chain_fields_n(np.array([q_d]))[0]
+    exact = chain_fields(
+        SingleLinkFJR.from_params(p),
+        parse_uncertain(names, allowed="chain"),
+        q_d=q_d,
+        degree=2,
+        params=p,
+    )
+    for (_u, d0, dd), fld in zip(lin, exact, strict=True):
+        mono = fld.column[3].to_monomials()[0]
+        want0 = mono.get((0, 0, 0, 0), 0.0)
+        want1 = [mono.get(tuple(int(i == k) for i in range(4)), 0.0) for k in range(4)]
+        # ChainJet's jets are finite differences (~1e-9 relative) differentiated once more
+        # here with a 1e-4 step: ~1e-5 absolute on coefficients of O(1).
+        np.testing.assert_allclose(d0, want0, atol=1e-6)
+        np.testing.assert_allclose(dd[:, 0], want1, atol=2e-5)
+
+
+def test_three_link_coupled_degree4_designs_in_seconds():
+    p = preset("paper_sec6", n_links=3)
+    ctrl = FLHinfController(p, {"coupled": True}, 0.001)
+    t0 = time.perf_counter()
+    (d,) = ctrl.design_for(np.radians([60, 30, 20]))
+    wall = time.perf_counter() - t0
+    assert d.solution.game.n == 12 and d.solution.degree == 4
+    assert np.all(d.solution.closed_loop_eigenvalues.real < 0)
+    # Measured 0.3 s (HJI 0.15 s) on 2 shared cores; 20 s is "seconds" with a wide margin.
+    assert wall < 20.0
+
+
+def test_per_channel_gamma(sec6):
+    names = ["a1N", "b1N", "w7"]
+    ctrl = FLHinfController(sec6, {"uncertain": names, "gamma": [10, 20, 30]}, 0.001)
+    (d,) = ctrl.design_for(np.array([1.0]))
+    assert d.to_meta()["gammas"] == [10.0, 20.0, 30.0]
+    with pytest.raises(ParameterError, match=r"fl_hinf.gamma: expected one number or one per"):
+        FLHinfController(sec6, {"uncertain": names, "gamma": [10, 20]}, 0.001)
