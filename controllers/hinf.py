@@ -30,7 +30,8 @@ law), u = −R⁻¹ Bᵀ V_xᵀ, and the voltage of eq. 45, V = g⁻¹(u + … �
   misses D θ''/I) through a1N ≈ 34 s⁻¹. ``exact`` under the same layer settles too but with
   ~10 % overshoot at these weights. The paper's chain does NOT track a moving reference well
   (a 3 s ramp to 180°: 25° lag; ``exact``: 0.03°): choose ``exact`` for trajectories.
-  Measured numbers: :data:`EVIDENCE` (also in ``info()``).
+  Measured numbers: :data:`EVIDENCE` (its default rows are re-measured by
+  tests/test_hinf_controllers.py::test_evidence_default_rows_reproduce).
 * **γ** default 20: about 80× the smallest feasible γ of the linear part (``gamma_min_linear``
   in each design's meta, ≈ 0.25 here). Smaller γ is feasible down to that value, but the
   degree-4 terms of the law then grow with the fields' nonlinearity (b3N x2² sin x1, …) and,
@@ -99,8 +100,9 @@ __all__ = [
 #: 8 s, RK4 at 0.5 ms, control at 1 ms, no voltage limit: per target (settling time 2 % s,
 #: overshoot %, peak |V| V, voltage total variation V), "diverged" where the run diverged.
 #: Settings are the defaults except as named. Produced with fjr_mj.simulator.simulate and
-#: fjr_mj.metrics (script in the session report of this module's author; rerun with
-#: ``simulate(preset("paper_sec6"), FLHinfController(p, {...}, 1e-3), StepReference(...))``).
+#: fjr_mj.metrics: ``simulate(preset("paper_sec6"), FLHinfController(p, {...}, 1e-3),
+#: StepReference(...), duration_s=8)``; the default rows are re-measured by
+#: tests/test_hinf_controllers.py::test_evidence_default_rows_reproduce.
 EVIDENCE: dict[str, Any] = {
     "columns": "settling_s, overshoot_pct, peak_V, voltage_tv_V",
     # Tracking a smooth rest-to-rest ramp 0 -> 180 deg in 3 s (SmoothStepReference, derivatives
@@ -820,16 +822,6 @@ class FLHinfController:
                 "one link: 'paper' linearization with f_L kept in A (eq. 46) meets the 5 s claim "
                 "on paper_sec6; cancelling f_L too (drift 'chain') does not (see evidence)"
             ),
-            "evidence": {
-                k: EVIDENCE[k]
-                for k in (
-                    "columns",
-                    "fl_hinf paper (default)",
-                    "fl_hinf exact",
-                    "fl_hinf paper, drift chain",
-                    "smooth ramp 180 deg max error",
-                )
-            },
             "designs": [d.to_meta() for ds in list(self._designs.values())[:6] for d in ds],
         }
 

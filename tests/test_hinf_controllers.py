@@ -348,3 +348,29 @@ def test_per_channel_gamma(sec6):
     assert d.to_meta()["gammas"] == [10.0, 20.0, 30.0]
     with pytest.raises(ParameterError, match=r"fl_hinf.gamma: expected one number or one per"):
         FLHinfController(sec6, {"uncertain": names, "gamma": [10, 20]}, 0.001)
+
+
+@pytest.mark.parametrize(
+    ("row", "build"),
+    [
+        ("fl_hinf paper (default)", lambda p: FLHinfController(p, FLHinfSettings(), 0.001)),
+        ("nl_hinf (default)", lambda p: NLHinfController(p, NLHinfSettings(), 0.001)),
+    ],
+)
+def test_evidence_default_rows_reproduce(sec6, row, build):
+    """The documented EVIDENCE numbers of the defaults are what the simulator gives today."""
+    from fjr_mj.controllers.hinf import EVIDENCE
+    from fjr_mj.metrics import compute_metrics
+
+    for target, (settle, overshoot, peak_v, tv_v) in EVIDENCE[row].items():
+        res = _step(sec6, build(sec6), float(target), duration_s=8.0)
+        m = compute_metrics(
+            res.t, res.q_link, res.q_motor, res.voltage, res.q_ref,
+            step_target=[math.radians(float(target))],
+        )  # fmt: skip
+        # EVIDENCE is rounded to 0.01 s, 0.1 % and 1 V: half a unit of the last digit, plus
+        # headroom for BLAS round-off in the design (1e-9 relative, far below the rounding).
+        assert m["settling_time_s"] == pytest.approx(settle, abs=0.006)
+        assert m["overshoot_pct"] == pytest.approx(overshoot, abs=0.06)
+        assert m["peak_voltage_V"] == pytest.approx(peak_v, abs=0.6)
+        assert m["voltage_tv_V"] == pytest.approx(tv_v, abs=0.6)
