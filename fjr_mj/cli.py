@@ -4,6 +4,8 @@
     fjr-mj check SCENARIO                 validate and list the runs, run nothing
     fjr-mj list                           models, presets, controllers, scenarios
     fjr-mj bench [hji]                    timing figures (fjr_mj.bench / fjr_mj.bench_hji)
+    fjr-mj report DIR [--out FIGDIR]      PNG figures of a run folder (fjr_mj.report)
+    fjr-mj reproduce [--out DIR] [--quick]  the paper's §6: runs, figures, REPRODUCTION.md
 
 Exit status: 0 when every run completed or diverged (a diverged run is a result), 1 when a run
 crashed with an internal error, 2 for bad input (the message on stderr, no traceback).
@@ -87,6 +89,49 @@ def build_parser() -> argparse.ArgumentParser:
         help="'hji': the Taylor-series HJI solver benchmark (fjr_mj.bench_hji)",
     )
     b.add_argument("--quick", action="store_true", help="shorter runs (rough figures)")
+
+    rp = sub.add_parser(
+        "report", help="PNG figures (paper layout) from the --out folder of 'fjr-mj run'"
+    )
+    rp.add_argument("dir", metavar="DIR", help="a folder written by fjr-mj run (summary.json)")
+    rp.add_argument(
+        "--out",
+        default=None,
+        metavar="FIGDIR",
+        help="where to write the PNGs (default DIR/figures)",
+    )
+
+    rr = sub.add_parser(
+        "reproduce",
+        help="run scenarios/paper/*, write OUT/REPRODUCTION.md, OUT/figures/, OUT/runs/",
+    )
+    rr.add_argument(
+        "--out", default="reproduction", metavar="DIR", help="output folder (default: reproduction)"
+    )
+    rr.add_argument(
+        "--quick",
+        action="store_true",
+        help="short horizons (CI): checks the pipeline, not the paper",
+    )
+    rr.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes for all runs together (default: CPU count; 1 = serial)",
+    )
+    rr.add_argument(
+        "--only",
+        action="append",
+        default=None,
+        metavar="SCENARIO",
+        help="run only this scenario (repeatable; e.g. paper/fig05_07_steps); others' claims "
+        "are NOT MEASURED",
+    )
+    rr.add_argument(
+        "--recording", action="store_true", help="also write recording.rrd per scenario"
+    )
+    rr.add_argument("--quiet", action="store_true", help="no progress, no claim summary")
     return p
 
 
@@ -109,6 +154,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_list()
         if args.command == "bench":
             return _cmd_bench(args)
+        if args.command == "report":
+            return _cmd_report(args)
+        if args.command == "reproduce":
+            return _cmd_reproduce(args)
     except FjrError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -265,6 +314,30 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from fjr_mj import bench
 
     return bench.main(quick=args.quick)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from fjr_mj.report import load_runs, write_report
+
+    rs = load_runs(args.dir)  # ReportError (an FjrError) -> exit 2
+    paths = write_report(args.dir, args.out)
+    for r in rs.runs:
+        if r.arrays is None:
+            print(f"{r.id}: no npz ({r.status}: {r.reason}); not drawn", file=sys.stderr)
+        elif r.status != "completed":
+            print(f"{r.id}: {r.status} ({r.reason}); drawn up to where it stopped", file=sys.stderr)
+    for p in paths:
+        print(p)
+    return EXIT_OK
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from fjr_mj.reproduce import main_cli
+
+    return main_cli(args)
 
 
 if __name__ == "__main__":  # pragma: no cover

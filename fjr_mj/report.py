@@ -1,0 +1,882 @@
+"""Figures from the outputs of ``fjr-mj run``, laid out like the paper's §6, and the analyses
+behind them (pure numpy on the ``summary.json`` and ``<id>.npz`` of a run folder).
+
+    fjr-mj report DIR [--out FIGDIR]
+
+Which figures a folder gets follows from what its runs are (DESIGN §5 outputs):
+
+- a ``multisine`` / ``sine`` reference: a Bode plot (``<name>_bode.png``, magnitude in dB and
+  phase in degrees against Hz) of the measured q_ref → q_link response, with the theory of the
+  linearized loop (four repeated poles, from the outer loop's gains in the controller's info)
+  and the loop linearised by python-control (:func:`fjr_mj.linear.closed_loop_statespace` of
+  the run's plant and controller) — paper Fig. 9;
+- Monte Carlo samples: overlays of every sample, one panel per controller × target
+  (``<name>_monte_carlo.png``);
+- a parameter sweep: robustness overlays, one panel per controller × target, one line per
+  sweep point (``<name>_sweep.png``) — paper Fig. 10–12;
+- impacts: link angle and tracking error around each impact, one column per target
+  (``<name>_impacts.png``) — paper Fig. 8;
+- otherwise steps: link angle (``<name>_link_angle.png``), tracking error
+  (``<name>_tracking_error.png``) and motor voltage (``<name>_voltage.png``) — Fig. 5–7.
+
+Units as in the paper: link angle and error in degrees, voltage in V, time in s. The first
+controller of a scenario is drawn solid, the second dashed (the paper's proposal / comparator
+convention), further ones dash-dotted and dotted. A diverged run is drawn up to where it
+diverged and marked ``(diverged)``; a failed run (no npz) is skipped and listed.
+
+Analyses used by the figures and by :mod:`fjr_mj.reproduce`: :func:`time_to_fraction`,
+:func:`impact_recovery`, :func:`frequency_response`, :func:`chain_theory`,
+:func:`linear_model_response`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fjr_mj.errors import FjrError
+
+__all__ = [
+    "ReportError",
+    "RunData",
+    "RunSet",
+    "load_runs",
+    "figure_kinds",
+    "write_report",
+    "time_to_fraction",
+    "impact_recovery",
+    "frequency_response",
+    "chain_theory",
+    "linear_model",
+    "linear_model_response",
+    "poles_zeros_hz",
+    "chain_gains",
+    "plot_steps",
+    "plot_voltage",
+    "plot_impacts",
+    "plot_sweep",
+    "plot_bode",
+    "PNG_MAGIC",
+]
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+#: Line styles by controller order: proposal solid, comparator dashed (the paper's figures).
+_STYLES: tuple[Any, ...] = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 2)))
+
+
+class ReportError(FjrError):
+    """A run folder that cannot be reported on (no summary.json, unreadable files)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One run of a run folder: its summary entry and (when it has one) its npz.
+
+    Attributes:
+        id: the run id (``<id>.npz``).
+        controller: the controller's label (its ``type`` unless the scenario set ``label``).
+        controller_type: the registered type.
+        settings: the controller's settings (without ``type`` and ``label``).
+        reference: the reference's meta (``{"type", "target_deg" | "offset_deg", ...}``).
+        overrides: ``{"set": {...}, "scale": {...}}`` applied to the preset for the plant.
+        status: ``completed``, ``diverged`` or ``failed``.
+        reason: why it diverged or failed.
+        metrics: the metrics of summary.json (None for a failed run).
+        mc_sample: the Monte Carlo sample index (None outside Monte Carlo).
+        arrays: the npz arrays (``t`` (N,), the others (N, n)); None when there is no npz.
+        meta: the npz's ``meta`` (None when there is no npz).
+    """
+
+    id: str
+    controller: str
+    controller_type: str
+    settings: dict[str, Any]
+    reference: dict[str, Any]
+    overrides: dict[str, Any]
+    status: str
+    reason: str | None
+    metrics: dict[str, Any] | None
+    mc_sample: int | None
+    arrays: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    meta: dict[str, Any] | None = field(default=None, repr=False)
+
+    @property
+    def has_data(self) -> bool:
+        return self.arrays is not None and self.arrays["t"].size > 0
+
+    @property
+    def target_deg(self) -> float | None:
+        """The step target of link 1, degrees (None for sines and multisines)."""
+        tgt = self.reference.get("target_deg")
+        if tgt is None:
+            return None
+        first = tgt[0] if isinstance(tgt, list) else tgt
+        if isinstance(first, list):
+            first = first[0]
+        return float(first)
+
+    @property
+    def duration_s(self) -> float:
+        """Last logged time, s (0 without data)."""
+        return float(self.arrays["t"][-1]) if self.has_data else 0.0  # type: ignore[index]
+
+    def series(self, name: str, link: int = 0) -> np.ndarray:
+        """Column ``link`` of array ``name`` up to the first non-finite sample (SI units)."""
+        if self.arrays is None:
+            raise ReportError(f"run {self.id}: has no npz (status {self.status})")
+        a = np.asarray(self.arrays[name], dtype=float)
+        col = a if a.ndim == 1 else a[:, link]
+        return col[: self._finite_len()]
+
+    def _finite_len(self) -> int:
+        assert self.arrays is not None
+        cols = [np.asarray(self.arrays[k], dtype=float) for k in ("q_link", "q_ref", "voltage")]
+        ok = np.all(np.isfinite(np.column_stack([c.reshape(c.shape[0], -1) for c in cols])), axis=1)
+        ok &= np.isfinite(np.asarray(self.arrays["t"], dtype=float))
+        return int(np.argmin(ok)) if not ok.all() else int(ok.size)
+
+    @property
+    def impacts(self) -> list[dict[str, Any]]:
+        """The impacts of the run's meta (``{"link", "at_s", "torque_Nm", "duration_s"}``)."""
+        if self.meta is None:
+            return []
+        return [d for d in self.meta.get("disturbances", []) if d.get("type", "impact") == "impact"]
+
+
+@dataclass(frozen=True)
+class RunSet:
+    """The runs of one folder written by ``fjr-mj run`` (summary order)."""
+
+    scenario: str
+    path: Path
+    runs: tuple[RunData, ...]
+
+    def controllers(self) -> list[str]:
+        """Controller labels in order of first appearance (the scenario's order)."""
+        out: list[str] = []
+        for r in self.runs:
+            if r.controller not in out:
+                out.append(r.controller)
+        return out
+
+    def targets(self) -> list[float]:
+        """Distinct step targets (deg) in order of first appearance."""
+        out: list[float] = []
+        for r in self.runs:
+            t = r.target_deg
+            if t is not None and t not in out:
+                out.append(t)
+        return out
+
+    def varying_overrides(self) -> list[tuple[str, str]]:
+        """(``set``|``scale``, name) of the overrides that differ between runs (the sweep)."""
+        keys: list[tuple[str, str]] = []
+        for kind in ("set", "scale"):
+            names: list[str] = []
+            for r in self.runs:
+                for k in (r.overrides or {}).get(kind, {}):
+                    if k not in names:
+                        names.append(k)
+            for k in names:
+                vals = {json.dumps((r.overrides or {}).get(kind, {}).get(k)) for r in self.runs}
+                if len(vals) > 1:
+                    keys.append((kind, k))
+        return keys
+
+    def sweep_label(self, run: RunData) -> str:
+        """``link.mass x0.5`` (scale) / ``joint.stiffness = 3`` (set) for the varying keys."""
+        parts = []
+        for kind, k in self.varying_overrides():
+            v = (run.overrides or {}).get(kind, {}).get(k)
+            if kind == "scale":
+                parts.append(f"{k} x{1.0 if v is None else v:g}")
+            else:
+                parts.append(f"{k} = {v}")
+        return ", ".join(parts)
+
+    def select(
+        self,
+        *,
+        controller: str | None = None,
+        target_deg: float | None = None,
+        scale: dict[str, float] | None = None,
+    ) -> list[RunData]:
+        """Runs matching every given criterion (a missing scale key counts as 1)."""
+        out = []
+        for r in self.runs:
+            if controller is not None and r.controller != controller:
+                continue
+            if target_deg is not None and (
+                r.target_deg is None or not math.isclose(r.target_deg, target_deg, abs_tol=1e-9)
+            ):
+                continue
+            if scale is not None:
+                have = (r.overrides or {}).get("scale", {})
+                if any(not math.isclose(have.get(k, 1.0), v) for k, v in scale.items()):
+                    continue
+            out.append(r)
+        return out
+
+
+def load_runs(path: str | Path) -> RunSet:
+    """Read a folder written by ``fjr-mj run`` (or :func:`fjr_mj.sweep.write_outputs`).
+
+    Args:
+        path: the folder holding ``summary.json`` and the ``<id>.npz`` files.
+
+    Returns:
+        The :class:`RunSet`; runs without an npz (failed runs, deleted files) have
+        ``arrays = None``.
+
+    Raises:
+        ReportError: no folder, no ``summary.json``, or a summary that is not the expected JSON.
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise ReportError(f"{root}: no such folder (expected the --out folder of fjr-mj run)")
+    sfile = root / "summary.json"
+    if not sfile.is_file():
+        raise ReportError(
+            f"{root}: no summary.json here; expected the --out folder of 'fjr-mj run' "
+            "(summary.json and <id>.npz)"
+        )
+    try:
+        summary = json.loads(sfile.read_text(encoding="utf-8"))
+        entries = summary["runs"]
+        name = str(summary.get("scenario", root.name))
+        if not isinstance(entries, list):
+            raise TypeError("runs is not a list")
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as e:
+        raise ReportError(
+            f"{sfile}: expected JSON {{'scenario', 'runs': [...]}} as written by fjr-mj run, "
+            f"got an unreadable file ({type(e).__name__}: {e})"
+        ) from None
+    runs = []
+    for i, e in enumerate(entries):
+        try:
+            rid = str(e["id"])
+            ctrl = dict(e.get("controller") or {})
+        except (KeyError, TypeError):
+            raise ReportError(f"{sfile}: runs[{i}]: expected an object with an 'id'") from None
+        ctype = str(ctrl.pop("type", "?"))
+        label = str(ctrl.pop("label", ctype))
+        arrays, meta = _load_npz(root / f"{rid}.npz")
+        runs.append(
+            RunData(
+                id=rid,
+                controller=label,
+                controller_type=ctype,
+                settings=ctrl,
+                reference=dict(e.get("reference") or {}),
+                overrides=dict(e.get("overrides") or {}),
+                status=str(e.get("status", "?")),
+                reason=e.get("reason"),
+                metrics=e.get("metrics"),
+                mc_sample=e.get("mc_sample"),
+                arrays=arrays,
+                meta=meta,
+            )
+        )
+    return RunSet(scenario=name, path=root, runs=tuple(runs))
+
+
+def _load_npz(path: Path) -> tuple[dict[str, np.ndarray] | None, dict[str, Any] | None]:
+    if not path.is_file():
+        return None, None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: np.asarray(z[k]) for k in z.files if k != "meta"}
+            meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+    except Exception as e:  # a truncated or foreign file: report it, do not crash
+        raise ReportError(f"{path}: unreadable npz ({type(e).__name__}: {e})") from None
+    for k in ("t", "q_link", "q_ref", "voltage"):
+        if k not in arrays:
+            raise ReportError(f"{path}: expected array {k!r}, found {sorted(arrays)}")
+    return arrays, meta
+
+
+# --------------------------------------------------------------------------------------------
+# Analyses (pure numpy)
+# --------------------------------------------------------------------------------------------
+
+
+def time_to_fraction(run: RunData, fraction: float = 0.9) -> float | None:
+    """First time (s) the link reaches ``fraction`` of its step (linear interpolation).
+
+    Returns:
+        The time, or None when the run has no data, no step target or never got there.
+    """
+    if not run.has_data or run.target_deg is None:
+        return None
+    t, q = run.series("t"), run.series("q_link")
+    if q.size == 0:
+        return None
+    q0, qt = float(q[0]), math.radians(run.target_deg)
+    if abs(qt - q0) < 1e-9:
+        return None
+    s = (q - q0) / (qt - q0)
+    idx = np.flatnonzero(s >= fraction)
+    if idx.size == 0:
+        return None
+    k = int(idx[0])
+    if k == 0:
+        return float(t[0])
+    frac = (fraction - s[k - 1]) / (s[k] - s[k - 1])
+    return float(t[k - 1] + frac * (t[k] - t[k - 1]))
+
+
+def impact_recovery(run: RunData, *, band_deg: float = 1.0, index: int = 0) -> dict[str, Any]:
+    """How an impact was rejected: the peak deviation after it and the recovery time.
+
+    Recovery time = time from the impact's start until |q − q_ref| stays below ``band_deg``
+    for the rest of the run (0 if it never left the band).
+
+    Args:
+        run: a run with impacts in its meta.
+        band_deg: the band, degrees.
+        index: which impact (0: the first).
+
+    Returns:
+        ``{"at_s", "peak_deviation_deg", "recovery_s", "recovered"}``: ``recovered`` False when
+        the run ends (or diverges) outside the band; ``recovery_s`` is then the time from the
+        impact to the end of the data (a lower bound).
+
+    Raises:
+        ReportError: no data, or no such impact in the run.
+    """
+    imps = run.impacts
+    if not run.has_data or index >= len(imps):
+        raise ReportError(f"run {run.id}: no impact #{index} with data to analyse")
+    at = float(imps[index]["at_s"])
+    link = int(imps[index].get("link", 1)) - 1
+    t = run.series("t", link)
+    e = np.degrees(np.abs(run.series("q_ref", link) - run.series("q_link", link)))
+    after = t >= at - 1e-12
+    if not after.any():
+        raise ReportError(f"run {run.id}: the data ends before the impact at {at:g} s")
+    ta, ea = t[after], e[after]
+    outside = np.flatnonzero(ea > band_deg)
+    truncated = t.size < np.asarray(run.arrays["t"]).size  # type: ignore[index]
+    if outside.size == 0:
+        rec, ok = 0.0, True
+    elif outside[-1] == ea.size - 1:
+        rec, ok = float(ta[-1] - at), False
+    else:
+        k = int(outside[-1])
+        rec, ok = float(ta[k + 1] - at), True
+    return {
+        "at_s": at,
+        "peak_deviation_deg": float(ea.max()),
+        "recovery_s": rec,
+        "recovered": bool(ok and not truncated),
+    }
+
+
+def frequency_response(
+    run: RunData, *, settle_s: float = 2.0, link: int = 0
+) -> dict[str, np.ndarray]:
+    """The measured q_ref → q_link response at the multisine's frequencies.
+
+    Least squares of [1, cos ω_k t, sin ω_k t] over the window from ``settle_s`` (at most half
+    the run) to the end, for q_ref and q_link; the ratio of the complex amplitudes. Exact for a
+    window of whole periods of every component (the paper scenario's grid); otherwise still a
+    consistent estimate as long as the window spans a few periods of the lowest frequency.
+
+    Returns:
+        ``{"frequencies_hz" (k,), "response" (k,) complex, "reliable" (k,) bool (the window
+        spans at least one period of that frequency; shorter windows, e.g. of ``--duration``
+        runs, give unreliable estimates), "residual_rms_rad", "window_s"}``.
+
+    Raises:
+        ReportError: not a multisine/sine run, or no data.
+    """
+    ref = run.reference
+    if ref.get("type") == "multisine":
+        freqs = np.asarray(ref["frequencies_hz"], dtype=float)
+    elif ref.get("type") == "sine":
+        freqs = np.asarray([ref["frequency_hz"]], dtype=float)
+    else:
+        raise ReportError(f"run {run.id}: expected a multisine or sine reference, got {ref}")
+    if not run.has_data:
+        raise ReportError(f"run {run.id}: no data ({run.status})")
+    t = run.series("t", link)
+    y, u = run.series("q_link", link), run.series("q_ref", link)
+    t0 = min(settle_s, 0.5 * float(t[-1]))
+    sel = t >= t0 - 1e-9
+    t, y, u = t[sel], y[sel], u[sel]
+    w = 2 * np.pi * freqs
+    basis = np.column_stack([np.ones_like(t), np.cos(np.outer(t, w)), np.sin(np.outer(t, w))])
+    cy, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    cu, *_ = np.linalg.lstsq(basis, u, rcond=None)
+    k = freqs.size
+    # a cos + b sin = Re[(a - i b) e^{iωt}]
+    yk = cy[1 : 1 + k] - 1j * cy[1 + k :]
+    uk = cu[1 : 1 + k] - 1j * cu[1 + k :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = yk / uk
+    span = float(t[-1] - t[0]) + float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    return {
+        "frequencies_hz": freqs,
+        "response": h,
+        "reliable": freqs * span >= 1.0 - 1e-6,
+        "residual_rms_rad": np.asarray(float(np.sqrt(np.mean((y - basis @ cy) ** 2)))),
+        "window_s": np.asarray([float(t[0]), float(t[-1])]),
+    }
+
+
+def chain_gains(run: RunData) -> list[float] | None:
+    """The outer loop's gains [k0, k1, k2, k3] of a linearizing controller (from its info)."""
+    info = (run.meta or {}).get("controller") or {}
+    g = info.get("gains")
+    if isinstance(g, list) and g and all(isinstance(x, (int, float)) for x in g):
+        return [float(x) for x in g]
+    return None
+
+
+def chain_theory(gains: Sequence[float], frequencies_hz: np.ndarray) -> np.ndarray:
+    """Theory of the linearized loop: y/y_d = k0 / (s^r + k_{r-1} s^{r-1} + … + k0).
+
+    For the default outer loop (repeated poles) this is the paper's "four repetitive poles".
+
+    Args:
+        gains: [k0, k1, …, k_{r-1}] (r = the chain's length, 4 for one link).
+        frequencies_hz: (k,) frequencies.
+
+    Returns:
+        (k,) complex response.
+    """
+    s = 2j * np.pi * np.asarray(frequencies_hz, dtype=float)
+    den = s ** len(gains)
+    for i, g in enumerate(gains):
+        den = den + g * s**i
+    return gains[0] / den
+
+
+def linear_model(run: RunData) -> Any:
+    """python-control StateSpace of the run's loop (plant from its meta, controller rebuilt from
+    its settings) linearised about the multisine's offset or the step target.
+
+    Raises:
+        ReportError: the run has no meta or the loop cannot be linearised (reason included).
+    """
+    if run.meta is None:
+        raise ReportError(f"run {run.id}: no npz meta to rebuild the loop from")
+    from fjr_mj.controllers.registry import build_controller
+    from fjr_mj.linear import closed_loop_statespace
+    from fjr_mj.params import RobotParams
+
+    try:
+        plant = RobotParams.from_meta(run.meta["params"])
+        nominal = RobotParams.from_meta(run.meta.get("nominal_params", run.meta["params"]))
+        ctrl = build_controller(
+            run.controller_type, nominal, float(run.meta["control_dt"]), _settings_for_build(run)
+        )
+        ref = run.reference
+        off = ref.get("offset_deg", ref.get("target_deg"))
+        off = off if isinstance(off, list) else [off] * plant.n_links
+        return closed_loop_statespace(plant, ctrl, np.radians(np.asarray(off, dtype=float)))
+    except Exception as e:
+        raise ReportError(
+            f"run {run.id}: cannot linearise the loop: {type(e).__name__}: {e}"
+        ) from None
+
+
+def _settings_for_build(run: RunData) -> dict[str, Any]:
+    """The settings of summary.json, with nested settings (``fl``'s ``outer``) cut down to the
+    keys the controller's info reports: summary.json lists every field of the nested dataclass
+    (``q``, ``r``, ``gamma`` … of a ``poles`` outer loop), which the nested type rejects."""
+    settings = dict(run.settings)
+    info = (run.meta or {}).get("controller") or {}
+    for k, v in list(settings.items()):
+        if isinstance(v, dict) and isinstance(info.get(k), dict):
+            settings[k] = {kk: vv for kk, vv in v.items() if kk in info[k]}
+    return settings
+
+
+def linear_model_response(run: RunData, frequencies_hz: np.ndarray) -> np.ndarray:
+    """Frequency response of :func:`linear_model` (link 1 → link 1) at ``frequencies_hz``."""
+    import control
+
+    sys = linear_model(run)
+    w = 2 * np.pi * np.asarray(frequencies_hz, dtype=float)
+    resp = control.frequency_response(sys[0, 0], w)
+    return np.asarray(resp.complex).reshape(-1)
+
+
+def poles_zeros_hz(run: RunData) -> dict[str, list[float]]:
+    """Poles and zeros of :func:`linear_model` (link 1 → link 1) as natural frequencies, Hz."""
+    import control
+
+    sys = linear_model(run)[0, 0]
+    poles = np.asarray(control.poles(sys))
+    zeros = np.asarray(control.zeros(sys))
+    return {
+        "poles_hz": sorted(float(abs(p)) / (2 * np.pi) for p in poles),
+        "zeros_hz": sorted(float(abs(z)) / (2 * np.pi) for z in zeros),
+        "poles": [complex(p) for p in poles],  # type: ignore[dict-item]
+        "zeros": [complex(z) for z in zeros],  # type: ignore[dict-item]
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+# --------------------------------------------------------------------------------------------
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _style(ctrls: Sequence[str], name: str) -> Any:
+    return _STYLES[ctrls.index(name) % len(_STYLES)] if name in ctrls else "-"
+
+
+def _colors(n: int) -> list[Any]:
+    plt = _plt()
+    cmap = plt.get_cmap("tab10")
+    return [cmap(i % 10) for i in range(max(n, 1))]
+
+
+def _label(run: RunData, extra: str = "") -> str:
+    s = run.controller + (f" {extra}" if extra else "")
+    if run.status != "completed":
+        s += f" ({run.status})"
+    return s
+
+
+def _mark_end(ax: Any, run: RunData, x: np.ndarray, y: np.ndarray, color: Any) -> None:
+    if run.status != "completed" and x.size:
+        ax.plot(x[-1:], y[-1:], "x", color=color, ms=8, mew=2)
+
+
+def _save(fig: Any, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    return path
+
+
+def _no_data(ax: Any, text: str = "no data") -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
+
+
+def _plotted(runs: Iterable[RunData]) -> list[RunData]:
+    return [r for r in runs if r.has_data and r.series("t").size > 0]
+
+
+def plot_steps(
+    rs: RunSet,
+    path: str | Path,
+    *,
+    what: str = "angle",
+    controllers: Sequence[str] | None = None,
+    targets: Sequence[float] | None = None,
+    title: str | None = None,
+) -> Path:
+    """Link angle (deg) or tracking error q_ref − q (deg) against time: one axes, every run
+    (paper Fig. 5, 6). Colour = target, line style = controller (first solid, second dashed)."""
+    plt = _plt()
+    ctrls = list(controllers) if controllers is not None else rs.controllers()
+    tgts = list(targets) if targets is not None else rs.targets()
+    cols = _colors(len(tgts))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    drawn_ref: set[float] = set()
+    runs = [r for r in _plotted(rs.runs) if r.controller in ctrls]
+    for r in runs:
+        if r.target_deg is not None and r.target_deg not in tgts:
+            continue
+        ti = tgts.index(r.target_deg) if r.target_deg in tgts else 0
+        t = r.series("t")
+        q, ref = np.degrees(r.series("q_link")), np.degrees(r.series("q_ref"))
+        y = q if what == "angle" else ref - q
+        c = cols[ti]
+        tg = f"{r.target_deg:g}°" if r.target_deg is not None else ""
+        ax.plot(t, y, linestyle=_style(ctrls, r.controller), color=c, lw=1.4, label=_label(r, tg))
+        _mark_end(ax, r, t, y, c)
+        if what == "angle" and r.target_deg is not None and r.target_deg not in drawn_ref:
+            ax.plot(t, ref, color=c, lw=0.8, alpha=0.5, linestyle=(0, (1, 1)))
+            drawn_ref.add(r.target_deg)
+    if not runs:
+        _no_data(ax)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("link angle (deg)" if what == "angle" else "tracking error (deg)")
+    if what != "angle":
+        ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.grid(True, alpha=0.3)
+    ax.set_title(title or f"{rs.scenario}: {'link angle' if what == 'angle' else 'tracking error'}")
+    if runs:
+        ax.legend(fontsize=7, ncol=1, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    return _save(fig, Path(path))
+
+
+def plot_voltage(
+    rs: RunSet,
+    path: str | Path,
+    *,
+    controllers: Sequence[str] | None = None,
+    targets: Sequence[float] | None = None,
+    overlay: bool = False,
+    title: str | None = None,
+) -> Path:
+    """Motor voltage (V) against time (paper Fig. 7): one panel per controller (their ranges
+    differ by orders of magnitude), or with ``overlay`` one axes (the paper's layout)."""
+    plt = _plt()
+    ctrls = list(controllers) if controllers is not None else rs.controllers()
+    tgts = list(targets) if targets is not None else rs.targets()
+    cols, ctrl_cols = _colors(len(tgts)), _colors(len(ctrls))
+    n = 1 if overlay else max(len(ctrls), 1)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n + 1.0), sharex=True, squeeze=False)
+    for i, name in enumerate(ctrls):
+        ax = axes[0 if overlay else i, 0]
+        runs = [r for r in _plotted(rs.runs) if r.controller == name]
+        runs = [r for r in runs if r.target_deg is None or r.target_deg in tgts]
+        for r in runs:
+            ti = tgts.index(r.target_deg) if r.target_deg in tgts else 0
+            # one target on one axes: colour the controllers apart (else colour = target)
+            c = ctrl_cols[i] if overlay and len(tgts) == 1 else cols[ti]
+            t, v = r.series("t"), r.series("voltage")
+            tg = f"{r.target_deg:g}°" if r.target_deg is not None else ""
+            ax.step(
+                t, v, where="post", color=c, lw=1.0,
+                linestyle=_style(ctrls, name) if overlay else "-", label=_label(r, tg),
+            )  # fmt: skip
+            _mark_end(ax, r, t, v, c)
+        if not runs and not overlay:
+            _no_data(ax, f"{name}: no data")
+        ax.set_ylabel("voltage (V)")
+        ax.grid(True, alpha=0.3)
+        if not overlay:
+            ax.set_title(name, fontsize=9, loc="left")
+        if runs:
+            ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title or f"{rs.scenario}: motor voltage")
+    return _save(fig, Path(path))
+
+
+def plot_impacts(rs: RunSet, path: str | Path, *, title: str | None = None) -> Path:
+    """Link angle and tracking error (deg) with the impacts shaded, one column per target
+    (paper Fig. 8)."""
+    plt = _plt()
+    ctrls, tgts = rs.controllers(), rs.targets() or [None]  # type: ignore[list-item]
+    cols = _colors(len(ctrls))
+    fig, axes = plt.subplots(
+        2, len(tgts), figsize=(4.2 * len(tgts) + 1.5, 6), sharex=True, squeeze=False
+    )
+    for j, tg in enumerate(tgts):
+        runs = [r for r in _plotted(rs.runs) if r.target_deg == tg]
+        for r in runs:
+            c = cols[ctrls.index(r.controller)]
+            t = r.series("t")
+            q, ref = np.degrees(r.series("q_link")), np.degrees(r.series("q_ref"))
+            ls = _style(ctrls, r.controller)
+            axes[0, j].plot(t, q, color=c, linestyle=ls, lw=1.2, label=_label(r))
+            axes[1, j].plot(t, ref - q, color=c, linestyle=ls, lw=1.2)
+            _mark_end(axes[0, j], r, t, q, c)
+        for d in runs[0].impacts if runs else []:
+            for ax in axes[:, j]:
+                ax.axvspan(d["at_s"], d["at_s"] + d["duration_s"], color="red", alpha=0.25)
+                ax.axvline(d["at_s"], color="red", lw=0.6, alpha=0.6)
+            axes[0, j].annotate(
+                f"impact {d['torque_Nm']:g} N m, {1e3 * d['duration_s']:g} ms",
+                (d["at_s"], 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+                color="red", va="top", ha="left",
+            )  # fmt: skip
+        if not runs:
+            _no_data(axes[0, j])
+        axes[0, j].set_title(f"target {tg:g}°" if tg is not None else rs.scenario, fontsize=9)
+        axes[1, j].set_xlabel("time (s)")
+        for ax in axes[:, j]:
+            ax.grid(True, alpha=0.3)
+    axes[0, 0].set_ylabel("link angle (deg)")
+    axes[1, 0].set_ylabel("tracking error (deg)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.suptitle(title or f"{rs.scenario}: impacts")
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def plot_sweep(
+    rs: RunSet,
+    path: str | Path,
+    *,
+    controllers: Sequence[str] | None = None,
+    title: str | None = None,
+) -> Path:
+    """Robustness overlays (paper Fig. 10–12): link angle (deg) per sweep point or Monte Carlo
+    sample, one panel per controller (rows) × target (columns)."""
+    plt = _plt()
+    ctrls = list(controllers) if controllers is not None else rs.controllers()
+    tgts = rs.targets() or [None]  # type: ignore[list-item]
+    mc = any(r.mc_sample is not None for r in rs.runs)
+    labels: list[str] = []
+    for r in rs.runs:
+        lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
+        if lab not in labels:
+            labels.append(lab)
+    cols = _colors(len(labels))
+    fig, axes = plt.subplots(
+        len(ctrls), len(tgts), figsize=(4.0 * len(tgts) + 1.5, 2.3 * len(ctrls) + 0.8),
+        sharex=True, squeeze=False,
+    )  # fmt: skip
+    for i, name in enumerate(ctrls):
+        for j, tg in enumerate(tgts):
+            ax = axes[i, j]
+            runs = [r for r in _plotted(rs.runs) if r.controller == name and r.target_deg == tg]
+            for r in runs:
+                lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
+                c = cols[labels.index(lab)]
+                t = r.series("t")
+                q = np.degrees(r.series("q_link"))
+                lab_r = None if mc else _label(r, lab).replace(f"{name} ", "", 1)
+                ax.plot(t, q, color=c, lw=0.9 if mc else 1.2, alpha=0.7 if mc else 1.0, label=lab_r)
+                _mark_end(ax, r, t, q, c)
+            if runs:
+                r0 = runs[0]
+                ax.plot(r0.series("t"), np.degrees(r0.series("q_ref")), color="0.3", lw=0.7,
+                        linestyle=(0, (1, 1)))  # fmt: skip
+                if not mc:
+                    ax.legend(fontsize=6, loc="lower right")
+            else:
+                _no_data(ax)
+            ax.grid(True, alpha=0.3)
+            if i == 0:
+                ax.set_title(f"target {tg:g}°" if tg is not None else "", fontsize=9)
+            if j == 0:
+                ax.set_ylabel(f"{name}\nlink angle (deg)", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    what = "Monte Carlo samples" if mc else ", ".join(k for _, k in rs.varying_overrides())
+    fig.suptitle(title or f"{rs.scenario}: {what}")
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def plot_bode(rs: RunSet, path: str | Path, *, title: str | None = None) -> Path:
+    """Bode magnitude (dB) and phase (deg) against Hz (paper Fig. 9): measured q_ref → q_link
+    (markers), theory of the linearized loop (four repeated poles, solid black) and the loop
+    linearised by python-control (dashed), per controller."""
+    plt = _plt()
+    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    ctrls = rs.controllers()
+    cols = _colors(len(ctrls))
+    theory_drawn: list[list[float]] = []
+    any_data = False
+    notes: list[str] = []
+    for r in rs.runs:
+        if not r.has_data or r.reference.get("type") not in ("multisine", "sine"):
+            continue
+        fr = frequency_response(r)
+        f, h = fr["frequencies_hz"], fr["response"]
+        c = cols[ctrls.index(r.controller)]
+        fine = np.geomspace(f.min() / 2, f.max() * 2, 300)
+        ok = np.isfinite(h) & (np.abs(h) > 0)
+        good, bad = ok & fr["reliable"], ok & ~fr["reliable"]
+        mag, ph = 20 * np.log10(np.abs(h[ok])), np.degrees(np.unwrap(np.angle(h[ok])))
+        sel_good, sel_bad = good[ok], bad[ok]
+        am.semilogx(f[good], mag[sel_good], "o", color=c, label=f"{_label(r)} measured")
+        ap.semilogx(f[good], ph[sel_good], "o", color=c)
+        if bad.any():
+            am.semilogx(f[bad], mag[sel_bad], "o", mfc="none", color=c,
+                        label=f"{r.controller}: window < 1 period (unreliable)")  # fmt: skip
+            ap.semilogx(f[bad], ph[sel_bad], "o", mfc="none", color=c)
+        any_data = any_data or bool(ok.any())
+        g = chain_gains(r)
+        if g is not None and g not in theory_drawn:
+            th = chain_theory(g, fine)
+            lab = f"theory: {len(g)} repeated poles" if len(theory_drawn) == 0 else "theory"
+            am.semilogx(fine, 20 * np.log10(np.abs(th)), "-", color="k", lw=1.2, label=lab)
+            ap.semilogx(fine, np.degrees(np.unwrap(np.angle(th))), "-", color="k", lw=1.2)
+            theory_drawn.append(g)
+        try:
+            lm = linear_model_response(r, fine)
+            am.semilogx(fine, 20 * np.log10(np.abs(lm)), "--", color=c, lw=1.2,
+                        label=f"{r.controller} linearised loop (python-control)")  # fmt: skip
+            ap.semilogx(fine, np.degrees(np.unwrap(np.angle(lm))), "--", color=c, lw=1.2)
+        except ReportError as e:
+            notes.append(str(e))
+    if not any_data:
+        _no_data(am)
+    am.set_ylabel("magnitude (dB)")
+    ap.set_ylabel("phase (deg)")
+    ap.set_xlabel("frequency (Hz)")
+    for ax in (am, ap):
+        ax.grid(True, which="both", alpha=0.3)
+    if any_data:
+        am.legend(fontsize=7, loc="lower left")
+    if notes:
+        ap.text(0.01, 0.02, "\n".join(notes)[:300], transform=ap.transAxes, fontsize=6, color="0.4")
+    fig.suptitle(title or f"{rs.scenario}: frequency response q_ref → q_link")
+    return _save(fig, Path(path))
+
+
+def figure_kinds(rs: RunSet) -> list[str]:
+    """The figures a folder gets (see the module docstring): a subset of ``bode``,
+    ``monte_carlo``, ``sweep``, ``impacts``, ``link_angle``, ``tracking_error``, ``voltage``."""
+    if any(r.reference.get("type") in ("multisine", "sine") for r in rs.runs):
+        return ["bode"]
+    if any(r.mc_sample is not None for r in rs.runs):
+        return ["monte_carlo"]
+    if rs.varying_overrides():
+        return ["sweep"]
+    if any(r.impacts for r in rs.runs):
+        return ["impacts", "voltage"]
+    return ["link_angle", "tracking_error", "voltage"]
+
+
+def write_report(
+    run_dir: str | Path, fig_dir: str | Path | None = None, *, prefix: str | None = None
+) -> list[Path]:
+    """Write the PNG figures of one run folder.
+
+    Args:
+        run_dir: the ``--out`` folder of ``fjr-mj run``.
+        fig_dir: where to write (default ``run_dir/figures``).
+        prefix: file name prefix (default: the scenario name).
+
+    Returns:
+        The paths written, ``<prefix>_<kind>.png`` for each of :func:`figure_kinds`.
+
+    Raises:
+        ReportError: no summary.json, unreadable outputs.
+    """
+    rs = load_runs(run_dir)
+    out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
+    name = prefix or _safe(rs.scenario)
+    paths = []
+    for kind in figure_kinds(rs):
+        p = out / f"{name}_{kind}.png"
+        if kind == "bode":
+            paths.append(plot_bode(rs, p))
+        elif kind in ("monte_carlo", "sweep"):
+            paths.append(plot_sweep(rs, p))
+        elif kind == "impacts":
+            paths.append(plot_impacts(rs, p))
+        elif kind == "voltage":
+            paths.append(plot_voltage(rs, p))
+        else:
+            paths.append(plot_steps(rs, p, what="angle" if kind == "link_angle" else "error"))
+    return paths
+
+
+def _safe(s: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in s)

@@ -1,0 +1,232 @@
+"""fjr-mj report: PNG figures from a run folder, diverged/failed runs, bad folders; and the
+analyses behind the figures against references derived by hand."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjr_mj.cli import main
+from fjr_mj.report import (
+    PNG_MAGIC,
+    ReportError,
+    RunData,
+    chain_theory,
+    figure_kinds,
+    frequency_response,
+    impact_recovery,
+    load_runs,
+    time_to_fraction,
+    write_report,
+)
+
+STEPS = """\
+name: tiny_steps
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: pd, kp: 80, kd: 15}
+  - {type: pd, label: soft, kp: 40, kd: 10}
+reference: {type: step, target_deg: [30, 60]}
+duration_s: 0.3
+"""
+
+SWEEP = """\
+name: tiny_sweep
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: pd, kp: 80, kd: 15}
+reference: {type: step, target_deg: 30}
+duration_s: 0.2
+sweep: {scale: {link.mass: [0.5, 1.5]}}
+"""
+
+MULTISINE = """\
+name: tiny_multisine
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: fl, linearization: exact, feedforward: false}
+initial: {q_link_deg: 90}
+reference: {type: multisine, offset_deg: 90, amplitude_deg: 0.5, frequencies_hz: [1, 2, 4]}
+duration_s: 1.0
+"""
+
+IMPACT = """\
+name: tiny_impact
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: pd, kp: 80, kd: 15}
+reference: {type: step, target_deg: 30}
+disturbances:
+  - {type: impact, link: 1, at_s: 0.1, torque_Nm: 3.0, duration_s: 0.02}
+duration_s: 0.3
+"""
+
+
+def _run_folder(tmp_path: Path, text: str, name: str) -> Path:
+    scn = tmp_path / f"{name}.yaml"
+    scn.write_text(text)
+    out = tmp_path / name
+    assert main(["run", str(scn), "--out", str(out), "--workers", "1", "--no-recording",
+                 "--quiet"]) == 0  # fmt: skip
+    return out
+
+
+def _assert_png(path: Path) -> None:
+    assert path.is_file(), path
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC, f"{path}: not a PNG"
+    assert len(data) > 2000, f"{path}: suspiciously small ({len(data)} bytes)"
+
+
+@pytest.fixture(scope="module")
+def steps_dir(tmp_path_factory) -> Path:
+    return _run_folder(tmp_path_factory.mktemp("report"), STEPS, "tiny_steps")
+
+
+def test_report_writes_the_step_figures(steps_dir, tmp_path, capsys):
+    figs = tmp_path / "figs"
+    assert main(["report", str(steps_dir), "--out", str(figs)]) == 0
+    printed = capsys.readouterr().out.split()
+    names = sorted(p.name for p in figs.iterdir())
+    assert names == [
+        "tiny_steps_link_angle.png",
+        "tiny_steps_tracking_error.png",
+        "tiny_steps_voltage.png",
+    ]
+    for n in names:
+        _assert_png(figs / n)
+        assert str(figs / n) in printed
+
+
+def test_report_default_folder_is_dir_figures(steps_dir):
+    paths = write_report(steps_dir)
+    assert paths and all(p.parent == steps_dir / "figures" for p in paths)
+
+
+def test_report_on_a_folder_without_summary_exits_2(tmp_path, capsys):
+    (tmp_path / "stray.npz").write_bytes(b"")
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no summary.json" in err and str(tmp_path) in err
+    assert "Traceback" not in err
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+
+
+def test_report_on_a_broken_summary_exits_2(tmp_path, capsys):
+    (tmp_path / "summary.json").write_text("{not json")
+    assert main(["report", str(tmp_path)]) == 2
+    assert "summary.json" in capsys.readouterr().err
+
+
+def test_report_handles_diverged_truncated_and_failed_runs(steps_dir, tmp_path, capsys):
+    # Copy the folder; make run 0 'diverged' (arrays truncated, NaN tail), run 1 'failed' (no npz).
+    work = tmp_path / "broken"
+    work.mkdir()
+    summary = json.loads((steps_dir / "summary.json").read_text())
+    ids = [r["id"] for r in summary["runs"]]
+    for rid in ids[2:]:
+        (work / f"{rid}.npz").write_bytes((steps_dir / f"{rid}.npz").read_bytes())
+    with np.load(steps_dir / f"{ids[0]}.npz") as z:
+        arrays = {k: np.array(z[k]) for k in z.files}
+    keep = 120
+    for k in arrays:
+        if k != "meta":
+            arrays[k] = arrays[k][:keep].astype(float)
+    arrays["q_link"][-5:] = np.nan
+    np.savez(work / f"{ids[0]}.npz", **arrays)
+    summary["runs"][0].update(status="diverged", reason="state out of bounds")
+    summary["runs"][1].update(status="failed", reason="RuntimeError: boom", metrics=None)
+    (work / "summary.json").write_text(json.dumps(summary))
+
+    rs = load_runs(work)
+    assert rs.runs[0].series("q_link").size == keep - 5  # drawn up to the first NaN
+    assert rs.runs[1].arrays is None
+    assert main(["report", str(work)]) == 0
+    err = capsys.readouterr().err
+    assert f"{ids[0]}: diverged" in err and f"{ids[1]}: no npz (failed" in err
+    for p in (work / "figures").iterdir():
+        _assert_png(p)
+
+
+def test_report_sweep_impact_and_bode_kinds(tmp_path):
+    sweep = _run_folder(tmp_path, SWEEP, "tiny_sweep")
+    impact = _run_folder(tmp_path, IMPACT, "tiny_impact")
+    multi = _run_folder(tmp_path, MULTISINE, "tiny_multisine")
+    assert figure_kinds(load_runs(sweep)) == ["sweep"]
+    assert figure_kinds(load_runs(impact)) == ["impacts", "voltage"]
+    assert figure_kinds(load_runs(multi)) == ["bode"]
+    for d in (sweep, impact, multi):
+        paths = write_report(d, tmp_path / "figs")
+        assert paths
+        for p in paths:
+            _assert_png(p)
+    rs = load_runs(sweep)
+    assert [rs.sweep_label(r) for r in rs.runs] == ["link.mass x0.5", "link.mass x1.5"]
+
+
+# --------------------------------------------------------------------------------------------
+# Analyses against hand-derived references
+# --------------------------------------------------------------------------------------------
+
+
+def _synthetic(t, q, ref, reference, *, impacts=(), status="completed") -> RunData:
+    col = lambda a: np.asarray(a, dtype=float).reshape(-1, 1)  # noqa: E731
+    arrays = {"t": np.asarray(t, float), "q_link": col(q), "q_ref": col(ref),
+              "voltage": col(np.zeros_like(t))}  # fmt: skip
+    return RunData(
+        id="synthetic", controller="x", controller_type="x", settings={}, reference=reference,
+        overrides={}, status=status, reason=None, metrics={}, mc_sample=None, arrays=arrays,
+        meta={"disturbances": [dict(d) for d in impacts]},
+    )  # fmt: skip
+
+
+def test_frequency_response_recovers_a_known_complex_gain():
+    # y = Σ |H_k| a sin(ω_k t + φ_k + ∠H_k): the fit must return H_k (exact up to round-off on
+    # whole periods: 1e-9).
+    f = np.array([0.5, 1.0, 2.5])
+    h = np.array([0.9 * np.exp(-0.3j), 0.5 * np.exp(-1.2j), 0.1 * np.exp(-2.8j)])
+    t = np.arange(0, 6.0, 1e-3)
+    u = 0.01 * np.sum(np.sin(2 * np.pi * np.outer(t, f) + [0.1, 0.7, 2.0]), axis=1)
+    y = 0.01 * np.sum(
+        np.abs(h) * np.sin(2 * np.pi * np.outer(t, f) + [0.1, 0.7, 2.0] + np.angle(h)), axis=1
+    )
+    run = _synthetic(t, 1.0 + y, 1.0 + u, {"type": "multisine", "frequencies_hz": f.tolist()})
+    fr = frequency_response(run, settle_s=2.0)
+    np.testing.assert_allclose(fr["response"], h, rtol=1e-9, atol=1e-9)
+
+
+def test_chain_theory_is_four_repeated_poles():
+    # gains of (s + 6)^4: k0..k3 = 1296, 864, 216, 24 -> T(j·6) = 1/(1 + j)^4 = −1/4.
+    f = np.array([6 / (2 * np.pi)])
+    t = chain_theory([1296.0, 864.0, 216.0, 24.0], f)
+    np.testing.assert_allclose(t, [-0.25 + 0j], atol=1e-12)
+
+
+def test_impact_recovery_and_time_to_fraction_on_a_known_signal():
+    # q = target − 5° e^{−(t − 1)} after an impact at 1 s: leaves 1° until t = 1 + ln 5.
+    t = np.arange(0, 6.0, 1e-3)
+    tgt = math.radians(30)
+    q = np.where(t < 1.0, tgt, tgt - math.radians(5) * np.exp(-(t - 1.0)))
+    run = _synthetic(t, q, np.full_like(t, tgt), {"type": "step", "target_deg": [30.0]},
+                     impacts=[{"type": "impact", "link": 1, "at_s": 1.0, "torque_Nm": 1.0,
+                               "duration_s": 0.05}])  # fmt: skip
+    rec = impact_recovery(run, band_deg=1.0)
+    assert rec["recovered"]
+    np.testing.assert_allclose(rec["recovery_s"], math.log(5), atol=2e-3)  # one sample: 1 ms
+    np.testing.assert_allclose(rec["peak_deviation_deg"], 5.0, rtol=1e-9)
+    # A ramp 0 -> 30° over 2 s reaches 90 % at 1.8 s (linear interpolation is exact on a ramp).
+    ramp = _synthetic(t, np.minimum(t / 2, 1) * tgt, np.full_like(t, tgt),
+                      {"type": "step", "target_deg": [30.0]})  # fmt: skip
+    np.testing.assert_allclose(time_to_fraction(ramp, 0.9), 1.8, atol=1e-9)
+
+
+def test_impact_recovery_without_impact_raises():
+    t = np.arange(0, 1.0, 1e-3)
+    run = _synthetic(t, t, t, {"type": "step", "target_deg": [30.0]})
+    with pytest.raises(ReportError, match="no impact"):
+        impact_recovery(run)
