@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.errors import FjrError, ParameterError
+from fjr_mj.friction import feeny_moon
 from fjr_mj.params import RobotParams
 
 __all__ = [
@@ -81,19 +82,12 @@ class LinearizationSingularError(FjrError):
     """The linearizing decoupling gain β vanishes (or nearly) where the law is needed."""
 
 
-def _sech(x: np.ndarray | float) -> np.ndarray:
-    e = np.exp(-np.abs(x))
-    return 2.0 * e / (1.0 + e * e)
-
-
 def f2_friction(v: np.ndarray | float, fc: Any, mu_k: Any, alpha: Any, beta: Any) -> np.ndarray:
     """Feeny–Moon f2(v) = fc (mu_k + (1 - mu_k) sech(beta v)) tanh(alpha v) (paper eq. 9).
 
-    Same formula as :func:`fjr_mj.friction.feeny_moon` (tested equal); repeated here so that the
-    control maths does not import MuJoCo.
+    Positional form of :func:`fjr_mj.friction.feeny_moon` (which imports no MuJoCo).
     """
-    v = np.asarray(v, dtype=float)
-    return fc * (mu_k + (1.0 - mu_k) * _sech(beta * v)) * np.tanh(alpha * v)
+    return feeny_moon(v, coulomb=fc, mu_k=mu_k, alpha=alpha, beta=beta)
 
 
 def _friction_arrays(params: RobotParams) -> tuple[np.ndarray, ...]:

@@ -28,11 +28,13 @@ import math
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # the pure functions (feeny_moon) must not pull in MuJoCo
+    import mujoco
 
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import FrictionParams
@@ -210,6 +212,8 @@ def friction_callback(
     keys = ((_BY_ID, id(model)), (_BY_ADDR, _model_address(model)))
     with _LOCK:
         if _DEPTH == 0:
+            import mujoco
+
             _PREVIOUS = mujoco.get_mjcb_passive()
             mujoco.set_mjcb_passive(_dispatch)
         _DEPTH += 1
@@ -230,6 +234,8 @@ def friction_callback(
                     table.pop(key, None)
             _DEPTH -= 1
             if _DEPTH == 0:
+                import mujoco
+
                 mujoco.set_mjcb_passive(_PREVIOUS)
                 _PREVIOUS = None
 
@@ -243,6 +249,8 @@ def hook_suspended() -> Iterator[None]:
     model while a friction context is open elsewhere (another run in the same process) would
     fail. :func:`fjr_mj.model.build_model` compiles inside this context.
     """
+    import mujoco
+
     with _LOCK:
         current = mujoco.get_mjcb_passive()
         if current is None:

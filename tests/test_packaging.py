@@ -21,10 +21,23 @@ def _run(code: str) -> str:
 
 @pytest.mark.parametrize(
     "module",
-    ["fjr_mj", "fjr_mj.params", "fjr_mj.controllers.base", "fjr_mj.controllers.pd"]
+    ["fjr_mj", "fjr_mj.params", "fjr_mj.friction", "fjr_mj.controllers.registry"]
     + [
         f"fjr_mj.controllers.{m}"
-        for m in ("polynomial", "riccati", "hji")
+        for m in (
+            "base",
+            "pd",
+            "chain",
+            "polynomial",
+            "riccati",
+            "hji",
+            "feedback_linearization",
+            "outer",
+            "fl",
+            "lqr",
+            "uncertainty",
+            "hinf",
+        )
         if (ROOT / "controllers" / f"{m}.py").exists()
     ],
 )
