@@ -193,6 +193,11 @@ class FLController:
             out["paper_coefficients"] = vars(self._single.paper_coefficients()).copy()
         return out
 
+    @property
+    def chain_jet(self) -> ChainJet | None:
+        """The n-link jet linearization of the nominal MjModel (None for the closed forms)."""
+        return self._jet
+
     def output_jet(self, meas: Measurement) -> np.ndarray:
         """(r, n) rows y, y', ..., y^(r-1) of the linearized output at the measured state."""
         return self._evaluate(meas)[0]

@@ -666,7 +666,7 @@ class FLHinfController:
         from fjr_mj.controllers.feedback_linearization import ChainJet
         from fjr_mj.simulator import static_equilibrium
 
-        jets = [self._fl._jet] + [
+        jets = [self._fl.chain_jet] + [
             ChainJet(perturb_params(self.params, u, 1.0)) for u in self.uncertain
         ]
         r = self.order
@@ -827,8 +827,8 @@ class FLHinfController:
 
     def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         fl = self._fl
-        jet, alpha, beta = fl._evaluate(meas)
-        yd = fl._desired(ref, meas.t)  # (r + 1, n)
+        jet, alpha, beta = fl.linearize(meas)
+        yd = fl.desired_jet(ref, meas.t)  # (r + 1, n)
         r = self.order
         err = jet - yd[:r]  # (r, n)
         e_int = self._integ.update(meas.t, err[0]) if self.integral else None
