@@ -21,9 +21,13 @@ law), u = −R⁻¹ Bᵀ V_xᵀ, and the voltage of eq. 45, V = g⁻¹(u + … �
   10–30 % overshoot. It removes the steady error of a perturbed plant (Tables I–II extremes).
 * **Linearization** ``paper`` (default: the 4-chain of eq. 41–43, q''' without its D θ''
   term to break the algebraic loop, the D-terms as the disturbances w7, w8) or ``exact`` (the
-  flat output y = q + a q' + b θ of one link; the paper's chain fields are then used on the
-  flat output's error jet with x1 ≈ q: an approximation of the uncertainty model, exact for
-  D = 0). The paper's own linearization MEETS the settling claim (steps to 90/120/180° on
+  flat output y = q + a q' + b θ of one link). With ``exact`` the field of a *physical*
+  uncertain parameter is exact for any D: the flat chain's own series (Φ, its inverse series,
+  α and β of the perturbed and nominal models composed;
+  :func:`~fjr_mj.controllers.uncertainty.flat_chain_fields`). The paper's chain coefficients
+  and w7/w8 (the default set) describe the q'''' chain and keep the paper's fields on the flat
+  output's error jet: exact for D = 0, an approximation for D > 0. The paper's own
+  linearization MEETS the settling claim (steps to 90/120/180° on
   paper_sec6 settle by 5 s) under this H∞ layer — but only with eq. 46's A (``drift: f_L``):
   cancelling f_L as well (``drift: chain``, which is what plain pole placement on the chain
   does) leaves 49–106° steady errors. Keeping f_L, the low-frequency law never feeds x4 (which
@@ -52,8 +56,13 @@ f2/G is added as feed-forward.
 For n links (``fl_hinf``, ``linearization: exact`` via the MjModel jets: relative degree 4
 per joint for D = 0, 3 for D > 0 — the chain length adapts), each link gets its own game
 (decoupled, the paper's recommendation) or, with ``coupled: true``, one game on all stacked
-states; the per-link fields are then affine (degree ≤ 1) in the link's own error, computed
-from the jets of perturbed nominal models (finite differences), not exact polynomials.
+states. The per-link fields are exact polynomials of the design degree in the output jet
+(:func:`~fjr_mj.controllers.uncertainty.chain_n_fields`: M(q), Coriolis and gravity of the
+planar chain as exact series, M⁻¹ as a power series; decoupled: the link's own jet, the others
+at 0; coupled: all, built to degree − 2, the most the HJI of that degree uses). They replace
+the former affine finite-difference fields, whose model
+(ChainJets of perturbed nominal models) is kept as ``_chain_fields_n`` for the tests: the
+series' constant and linear terms agree with it to ~1e-6.
 """
 
 from __future__ import annotations
@@ -75,7 +84,9 @@ from fjr_mj.controllers.uncertainty import (
     DisturbanceField,
     UncertainParameter,
     chain_fields,
+    chain_n_fields,
     chain_rhs,
+    flat_chain_fields,
     parse_uncertain,
     perturb_params,
     plant_fields,
@@ -347,6 +358,8 @@ def _penalty(
 
 
 _LINEARIZATIONS = ("auto", "exact", "paper")
+#: The coupled n-link design builds its fields to degree − this (see FLHinfController._design).
+_COUPLED_FIELD_DROP = 2
 _DRIFTS = ("f_L", "chain")
 
 
@@ -640,14 +653,41 @@ class FLHinfController:
             f = _with_integral(f, 4)
         # Voltage applied at u = 0 (for the Δg V term of g / physical uncertainties).
         v0 = (-1.0 / c.g) * chain_rhs(c, x, linear=not keep)
-        fields = chain_fields(
-            m, self.uncertain, q_d=q_d, n_state=n, degree=deg, voltage=v0, params=self.params
-        )
+        if self._fl.form == "flat":
+            # Exact chain: physical fields from the flat output's own series (eq. 31 at the
+            # same chain state z); chain coefficients / w7, w8 keep the paper's fields.
+            fields = flat_chain_fields(
+                m, self.uncertain, q_d=q_d, n_state=n, degree=deg, kept_drift=last,
+                params=self.params, voltage=v0,
+            )  # fmt: skip
+        else:
+            fields = chain_fields(
+                m, self.uncertain, q_d=q_d, n_state=n, degree=deg, voltage=v0, params=self.params
+            )
         h = _penalty(e, s.q1, s.q2, s.q6, 4 if self.integral else None)
-        info = {"q_d_deg": math.degrees(q_d), "drift": self._drift}
+        info = {
+            "q_d_deg": math.degrees(q_d),
+            "drift": self._drift,
+            "fields_model": self._fields_model(),
+        }
         return design_game(
             f, [_unit_column(n, 3, deg)], fields, h, r=s.r, gamma=s.gamma, degree=deg, info=info
         )
+
+    def _fields_model(self) -> str:
+        """How the disturbance fields are built (for info())."""
+        if self.n > 1:
+            return "exact series of the n-link chain in the output jet (M⁻¹ as a power series)"
+        if self._fl.form != "flat":
+            return "paper chain eq. 43 (exact Taylor series about q_d)"
+        phys = any(u.kind == "physical" for u in self.uncertain)
+        other = any(u.kind != "physical" for u in self.uncertain)
+        exact = "physical names: exact series of the flat chain (Φ⁻¹ composed)"
+        paper = "chain coefficients/w7/w8: paper chain fields on the flat error jet" + (
+            " (exact, D = 0)" if self._single is not None and self._single.damping == 0.0
+            else " (approximate, D > 0)"
+        )  # fmt: skip
+        return "; ".join(([exact] if phys else []) + ([paper] if other else []))
 
     def _chain_fields_n(
         self, q_d: np.ndarray
@@ -660,8 +700,35 @@ class FLHinfController:
         the same true jet y; s_P(y) the state with that jet under the perturbed model; V0 the
         nominal voltage at v = 0) at the set-point, and its derivative along the link's own jet
         coordinates, by central differences on the ChainJets of the perturbed nominal models.
-        Affine only: the single link's exact polynomial fields come from
-        :func:`~fjr_mj.controllers.uncertainty.chain_fields` instead.
+        Affine only, and no longer used by the designs (they take the exact series of
+        :func:`~fjr_mj.controllers.uncertainty.chain_n_fields`): kept as the independent
+        MuJoCo-based reference the tests check the series against.
+        """
+        d_of = self._chain_field_values(q_d)
+        r = self.order
+        n = self.n
+        y0 = np.zeros((r, n))
+        y0[0] = q_d
+        d0 = d_of(y0)
+        hstep = 1e-4
+        # grads[j, i, k, l] = d d_{j, link i} / d y[k, link l] (central differences).
+        grads = np.zeros((len(self.uncertain), n, r, n))
+        for l_ in range(n):
+            for k in range(r):
+                yp, ym = y0.copy(), y0.copy()
+                yp[k, l_] += hstep
+                ym[k, l_] -= hstep
+                grads[:, :, k, l_] = (d_of(yp) - d_of(ym)) / (2 * hstep)
+        return [
+            [(u, float(d0[j, i]), grads[j, i]) for j, u in enumerate(self.uncertain)]
+            for i in range(n)
+        ]
+
+    def _chain_field_values(self, q_d: np.ndarray) -> Any:
+        """n links: y ↦ d (p, n), eq. 31 on the chain evaluated numerically at the jet y (r, n).
+
+        The reference for the exact series (the finite-difference model of
+        :meth:`_chain_fields_n`): ChainJets of the perturbed nominal models, Newton for the state.
         """
         from fjr_mj.controllers.feedback_linearization import ChainJet
         from fjr_mj.simulator import static_equilibrium
@@ -709,22 +776,7 @@ class FLHinfController:
                 out.append(ev.alpha + ev.beta @ v0 - ev0.alpha - ev0.beta @ v0)
             return np.array(out)  # (p, n)
 
-        y0 = np.zeros((r, n))
-        y0[0] = q_d
-        d0 = d_of(y0)
-        hstep = 1e-4
-        # grads[j, i, k, l] = d d_{j, link i} / d y[k, link l] (central differences).
-        grads = np.zeros((len(self.uncertain), n, r, n))
-        for l_ in range(n):
-            for k in range(r):
-                yp, ym = y0.copy(), y0.copy()
-                yp[k, l_] += hstep
-                ym[k, l_] -= hstep
-                grads[:, :, k, l_] = (d_of(yp) - d_of(ym)) / (2 * hstep)
-        return [
-            [(u, float(d0[j, i]), grads[j, i]) for j, u in enumerate(self.uncertain)]
-            for i in range(n)
-        ]
+        return d_of
 
     def _design(self, q_d: np.ndarray) -> list[GameDesign]:
         if self.n == 1:
@@ -732,7 +784,6 @@ class FLHinfController:
         s = self.settings
         deg = s.degree
         r, ns = self.order, self.n_state
-        lin = self._chain_fields_n(q_d)
         if not s.coupled:
             out = []
             for i in range(self.n):
@@ -740,17 +791,22 @@ class FLHinfController:
                 f = chain_drift(e, r, None)
                 if self.integral:
                     f = _with_integral(f, r)
+                # Exact series of the chain in link i's own jet (the other links held at 0).
+                index = [[k if l_ == i else None for l_ in range(self.n)] for k in range(r)]
+                polys = chain_n_fields(
+                    self.params, self.uncertain, q_d=q_d, order=r, index=index, n_vars=ns,
+                    degree=deg,
+                )  # fmt: skip
                 fields = []
-                for u, d0, dd in lin[i]:
-                    d = d0 + sum(float(dd[k, i]) * e[k] for k in range(r))
+                for u, d in zip(self.uncertain, polys, strict=True):
                     rows: list[TaylorPoly | float] = [0.0] * ns
-                    rows[r - 1] = d
+                    rows[r - 1] = d[i]
                     fields.append(DisturbanceField(u, stack(rows), r - 1))
                 h = _penalty(e, s.q1, s.q2, s.q6, r if self.integral else None)
                 info = {
                     "link": i + 1,
                     "q_d_deg": math.degrees(float(q_d[i])),
-                    "fields_model": "affine (finite differences)",
+                    "fields_model": self._fields_model(),
                 }
                 out.append(
                     design_game(
@@ -775,13 +831,19 @@ class FLHinfController:
             if self.integral:
                 rows_f.append(e[o])
         f = stack(rows_f)
+        index = [[l_ * ns + k for l_ in range(self.n)] for k in range(r)]
+        # The HJI to degree d sees a field only to degree d − 2 (in V_x g gᵀ V_xᵀ both V_x have
+        # degree ≥ 1): building the series no higher keeps 28 states fast (7 links: 16 s at
+        # degree 4 against 0.15 s at 2) and changes no coefficient of V or of the law.
+        polys = chain_n_fields(
+            self.params, self.uncertain, q_d=q_d, order=r, index=index, n_vars=N,
+            degree=max(deg - _COUPLED_FIELD_DROP, 1),
+        )  # fmt: skip
         fields = []
         for i in range(self.n):
             o = i * ns
-            for u, d0, dd in lin[i]:
-                d = d0 + sum(
-                    float(dd[k, l_]) * e[l_ * ns + k] for k in range(r) for l_ in range(self.n)
-                )
+            for u, dj in zip(self.uncertain, polys, strict=True):
+                d = dj[i]
                 rows2: list[TaylorPoly | float] = [0.0] * N
                 rows2[o + r - 1] = d
                 name = UncertainParameter(f"{u.name}@link{i + 1}", u.alpha, u.form)
@@ -796,7 +858,11 @@ class FLHinfController:
         gam = s.gamma
         if isinstance(gam, tuple):
             gam = tuple(gam) * self.n
-        info = {"coupled": True, "q_d_deg": np.degrees(q_d).tolist()}
+        info = {
+            "coupled": True,
+            "q_d_deg": np.degrees(q_d).tolist(),
+            "fields_model": self._fields_model(),
+        }
         return [design_game(f, g, fields, stack(hrows), r=s.r, gamma=gam, degree=deg, info=info)]
 
     # -- protocol -----------------------------------------------------------------------------
@@ -818,6 +884,7 @@ class FLHinfController:
             "drift": self._drift,
             "coupled": s.coupled and self.n > 1,
             "uncertain": [u.to_meta() for u in self.uncertain],
+            "fields_model": self._fields_model(),
             "default_note": (
                 "one link: 'paper' linearization with f_L kept in A (eq. 46) meets the 5 s claim "
                 "on paper_sec6; cancelling f_L too (drift 'chain') does not (see evidence)"

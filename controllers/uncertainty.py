@@ -13,7 +13,7 @@ the difference between the model's right-hand side with that one parameter at it
 with every parameter nominal. The fields are *built*, not typed in: F is evaluated with exact
 :class:`~fjr_mj.controllers.polynomial.TaylorPoly` arithmetic (sin, cos exact) as a polynomial
 in the error state about the set-point, so sin(x1) becomes sin(e1 + q_d) expanded about q_d.
-Two models are covered:
+The models covered:
 
 * :func:`chain_fields` — the paper's 4-chain of a single link (eq. 42–43), last row
 
@@ -28,6 +28,21 @@ Two models are covered:
   the fields are exactly Table IV (d1 = −a1N α1 x4, …, d7 = c1 β4, d8 = c2 β5). The voltage
   term's change Δg V is taken with the voltage the linearization applies at u = 0 (``voltage``
   argument; eq. 22's Δg·u with the new input u left out, as Table IV does).
+* :func:`flat_chain_fields` — the exact linearization of one link (any D ≥ 0): the chain state
+  is the flat output's error jet z = Φ(s) − z_d, y = q + a q' + b θ. Φ (sin q exact) is built
+  from the closed forms (:func:`flat_output_jet`), inverted as a power series
+  (:func:`invert_series`: fixed-point iteration in truncated arithmetic), and the field of a
+  physical parameter is d_j(z) = α_j(s_j(z)) + β_j(s_j(z)) V0(z) − α0(s0(z)) − β0(s0(z)) V0(z),
+  s_P(z) = s_dP + Φ_P⁻¹(z), V0 the nominal law's voltage at u = 0: exact to the truncation
+  degree (tests: error ∝ |z|^(degree+1) against fsolve + closed forms). For D = 0 it is
+  :func:`chain_fields`. Chain coefficients and w7/w8 perturb the paper's q'''' chain, which
+  has no y'''' counterpart for D > 0: they keep the paper fields on z (an approximation).
+* :func:`chain_n_fields` — n links (output q, relative degree 4 for D = 0, 3 for D > 0):
+  M(q), c(q, q'), g(q) as exact series (:mod:`fjr_mj.controllers.chain`), M⁻¹ as a power
+  series, the motor side linear; the physical state as a series in the output jet z
+  (:func:`chain_polynomials`; θ' = 0 on the zero dynamics for D > 0) and the same eq. 31
+  difference at the same z, now a polynomial of the design degree (it was affine, by finite
+  differences; that model stays in ``fl_hinf`` as the tests' reference).
 * :func:`plant_fields` — the nonlinear single-link plant itself (eq. 40) in the state
   [q − q_d, q', θ − θ_d, θ'] with the holding voltage V_hold(q_d) as feed-forward (the
   comparator ``nl_hinf``); Δ(G V) is taken at V = V_hold (the feedback part left out). The
@@ -41,12 +56,13 @@ elsewhere (an integral-of-error state, when present, is last and carries no dist
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from fjr_mj.controllers.chain import link_torque_poly, mass_matrix_poly, solve_series
 from fjr_mj.controllers.feedback_linearization import PaperCoefficients, SingleLinkFJR
 from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.errors import ParameterError
@@ -64,6 +80,13 @@ __all__ = [
     "perturb_coefficients",
     "chain_rhs",
     "chain_fields",
+    "flat_output_jet",
+    "invert_series",
+    "flat_chain_coordinates",
+    "flat_chain_fields",
+    "ChainPolynomials",
+    "chain_polynomials",
+    "chain_n_fields",
     "plant_rhs",
     "plant_fields",
 ]
@@ -379,6 +402,335 @@ def chain_fields(
                 c1 = SingleLinkFJR.from_params(perturb_params(params, u, 1.0)).paper_coefficients()
             d = chain_rhs(c1, x) - f0 + (c1.g - c0.g) * v0
         out.append(DisturbanceField(u, _column(n_state, 3, d, degree), 3))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The exact (flat-output) chain of one link
+
+
+def _sin_cos(q: Any) -> tuple[Any, Any]:
+    if isinstance(q, TaylorPoly):
+        return q.sin(), q.cos()
+    return math.sin(q), math.cos(q)
+
+
+def flat_output_jet(
+    model: SingleLinkFJR, q: Any, dq: Any, theta: Any, dtheta: Any
+) -> tuple[list[Any], Any, Any]:
+    """([y, y', y'', y'''], α, β) of the flat output y = q + a q' + b θ, y'''' = α + β V.
+
+    The closed forms of :meth:`SingleLinkFJR.flat_jet` and :meth:`SingleLinkFJR.flat_alpha_beta`
+    written once for floats or :class:`TaylorPoly` arguments (exact truncated arithmetic: sin q,
+    cos q expanded exactly), with the motor friction f2(θ') left out (it enters through θ''
+    only, is matched and cancelled by V). With D = 0: y = q, the jet is Spong's.
+
+    Args:
+        model: the single link (its own a, b).
+        q, dq, theta, dtheta: the physical state s (absolute values; rad, rad/s).
+
+    Returns:
+        The jet rows (none depends on V), α(s) (V = 0) and β(s) = κ(q) G / J.
+    """
+    a, b = model.flat_coefficients()
+    i, k, d, fv, mgl = model.inertia, model.stiffness, model.damping, model.fv, model.mgl
+    jm, bm, gain = model.motor_inertia, model.bm, model.gain
+    c1 = 1.0 - a * (d + fv) / i
+    sq, cq = _sin_cos(q)
+    uc = k * (theta - q) + d * (dtheta - dq)
+    q2 = (uc - mgl * sq - fv * dq) / i
+    th2 = (-bm * dtheta - uc) / jm  # θ'' at V = 0, friction out
+    q3_0 = (k * (dtheta - dq) - (d + fv) * q2 - mgl * cq * dq) / i
+    q3 = q3_0 + d * th2 / i
+    y0 = q + a * dq + b * theta
+    y1 = dq + a * q2 + b * dtheta
+    y2 = c1 * q2 + (a / i) * (k * (dtheta - dq) - mgl * cq * dq)
+    y3 = c1 * q3_0 + (a / i) * (-k * q2 - mgl * (cq * q2 - sq * dq * dq))
+    y4 = (
+        c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq * dq * dq - cq * q2)) / i
+        + (a / i) * mgl * sq * dq * q2
+        - (a / i) * (k + mgl * cq) * q3
+        + (a / i) * mgl * (cq * dq * dq * dq + 2.0 * sq * dq * q2)
+    )
+    kappa = c1 * k / i - c1 * (d + fv) * d / i**2 - a * (k + mgl * cq) * d / i**2
+    return [y0, y1, y2, y3], y4, kappa * gain / jm
+
+
+def invert_series(
+    phi: Callable[..., TaylorPoly], n_inputs: int, *, n_vars: int, degree: int, tol: float = 1e-9
+) -> TaylorPoly:
+    """The power series σ(z) = Φ⁻¹(z) of a map Φ with Φ(0) = 0 and invertible Jacobian L.
+
+    Fixed-point iteration in truncated arithmetic, σ ← L⁻¹(z − N(σ)) with Φ(σ) = L σ + N(σ),
+    from σ = L⁻¹ z: N has no terms below degree 2, so each pass fixes one more degree and
+    ``degree`` passes give σ exactly to ``degree`` (the composition Φ(σ(z)) is taken by
+    calling ``phi`` on polynomials, so sin/cos stay exact).
+
+    Args:
+        phi: callable taking ``n_inputs`` TaylorPolys (σ components) and returning a TaylorPoly
+            with ``n_inputs`` outputs (its constant term is ignored: Φ(0) = 0 up to round-off).
+        n_inputs: dimension of σ and z; z is the first ``n_inputs`` of ``n_vars`` variables.
+        n_vars, degree: the variables and truncation degree of the result.
+        tol: on |Φ(0)| relative to the linear part, as a check of the expansion point.
+
+    Returns:
+        σ(z), ``n_inputs`` outputs over ``n_vars`` variables.
+
+    Raises:
+        ParameterError: Φ(0) ≠ 0 or a singular Jacobian (not a local diffeomorphism).
+    """
+    x1 = variables(n_inputs, 1)
+    lin = phi(*[x1[i] for i in range(n_inputs)])
+    jac = lin.homogeneous(1)
+    scale = float(np.max(np.abs(jac)))
+    if np.max(np.abs(lin.coef[:, 0])) > tol * max(scale, 1.0):
+        raise ParameterError(
+            f"invert_series: Φ(0) must be 0 (expand about the equilibrium), got {lin.coef[:, 0]}"
+        )
+    if np.linalg.cond(jac) > 1e12:
+        raise ParameterError("invert_series: the Jacobian of Φ at 0 is singular")
+    linv = np.linalg.inv(jac)
+    e = variables(n_vars, degree)
+    z = stack([e[i] for i in range(n_inputs)])
+    sigma = linv @ z
+    for _ in range(degree):
+        nl = phi(*[sigma[i] for i in range(n_inputs)]) - jac @ sigma
+        nl.coef[:, 0] = 0.0
+        sigma = linv @ (z - nl)
+    return sigma
+
+
+def flat_chain_coordinates(
+    model: SingleLinkFJR, q_d: float, *, n_vars: int, degree: int
+) -> tuple[np.ndarray, TaylorPoly, TaylorPoly, TaylorPoly]:
+    """The flat chain z = Φ(s) − z_d of one link about its equilibrium at q_d, inverted.
+
+    s_d = (q_d, 0, θ_d, 0) with θ_d the static motor angle of ``model``, z_d = Φ(s_d) =
+    (q_d + b θ_d, 0, 0, 0).
+
+    Returns:
+        (s_d (4,), σ(z) = s − s_d as a series in z (4 outputs; z the first 4 of ``n_vars``
+        variables), α(s_d + σ(z)), β(s_d + σ(z))), all to ``degree``.
+    """
+    th_d = model.static_theta(q_d)
+    s_d = np.array([q_d, 0.0, th_d, 0.0])
+    z_d = np.array(flat_output_jet(model, *s_d)[0], dtype=float)
+
+    def phi(*sig: TaylorPoly) -> TaylorPoly:
+        jet, _, _ = flat_output_jet(model, *(s_d[i] + sig[i] for i in range(4)))
+        return stack(jet) - z_d
+
+    sigma = invert_series(phi, 4, n_vars=n_vars, degree=degree)
+    _, alpha, beta = flat_output_jet(model, *(s_d[i] + sigma[i] for i in range(4)))
+    return s_d, sigma, alpha, beta
+
+
+def flat_chain_fields(
+    model: SingleLinkFJR,
+    uncertain: Sequence[UncertainParameter],
+    *,
+    q_d: float,
+    n_state: int = 4,
+    degree: int = 4,
+    kept_drift: TaylorPoly | None = None,
+    params: RobotParams | None = None,
+    voltage: TaylorPoly | None = None,
+) -> list[DisturbanceField]:
+    """Fields of the exact (flat-output) chain of one link about q_d (eq. 31, any D ≥ 0).
+
+    The chain state is z = Φ_P(s) − z_dP (y the flat output of the model P, z_dP its set-point
+    jet), the same z for every model (eq. 31: the chain's last equation with P_j at its extreme
+    minus with P0 *at the same chain state*), and
+
+        d_j(z) = α_j(s_j(z)) + β_j(s_j(z)) V0(z) − α0(s0(z)) − β0(s0(z)) V0(z),
+        V0(z) = (v0(z) − α0(s0(z))) / β0(s0(z)),   s_P(z) = s_dP + Φ_P⁻¹(z),
+
+    V0 the nominal law's voltage at u = 0 (v0 = f_L(z) with the paper's drift kept, eq. 46,
+    else 0), so that the nominal terms sum to v0. Every piece is an exact truncated series
+    (:func:`flat_chain_coordinates`): Φ_P with sin q, its inverse by fixed-point iteration, the
+    composition by substitution. With D = 0 (y = q) this is :func:`chain_fields` exactly. The
+    motor friction is out (matched; it cancels when s_j = s0).
+
+    Physical names only get these fields. Chain coefficients (``a1N`` … ``g``) and the dropped
+    D-terms ``w7``, ``w8`` perturb the paper's q'''' chain and have no model of y'''' for D > 0:
+    they keep :func:`chain_fields` on z (with ``voltage``), i.e. the paper's fields on the flat
+    output's error jet (x1 ≈ q): an approximation for D > 0, exact for D = 0.
+
+    Args:
+        model: the nominal single link. uncertain: the parameters. q_d: set-point, rad.
+        n_state: variables (4, or 5 with the integral state last). degree: truncation degree.
+        kept_drift: v0(z), the linear drift the law keeps (f_L(e) of eq. 46), or None (0).
+        params: the nominal physical parameters (needed for physical names).
+        voltage: passed to :func:`chain_fields` for the coefficient and signal fields.
+
+    Raises:
+        ParameterError: a physical name without ``params``; a perturbed model without a flat
+            output (D² + D fv = I K).
+    """
+    out: list[DisturbanceField] = []
+    nominal: tuple[TaylorPoly, TaylorPoly, TaylorPoly] | None = None
+    for u in uncertain:
+        if u.kind != "physical":
+            out += chain_fields(
+                model, [u], q_d=q_d, n_state=n_state, degree=degree, voltage=voltage,
+                params=params,
+            )  # fmt: skip
+            continue
+        if params is None:
+            raise ParameterError(f"uncertain: {u.name!r} needs the physical parameters")
+        if nominal is None:
+            _, _, a0, b0 = flat_chain_coordinates(model, q_d, n_vars=n_state, degree=degree)
+            v_out = kept_drift if kept_drift is not None else 0.0 * a0
+            nominal = (a0, b0, (v_out - a0) / b0)
+        a0, b0, v0 = nominal
+        m1 = SingleLinkFJR.from_params(perturb_params(params, u, 1.0))
+        _, _, a1, b1 = flat_chain_coordinates(m1, q_d, n_vars=n_state, degree=degree)
+        d = a1 + b1 * v0 - a0 - b0 * v0
+        out.append(DisturbanceField(u, _column(n_state, 3, d, degree), 3))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The exact chain of n links (output q)
+
+
+def _pad(p: TaylorPoly, degree: int) -> TaylorPoly:
+    """``p`` re-expressed at a higher truncation degree (the missing terms zero)."""
+    if p.degree >= degree:
+        return p
+    coef = np.zeros((p.n_out, TaylorPoly.constant(0.0, p.n_vars, degree).coef.shape[1]))
+    coef[:, : p.coef.shape[1]] = p.coef
+    return TaylorPoly(coef, p.n_vars, degree)
+
+
+def _shift_derivative(
+    p: TaylorPoly, z: Sequence[Sequence[TaylorPoly]], index: Sequence[Sequence[int | None]]
+) -> TaylorPoly:
+    """d/dt of a polynomial in the output jet z along the chain, top derivative held at 0.
+
+    Σ_{k < r-1, l} ∂p/∂z[k][l] · z[k+1][l]. Exact to p's degree: every rate z[k+1][l] has no
+    constant term, so the degree-(d-1) gradient (padded to d) loses nothing.
+    """
+    out = 0.0 * p
+    for k in range(len(z) - 1):
+        for l_, var in enumerate(index[k]):
+            if var is not None:
+                out = out + _pad(p.diff(var), p.degree) * z[k + 1][l_]
+    return out
+
+
+@dataclass(frozen=True)
+class ChainPolynomials:
+    """The n-link chain in its output jet z (rows q − q_d, q', ... q^(r-1)), exact series.
+
+    Attributes:
+        order: r (4 for D = 0, 3 for D > 0).
+        theta, dtheta: the motor state s(z) whose jet is z (for r = 3, θ' = 0: the zero
+            dynamics' state fixed as in the finite-difference model), (n,) lists.
+        w, gain: q^(r) = M(q)⁻¹ (w(z) + diag(gain) V), w: (n,) list, gain (n,).
+        mass: M(q), nested (n, n) lists.
+    """
+
+    order: int
+    theta: list[TaylorPoly]
+    dtheta: list[TaylorPoly]
+    w: list[TaylorPoly]
+    gain: np.ndarray
+    mass: list[list[TaylorPoly]]
+
+    def alpha(self) -> list[TaylorPoly]:
+        """α(z) of q^(r) = α + β V (the M⁻¹ power series)."""
+        return solve_series(self.mass, self.w)
+
+
+def chain_polynomials(
+    params: RobotParams,
+    q_d: np.ndarray,
+    z: Sequence[Sequence[TaylorPoly]],
+    index: Sequence[Sequence[int | None]],
+) -> ChainPolynomials:
+    """The chain's jets as exact series in the output jet z about the set-point q_d.
+
+    With T(q, q', q'') = M q'' + c + g + fv q' (:func:`~fjr_mj.controllers.chain.link_torque_poly`)
+    and T = Uc = K(θ − q) + D(θ' − q') (linear springs; motor friction left out):
+
+    * D > 0 (r = 3): θ = q + K⁻¹(T + D q') at θ' = 0, M q''' = K(θ' − q') + D(θ''|_V=0 − q'')
+      − T'|_{q'''=0} + D G/J V;
+    * D = 0 (r = 4): θ = q + T/K, θ' = q' + T'/K, M q'''' = K(θ''|_V=0 − q'') − T''|_{q''''=0}
+      + K G/J V;
+
+    T', T'' are time derivatives along the jet (:func:`_shift_derivative`), exact; the same
+    relations :class:`~fjr_mj.controllers.feedback_linearization.ChainJet` evaluates by
+    finite differences of ``mj_inverse``.
+
+    Args:
+        params: the model (nominal or perturbed; one D = 0 or every D > 0).
+        q_d: set-point, rad, (n,).
+        z: r rows of n TaylorPolys (z[0][l] = q_l − q_d,l, z[k][l] = q_l^(k)).
+        index: the variable index of each z entry, or None where it is the constant 0.
+    """
+    n = params.n_links
+    r = len(z)
+    k = np.array([j.stiffness for j in params.joints])
+    d = np.array([j.damping for j in params.joints])
+    jm = np.array([m.inertia for m in params.motors])
+    bm = np.array([m.damping_total for m in params.motors])
+    gv = np.array([m.gain for m in params.motors])
+    q = [z[0][i] + float(q_d[i]) for i in range(n)]
+    dq, ddq = list(z[1]), list(z[2])
+    t0 = link_torque_poly(params, q, dq, ddq)
+    t1 = [_shift_derivative(t, z, index) for t in t0]
+    if r == 3:
+        theta = [q[i] + (t0[i] + d[i] * dq[i]) / k[i] for i in range(n)]
+        dtheta = [0.0 * q[i] for i in range(n)]
+        w = [-k[i] * dq[i] + d[i] * (-t0[i] / jm[i] - ddq[i]) - t1[i] for i in range(n)]
+        gain = d * gv / jm
+    else:
+        theta = [q[i] + t0[i] / k[i] for i in range(n)]
+        dtheta = [dq[i] + t1[i] / k[i] for i in range(n)]
+        t2 = [_shift_derivative(t, z, index) for t in t1]
+        th2 = [(-bm[i] * dtheta[i] - t0[i]) / jm[i] for i in range(n)]
+        w = [k[i] * (th2[i] - ddq[i]) - t2[i] for i in range(n)]
+        gain = k * gv / jm
+    return ChainPolynomials(r, theta, dtheta, w, gain, mass_matrix_poly(params, q))
+
+
+def chain_n_fields(
+    params: RobotParams,
+    uncertain: Sequence[UncertainParameter],
+    *,
+    q_d: np.ndarray,
+    order: int,
+    index: Sequence[Sequence[int | None]],
+    n_vars: int,
+    degree: int,
+) -> list[list[TaylorPoly]]:
+    """Exact eq. 31 fields of the n-link chain: d[j][i](z), parameter j on link i's q^(r) row.
+
+    d_j(z) = α_j(z) + β_j(z) V0(z) − α0(z) − β0(z) V0(z) at the same output jet z (the chain
+    state), V0 = −β0⁻¹ α0 the nominal law's voltage at u = 0 (A a chain of integrators), i.e.
+    d_j = M_j⁻¹ (w_j + diag(gain_j) V0) with V0 = −diag(gain0)⁻¹ w0 (β0⁻¹ is polynomial:
+    diag(gain0)⁻¹ M0). Every term is an exact series (:func:`chain_polynomials`); the same
+    convention as the finite-difference affine fields of ``fl_hinf`` (θ' = 0 for D > 0).
+
+    Args:
+        params: the nominal parameters. uncertain: physical parameters only.
+        q_d: set-point, rad, (n,). order: r. index: (r, n) variable indices of the jet entries
+            (None: held at 0, e.g. the other links in a decoupled design).
+        n_vars, degree: the polynomials' variables and truncation degree.
+    """
+    e = variables(n_vars, degree)
+    zero = 0.0 * e[0]
+    z = [[zero if v is None else e[v] for v in row] for row in index]
+    nom = chain_polynomials(params, q_d, z, index)
+    v0 = [-nom.w[i] / nom.gain[i] for i in range(params.n_links)]
+    out = []
+    for u in uncertain:
+        if u.kind != "physical":
+            raise ParameterError(f"uncertain: {u.name!r} is not a physical parameter name")
+        pj = chain_polynomials(perturb_params(params, u, 1.0), q_d, z, index)
+        rhs = [pj.w[i] + pj.gain[i] * v0[i] for i in range(params.n_links)]
+        out.append(solve_series(pj.mass, rhs))
     return out
 
 

@@ -374,3 +374,110 @@ def test_evidence_default_rows_reproduce(sec6, row, build):
         assert m["overshoot_pct"] == pytest.approx(overshoot, abs=0.06)
         assert m["peak_voltage_V"] == pytest.approx(peak_v, abs=0.6)
         assert m["voltage_tv_V"] == pytest.approx(tv_v, abs=0.6)
+
+
+# ------------------------------------------------------------------------------------------
+# Exact polynomial fields (n links: the chain's series; one link: the flat chain)
+
+
+def _n_link_ctrl(damping):
+    p = preset("paper_sec6", n_links=2).with_values({"friction.coulomb": 0.0})
+    if damping is not None:
+        p = p.with_values({"joint.damping": damping})
+    return p, FLHinfController(p, {"linearization": "exact"}, 0.001)
+
+
+@pytest.mark.parametrize("damping", [None, 0.0], ids=["D>0 (r=3)", "D=0 (r=4)"])
+def test_n_link_exact_fields_extend_the_finite_difference_fields(damping):
+    """The exact series' constant and linear terms are the affine finite-difference fields
+    (ChainJets of perturbed models, Newton, central differences), and the whole series matches
+    those numerics along a ray to O(|z|^(degree+1)).
+    """
+    from fjr_mj.controllers.uncertainty import chain_n_fields
+
+    p, ctrl = _n_link_ctrl(damping)
+    n, r = 2, ctrl.order
+    q_d = np.radians([60.0, 30.0])
+    index = [[l_ * r + k for l_ in range(n)] for k in range(r)]
+    polys = chain_n_fields(p, ctrl.uncertain, q_d=q_d, order=r, index=index, n_vars=r * n, degree=3)
+    lin = ctrl._chain_fields_n(q_d)
+    for i in range(n):
+        for j, (_u, d0, dd) in enumerate(lin[i]):
+            mono = polys[j][i].to_monomials()[0]
+            got0 = mono.get((0,) * (r * n), 0.0)
+            unit = [[tuple(int(v == l_ * r + k) for v in range(r * n)) for l_ in range(n)]
+                    for k in range(r)]  # fmt: skip
+            got1 = np.array([[mono.get(t, 0.0) for t in row] for row in unit])
+            # Finite differences of ChainJet (~1e-9) with a 1e-4 step: measured deviations
+            # 2.4e-9 / 5e-9 (constant) and 9e-7 / 2.6e-6 relative (gradient).
+            np.testing.assert_allclose(got0, d0, rtol=0, atol=1e-7)
+            np.testing.assert_allclose(got1, dd, rtol=0, atol=2e-5 * max(1.0, np.abs(dd).max()))
+    d_of = ctrl._chain_field_values(q_d)
+    ray = np.array([[1.0, -0.5], [2.0, 1.0], [-5.0, 3.0], [10.0, -8.0]])[:r]
+    radii = 0.4 * 2.0 ** -np.arange(4)
+    errs = []
+    for rad in radii:
+        y = rad * ray
+        got = np.array([[pl[i](y.T.reshape(-1))[0] for i in range(n)] for pl in polys])
+        y[0] += q_d
+        errs.append(np.abs(got - d_of(y)).max())
+    slope = np.polyfit(np.log(radii), np.log(errs), 1)[0]
+    # Measured: 3.92 (D > 0), 4.01 (D = 0); errors 7e-2 / 2e-1 at r = 0.4 on fields of 6 / 4.
+    assert slope == pytest.approx(4.0, abs=0.4), errs
+
+
+def test_one_link_series_fields_are_the_paper_chain_fields_for_d0(sec6):
+    """n-link machinery on one link with D = 0: the paper's eq. 43 fields, exactly."""
+    from fjr_mj.controllers.uncertainty import chain_n_fields
+
+    p = sec6.with_values({"joint.damping": 0.0, "friction.coulomb": 0.0})
+    us = parse_uncertain(["link.mass", "motor.inertia", "link.inertia"], allowed="chain")
+    q_d = 2.0
+    index = [[k] for k in range(4)]
+    got = chain_n_fields(p, us, q_d=np.array([q_d]), order=4, index=index, n_vars=4, degree=5)
+    # Default voltage V0 = −(f_L + f_NL)/g: A a chain of integrators, as for n links.
+    want = chain_fields(SingleLinkFJR.from_params(p), us, q_d=q_d, degree=5, params=p)
+    for g, w in zip(got, want, strict=True):
+        # Two derivations of one polynomial (coefficients up to ~1e3): round-off only.
+        np.testing.assert_allclose(g[0].coef, w.column[3].coef, rtol=1e-10, atol=1e-9)
+
+
+def test_exact_single_link_uses_the_flat_fields_for_physical_names(sec6):
+    """fl_hinf exact (one link, D > 0): physical fields from the flat chain, others the paper's."""
+    from fjr_mj.controllers.uncertainty import flat_chain_fields
+
+    names = ["link.mass", "a1N"]
+    ctrl = FLHinfController(sec6, {"linearization": "exact", "uncertain": names}, 0.001)
+    q_d = 120 * math.radians(0.5)  # on the design grid (design_grid_deg 0.5)
+    (d,) = ctrl.design_for(np.array([q_d]))
+    assert "flat chain" in d.info["fields_model"]
+    model = SingleLinkFJR.from_params(sec6)
+    c = model.paper_coefficients()
+    e = variables(5, 4)
+    f_l = -c.a1N * e[3] - c.a2N * e[2] - c.a3N * e[1]
+    want = flat_chain_fields(
+        model, parse_uncertain(names, allowed="chain"), q_d=q_d, n_state=5, degree=4,
+        kept_drift=f_l, params=sec6,
+    )  # fmt: skip
+    np.testing.assert_allclose(d.fields[0].column.coef, want[0].column.coef, atol=1e-10)
+    paper = chain_fields(model, parse_uncertain(["link.mass"], allowed="chain"), q_d=q_d,
+                         n_state=5, degree=4, params=sec6)  # fmt: skip
+    # D = 1.2: the exact field differs from the paper chain's on the flat jet (the old model).
+    assert np.abs(d.fields[0].column.coef - paper[0].column.coef).max() > 1e-3
+
+
+def test_coupled_fields_above_degree_minus_two_do_not_change_the_law(monkeypatch):
+    """The coupled design builds its fields to degree − 2: the HJI never sees higher terms."""
+    import fjr_mj.controllers.hinf as hinf
+
+    p = preset("paper_sec6", n_links=2)
+    q_d = np.radians([60.0, 30.0])
+    laws = []
+    for drop in (2, 0):
+        monkeypatch.setattr(hinf, "_COUPLED_FIELD_DROP", drop)
+        ctrl = FLHinfController(p, {"coupled": True}, 0.001)
+        (d,) = ctrl.design_for(q_d)
+        laws.append(d.law)
+    assert laws[0].exps.tolist() == laws[1].exps.tolist()
+    # Same equations, different round-off of the (unused) higher terms' bookkeeping.
+    np.testing.assert_allclose(laws[0].coef, laws[1].coef, rtol=1e-9, atol=1e-9)

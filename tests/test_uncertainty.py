@@ -176,3 +176,116 @@ def test_field_meta_is_compact_json(sec6):
     # d4 = -b1N β1 sin(e1 + π) = +b1N β1 e1 + ...: linear coefficient on e1.
     b1 = model.paper_coefficients().b1N
     assert meta[3]["monomials"]["3"]["1000"] == pytest.approx(b1 * 0.12, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------------------------
+# The exact (flat-output) chain of one link
+
+
+def test_flat_output_jet_is_the_closed_form(sec6):
+    """The float/TaylorPoly closed forms equal SingleLinkFJR's (friction off: it is left out)."""
+    from fjr_mj.controllers.uncertainty import flat_output_jet
+
+    p = sec6.with_values({"friction.coulomb": 0.0})
+    model = SingleLinkFJR.from_params(p)
+    for s in [(1.1, 0.3, 1.3, -0.2), (2.9, -1.0, 3.2, 0.5)]:
+        jet, alpha, beta = flat_output_jet(model, *s)
+        want_a, want_b = model.flat_alpha_beta(*s)
+        # Same formulas in another order: round-off only.
+        np.testing.assert_allclose(jet, model.flat_jet(*s), rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose([alpha, beta], [want_a, want_b], rtol=1e-12, atol=1e-10)
+
+
+def test_invert_series_of_a_known_map():
+    """Φ(x) = (sin x0, x1 + x0²): Φ⁻¹(z) = (asin z0, z1 − asin(z0)²), to the truncation order."""
+    from fjr_mj.controllers.polynomial import stack
+    from fjr_mj.controllers.uncertainty import invert_series
+
+    def phi(a, b):
+        return stack([a.sin(), b + a * a])
+
+    sig = invert_series(phi, 2, n_vars=2, degree=7)
+    for r in (0.1, 0.05):
+        z = np.array([r, -0.7 * r])
+        want = [np.arcsin(z[0]), z[1] - np.arcsin(z[0]) ** 2]
+        # Degree 7: the error is the degree-8 term of asin(z0)², about 0.16 |z0|^8.
+        np.testing.assert_allclose(sig(z), want, rtol=0, atol=0.2 * r**8 + 1e-15)
+
+
+def _flat_reference(p, u, q_d, z, c):
+    """Eq. 31 on the flat chain by direct numerics: s_P solves Φ_P(s) = z_dP + z (fsolve on
+    SingleLinkFJR.flat_jet), then α_P + β_P V0 − α0 − β0 V0 with V0 = (f_L(z) − α0)/β0."""
+    from scipy.optimize import fsolve
+
+    out = []
+    for m in (SingleLinkFJR.from_params(p), SingleLinkFJR.from_params(perturb_params(p, u, 1.0))):
+        sd = np.array([q_d, 0.0, m.static_theta(q_d), 0.0])
+        zd = m.flat_jet(*sd)
+        s = fsolve(lambda x, m=m, zd=zd: m.flat_jet(*x) - zd - z, sd, xtol=1e-13)
+        out.append(m.flat_alpha_beta(*s))
+    (a0, b0), (a1, b1) = out
+    v = -c.a1N * z[3] - c.a2N * z[2] - c.a3N * z[1]
+    v0 = (v - a0) / b0
+    return a1 + b1 * v0 - a0 - b0 * v0
+
+
+@pytest.mark.parametrize("degree", [3, 4])
+def test_flat_fields_match_direct_numerics_at_the_truncation_order(sec6, degree):
+    """Exact flat-chain fields (D = 1.2 > 0) against fsolve + closed forms along a ray.
+
+    The error must fall like |z|^(degree + 1): the slope of log error against log radius.
+    """
+    from fjr_mj.controllers.polynomial import variables
+    from fjr_mj.controllers.uncertainty import flat_chain_fields
+
+    p = sec6.with_values({"friction.coulomb": 0.0})
+    model = SingleLinkFJR.from_params(p)
+    c = model.paper_coefficients()
+    q_d = 1.2
+    us = parse_uncertain(["link.mass", "link.inertia", "motor.resistance"], allowed="chain")
+    e = variables(5, degree)
+    f_l = -c.a1N * e[3] - c.a2N * e[2] - c.a3N * e[1]
+    fields = flat_chain_fields(
+        model, us, q_d=q_d, n_state=5, degree=degree, kept_drift=f_l, params=p
+    )
+    ray = np.array([1.0, -3.0, 10.0, 15.0])  # rad, rad/s, rad/s², rad/s³ per unit radius
+    radii = 0.16 * 2.0 ** -np.arange(4)
+    for f in fields:
+        np.testing.assert_array_equal(f.column(np.full(5, 0.03))[:3], 0.0)
+        errs, size = [], []
+        for r in radii:
+            z = r * ray
+            got = f.column(np.append(z, 0.0))[3]
+            want = _flat_reference(p, f.param, q_d, z, c)
+            errs.append(abs(got - want))
+            size.append(abs(want))
+        slope = np.polyfit(np.log(radii), np.log(errs), 1)[0]
+        # Measured, degree 3 / 4 (mass, inertia, resistance): slopes 4.01, 3.99, 3.91 /
+        # 4.98, 5.05, 5.02; errors at r = 0.16 1.4e-3, 9.7e-5, 9.8e-6 / 1.8e-5, 1.6e-6, 2.2e-6
+        # against fields of 2.1, 6.4, 0.28 (fsolve to 1e-13 sets the floor far below).
+        assert slope == pytest.approx(degree + 1, abs=0.4), (f.param.name, errs)
+        assert errs[0] < 2e-3 * max(size)
+
+
+def test_flat_fields_reduce_to_the_paper_chain_fields_for_d0(sec6):
+    """With D = 0 the flat output is q and the exact fields are :func:`chain_fields`."""
+    from fjr_mj.controllers.polynomial import variables
+    from fjr_mj.controllers.uncertainty import chain_rhs, flat_chain_fields
+
+    p = sec6.with_values({"joint.damping": 0.0})
+    model = SingleLinkFJR.from_params(p)
+    c = model.paper_coefficients()
+    us = parse_uncertain(["link.mass", "motor.inertia", "link.com", "a1N", "w7"], allowed="chain")
+    q_d = 2.0
+    e = variables(5, 5)
+    f_l = -c.a1N * e[3] - c.a2N * e[2] - c.a3N * e[1]
+    x = [e[0] + q_d, e[1], e[2], e[3]]
+    v0 = (-1.0 / c.g) * chain_rhs(c, x, linear=False)  # fl_hinf's voltage at u = 0 (drift f_L)
+    kw = {"q_d": q_d, "n_state": 5, "degree": 5, "params": p, "voltage": v0}
+    got = flat_chain_fields(model, us, kept_drift=f_l, **kw)
+    want = chain_fields(model, us, **kw)
+    pts = np.random.default_rng(1).uniform(-0.2, 0.2, (10, 5))
+    for g, w in zip(got, want, strict=True):
+        # Same polynomial built two ways (degree 5, coefficients O(100)): round-off only.
+        np.testing.assert_allclose(g.column.coef, w.column.coef, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(g.column(pts), w.column(pts), rtol=0, atol=1e-10)
