@@ -205,3 +205,17 @@ def test_diverged_run_is_a_result_exit_0(tmp_path, capsys):
     run = json.loads((tmp_path / "o" / "summary.json").read_text())["runs"][0]
     assert run["status"] == "diverged" and run["metrics"]["bounded"] is False
     assert run["reason"].startswith("speeds beyond the bound")
+
+
+def test_bench_measure_smoke():
+    # fjr_mj.bench at toy sizes: the figures are consistent with each other (the timings
+    # themselves are the benchmark's business, not a test's).
+    from fjr_mj.bench import measure
+
+    r = measure(duration_s=0.05, sweep_runs=2, sweep_duration_s=0.05, repeat=1)
+    assert r["physics_steps"] == 100  # 0.05 s at 0.5 ms
+    for key in ("closed_loop_s", "bare_step_s", "bare_step_friction_s"):
+        assert r[key] > 0, key
+    assert r["ratio_vs_bare"] == r["closed_loop_s"] / r["bare_step_s"]
+    assert r["sweep_speedup"] == r["sweep_serial_s"] / r["sweep_parallel_s"]
+    assert r["sweep_runs"] == 2

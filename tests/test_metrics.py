@@ -105,6 +105,11 @@ def test_two_links_worst_and_per_link():
     )
     assert m["rise_time_s"] == pytest.approx(0.4 * math.log(9), abs=1e-6)  # the worst link
     assert m["settling_time_s"] == pytest.approx(0.4 * math.log(50), abs=1e-6)
+    # Non-step metrics are the worst link's too: IAE = Δ τ (1 - e^{-T/τ}) per link (trapezoid
+    # error O(DT²/τ) ≈ 1e-8), 0.2 and 0.8 rad s here.
+    iae = [0.2 * (1 - math.exp(-5.0 / 0.2)), 2 * 0.4 * (1 - math.exp(-5.0 / 0.4))]
+    assert m["per_link"]["iae_rad_s"] == pytest.approx(iae, abs=1e-6)
+    assert m["iae_rad_s"] == pytest.approx(max(iae), abs=1e-6)
 
 
 def test_zero_step_link_is_ignored_for_step_metrics():
@@ -127,3 +132,35 @@ def test_diverged_run_truncates_at_nan():
     assert m["bounded"] is False
     assert m["settling_time_s"] is None and m["steady_state_error_deg"] is None
     assert m["iae_rad_s"] is not None and math.isfinite(m["iae_rad_s"])
+
+
+def test_steady_state_error_is_the_mean_over_the_last_half_second():
+    # e = t (rad) on [0, 2] s: the mean of the samples in the last 0.5 s is the midpoint 1.75 rad
+    # (uniform grid, symmetric about 1.75), not the window's max (2.0) or a 1 s window's (1.5).
+    t = np.arange(0.0, 2.0 + 1e-12, 0.001)
+    ref = t[:, None].copy()
+    q = np.zeros_like(ref)
+    m = compute_metrics(t, q, q, np.zeros_like(q), ref, step_target=None)
+    # round-off of a 501-sample mean of O(1) numbers, in degrees
+    assert m["steady_state_error_deg"] == pytest.approx(math.degrees(1.75), rel=1e-12)
+
+
+def test_settling_time_is_measured_from_the_first_sample():
+    # The same first-order response on a time axis starting at t0 = 3 s: the settling time is
+    # still τ ln 50 after the start (metrics docstring: "from t[0]").
+    tau, t0 = 0.3, 3.0
+    t, y = _first_order(tau)
+    assert settling_time(t + t0, y, 0.0, 1.0) == pytest.approx(tau * math.log(50), abs=1e-6)
+    assert rise_time(t + t0, y, 0.0, 1.0) == pytest.approx(tau * math.log(9), abs=1e-6)
+
+
+def test_voltage_total_variation_sums_every_change():
+    # V = +1, -1, +1, ... (a chattering command): N-1 jumps of 2 V each, Σ|ΔV| = 2 (N - 1);
+    # peak 1 V; ∫V² dt over N-1 held intervals of 0.01 s = 0.01 (N - 1).
+    t = np.arange(0.0, 1.0, 0.01)
+    v = np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)[:, None]
+    q = np.zeros((t.size, 1))
+    m = compute_metrics(t, q, q, v, q, step_target=None)
+    assert m["voltage_tv_V"] == 2.0 * (t.size - 1)  # a sum of exact integers
+    assert m["peak_voltage_V"] == 1.0
+    assert m["voltage_energy_V2s"] == pytest.approx(0.01 * (t.size - 1), rel=1e-12)

@@ -153,6 +153,18 @@ def test_spring_rest_length_is_zero_and_cubic_term(paper_table: RobotParams) -> 
         np.testing.assert_allclose(data.qfrc_passive[[th, q]], [-tau, tau], rtol=1e-14, atol=0)
 
 
+def test_spring_rest_length_does_not_come_from_the_spring_reference(
+    paper_table: RobotParams,
+) -> None:
+    # MuJoCo's default springlength -1 takes the rest length from the joints' spring reference
+    # (qpos_spring); the builder's qpos_spring is 0, so that default would go unnoticed above.
+    # With a nonzero springref the rest length must stay 0 (DESIGN §7).
+    spec = build_spec(paper_table)
+    spec.joint("motor1").springref = 0.4
+    model = spec.compile()
+    np.testing.assert_array_equal(model.tendon_lengthspring, [[0.0, 0.0]])
+
+
 def test_damping_terms(paper_table: RobotParams) -> None:
     params = paper_table.with_values({"motor.viscous": 0.4})
     model = build_model(params)

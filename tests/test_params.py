@@ -43,6 +43,9 @@ def test_derived_motor_quantities() -> None:
     m = preset("paper_table").motors[0]
     np.testing.assert_allclose(m.gain, 3.3 / 9.0, rtol=1e-15)
     np.testing.assert_allclose(m.damping_total, 3.3 * 5.62 / 9.0, rtol=1e-15)
+    # Bm = B + Km Kb / R (DESIGN §2): the viscous part counts once B is nonzero.
+    mb = preset("paper_table").with_values({"motor.viscous": 0.4}).motors[0]
+    np.testing.assert_allclose(mb.damping_total, 0.4 + 3.3 * 5.62 / 9.0, rtol=1e-15)
 
 
 @pytest.mark.parametrize(
@@ -152,3 +155,20 @@ def test_tolerance_sampling_is_bounded_and_reproducible() -> None:
         base = key.split("[")[0].split(".")[0] + "." + key.split(".")[-1]
         assert abs(factor - 1) <= TOLERANCES[base]
     p.scaled(a)  # all samples stay physically consistent for the presets
+
+
+def test_tolerance_sampling_fills_the_whole_band() -> None:
+    # Uniform on [1 - tol, 1 + tol]: over 400 draws per factor the extremes come within 5 % of
+    # tol of both edges (a true uniform misses an edge by more with probability 0.975^400 ≈
+    # 4e-5; the seed is fixed, so the test is deterministic) and the standard deviation is
+    # tol/√3 (its sampling error over 400 draws: ~4 %, 10 % allowed). A band half as wide fails
+    # both.
+    p = preset("paper_table")
+    rng = np.random.default_rng(11)
+    draws = [p.sample_tolerances(rng) for _ in range(400)]
+    for key in draws[0]:
+        base = key.split("[")[0].split(".")[0] + "." + key.split(".")[-1]
+        tol = TOLERANCES[base]
+        x = np.array([d[key] for d in draws]) - 1.0
+        assert x.max() > 0.95 * tol and x.min() < -0.95 * tol, key
+        np.testing.assert_allclose(x.std(), tol / np.sqrt(3), rtol=0.1, err_msg=key)

@@ -151,10 +151,12 @@ def test_series_identities_and_values() -> None:
     np.testing.assert_allclose(one.coef[0, 1:], 0.0, atol=1e-13)  # exact identity up to rounding
     e = (p.exp() * (-p).exp()).coef
     np.testing.assert_allclose(e[0, 1:], 0.0, atol=1e-12)
-    # truncated series vs the function: remainder O(|x|^(deg+1)) ~ 1e-11 at |x| ~ 0.05
+    # truncated series vs the function: the remainder is O(|x|^(deg+1)), 0.05^11 ≈ 5e-15 times
+    # coefficients below (2.3^11/11!) ≈ 2e-3, so ~1e-17; what is left is the rounding of a sum
+    # of ~66 terms of size ≤ 1: 1e-14.
     pt = rng.uniform(-0.05, 0.05, n)
     arg = 0.4 + 0.8 * pt[0] - 0.5 * pt[1] * pt[0] + pt[1] ** 3
-    np.testing.assert_allclose(p.sin()(pt)[0], np.sin(arg), rtol=0, atol=1e-11)
+    np.testing.assert_allclose(p.sin()(pt)[0], np.sin(arg), rtol=0, atol=1e-14)
 
 
 def test_derivative_and_linear_maps() -> None:

@@ -30,6 +30,8 @@ def outcomes():
     data = {
         "name": "rec_test",
         "model": {"links": 2, "preset": "paper_table"},
+        # Saturated: applied and commanded voltages differ, so their series can be told apart.
+        "overrides": {"motor.voltage_limit": 5.0},
         "controllers": [{"type": "pd", "kp": 40, "kd": 10}],
         "reference": {"type": "step", "target_deg": [[30, 10], 20]},
         "duration_s": 0.5,
@@ -67,15 +69,36 @@ def test_recording_holds_every_run(tmp_path, outcomes):
 
 def test_recording_values_are_degrees(tmp_path, outcomes):
     o = outcomes[0]
-    path = write_recording(tmp_path / "r.rrd", [(o.id, o.result)], scenario="x")
-    values, times = [], []
+    res = o.result
+    path = write_recording(tmp_path / "r.rrd", [(o.id, res)], scenario="x")
+    values: dict[str, list[float]] = defaultdict(list)
+    times: dict[str, list[object]] = defaultdict(list)
     for chunk in rerun.chunk.RrdReader(path).store().stream():
-        if chunk.entity_path == f"/runs/{o.id}/angle_deg/q1" and not chunk.is_static:
+        if chunk.entity_path.startswith(f"/runs/{o.id}/") and not chunk.is_static:
             batch = chunk.to_record_batch()
-            values += [v[0] for v in batch.column("Scalars:scalars").to_pylist()]
-            times += batch.column("time").to_pylist()
-    np.testing.assert_allclose(values, np.degrees(o.result.q_link[:, 0]), rtol=1e-12)
-    assert len(times) == o.result.t.size
+            if "Scalars:scalars" not in batch.schema.names:
+                continue  # the 3-D robot
+            sub = chunk.entity_path.removeprefix(f"/runs/{o.id}/")
+            values[sub] += [v[0] for v in batch.column("Scalars:scalars").to_pylist()]
+            times[sub] += batch.column("time").to_pylist()
+    assert np.any(res.voltage != res.voltage_command)
+    deg = np.degrees
+    for k in (1, 2):
+        i = k - 1
+        # Each series from the run's arrays, as the entity names say (signs included).
+        want = {
+            f"angle_deg/q{k}": deg(res.q_link[:, i]),
+            f"angle_deg/theta{k}": deg(res.q_motor[:, i]),
+            f"angle_deg/ref{k}": deg(res.q_ref[:, i]),
+            f"voltage_V/applied{k}": res.voltage[:, i],
+            f"voltage_V/command{k}": res.voltage_command[:, i],
+            f"deflection_deg/joint{k}": deg(res.q_motor[:, i] - res.q_link[:, i]),
+            f"error_deg/link{k}": deg(res.q_ref[:, i] - res.q_link[:, i]),
+        }
+        for sub, expected in want.items():
+            # float64 scalars stored as is: only the degree conversion's rounding
+            np.testing.assert_allclose(values[sub], expected, rtol=1e-12, atol=1e-12, err_msg=sub)
+            assert len(times[sub]) == res.t.size, sub
 
 
 def test_forward_kinematics_matches_mujoco():
@@ -95,7 +118,9 @@ def test_forward_kinematics_matches_mujoco():
 
 def test_failed_runs_are_skipped(tmp_path, outcomes):
     path = write_recording(tmp_path / "r.rrd", [("a", None), (outcomes[0].id, outcomes[0].result)])
-    assert all(p.startswith(f"/runs/{outcomes[0].id}") for p in _rows(path))
+    rows = _rows(path)
+    assert rows  # the completed run is there (all() of nothing would pass)
+    assert all(p.startswith(f"/runs/{outcomes[0].id}") for p in rows)
 
 
 def test_blueprint_has_views_per_run(tmp_path, outcomes):

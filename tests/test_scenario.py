@@ -310,6 +310,15 @@ def test_monte_carlo_is_deterministic_and_within_tolerances(tmp_path):
             assert abs(factor - 1) <= TOLERANCES[base], name
         p = s.plant_params()
         assert abs(p.links[0].mass / nominal.links[0].mass - 1) <= TOLERANCES["link.mass"]
+        # The plant carries exactly the sampled factors (not the nominal values).
+        factors = dict(s.mc_scale)
+        assert factors["link[1].mass"] != 1.0
+        for name, got in [
+            ("link[1].mass", p.links[0].mass / nominal.links[0].mass),
+            ("motor[1].inertia", p.motors[0].inertia / nominal.motors[0].inertia),
+            ("world.gravity", p.world.gravity / nominal.world.gravity),
+        ]:
+            assert got == pytest.approx(factors[name], rel=1e-15), name  # one multiplication
     other = expand(load_scenario(_write(tmp_path, MC.replace("seed: 7", "seed: 8"))))
     assert other[0].mc_scale != a[0].mc_scale
 

@@ -329,6 +329,34 @@ def test_logging_convention_and_initial_equilibrium(paper_table: RobotParams) ->
     assert res.status is RunStatus.COMPLETED and res.reason is None
 
 
+@pytest.mark.parametrize("n_links", [1, 2])
+def test_static_equilibrium_with_a_cubic_spring_is_at_rest_in_mujoco(n_links: int) -> None:
+    # Independent check of θ0 = q0 + δ with K δ + K3 δ³ = g(q0): at that state (speeds 0)
+    # MuJoCo's own link-side forces must balance. A hardening spring makes δ differ from the
+    # linear g/K by ~K3 δ³/K (> 1e-3 rad here).
+    p = preset("paper_sec6", n_links).with_values(
+        {"joint.stiffness_cubic": 5.0, "friction.coulomb": 0.0}
+    )
+    q0 = np.array([1.2, -0.6][:n_links])
+    sim = Simulator(p)
+    sim.reset(q0)
+    idx = sim.index
+    theta0 = sim.data.qpos[idx.motor_qpos]
+    delta = theta0 - q0
+    k = np.array([j.stiffness for j in p.joints])
+    # The spring carries g(q0) (one Newton-solved cubic per joint: round-off only).
+    np.testing.assert_allclose(
+        k * delta + 5.0 * delta**3, gravity_torque(p, q0), rtol=1e-12, atol=1e-14
+    )
+    assert np.all(np.abs(delta - gravity_torque(p, q0) / k) > 1e-3)  # the cubic term matters
+    # Link-side balance in MuJoCo: spring torque (passive) against gravity (bias). g(q) leaves
+    # out the 1e-9 kg rotors riding on the links: ROTOR_MASS g l ≈ 5e-9 N m, hence 1e-8 N m
+    # (a wrong δ of 1e-3 rad would leave K·1e-3 ≈ 3e-3 N m).
+    d = sim.data
+    balance = d.qfrc_passive[idx.link_dof] - d.qfrc_bias[idx.link_dof]
+    np.testing.assert_allclose(balance, 0.0, rtol=0, atol=1e-8)
+
+
 def test_impact_acts_on_exactly_the_physics_steps_in_its_window(paper_table: RobotParams) -> None:
     # 0.5 ms physics, 2 ms control: the pulse starts and ends inside control intervals.
     impact = Impact(link=1, at_s=0.1005, torque_Nm=2.0, duration_s=0.0025)
@@ -369,12 +397,40 @@ def test_impact_acts_on_exactly_the_physics_steps_in_its_window(paper_table: Rob
     np.testing.assert_array_equal(res.q_link[:, 0], q)
 
 
+def test_impact_reaches_the_link_it_names() -> None:
+    # Two links, a pulse on link 2 over [0.1, 0.15) s: what MuJoCo holds in qfrc_applied while
+    # the run goes on (seen by a controller that peeks at the simulator's MjData) is 3 N m on
+    # link 2's dof and nothing on link 1's or on the motors'.
+    p = preset("paper_sec6", 2)
+    sim = Simulator(p)
+    seen: list[np.ndarray] = []
+
+    class _Peek(_Recorder):
+        def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+            seen.append(sim.data.qfrc_applied.copy())
+            return self.pd(meas, ref)
+
+    impact = Impact(link=2, at_s=0.1, torque_Nm=3.0, duration_s=0.05)
+    res = sim.run(_Peek(p, 0.001), StepReference([0.3, 0.2]), duration_s=0.3, disturbances=[impact])
+    assert res.status is RunStatus.COMPLETED
+    applied = np.array(seen)
+    on = np.flatnonzero(np.any(applied != 0.0, axis=1))
+    # Set inside the interval starting at 0.1 s (steps 200..299): the calls at 0.101..0.150 s
+    # find it held.
+    np.testing.assert_array_equal(on, np.arange(101, 151))
+    expected = np.zeros(sim.model.nv)
+    expected[sim.index.link_dof[1]] = 3.0
+    np.testing.assert_array_equal(applied[on], np.broadcast_to(expected, (on.size, sim.model.nv)))
+
+
 def test_saturation_clips_voltage_not_command() -> None:
     p = preset("paper_table").with_values({"motor.voltage_limit": 5.0})
-    res = simulate(p, _Recorder(p, 0.001), StepReference([math.pi / 2]), duration_s=1.0)
-    assert np.max(np.abs(res.voltage_command)) > 20.0  # kp · 90° alone is ~31 V
-    np.testing.assert_array_equal(res.voltage, np.clip(res.voltage_command, -5.0, 5.0))
-    assert np.max(np.abs(res.voltage)) == 5.0
+    for sign in (1.0, -1.0):  # both ends of the range
+        ref = StepReference([sign * math.pi / 2])
+        res = simulate(p, _Recorder(p, 0.001), ref, duration_s=1.0)
+        assert np.max(sign * res.voltage_command) > 20.0  # kp · 90° alone is ~31 V
+        np.testing.assert_array_equal(res.voltage, np.clip(res.voltage_command, -5.0, 5.0))
+        assert np.max(sign * res.voltage) == 5.0
 
 
 def test_same_inputs_give_identical_arrays(paper_table: RobotParams) -> None:
