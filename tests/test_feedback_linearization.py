@@ -264,3 +264,24 @@ def test_control_maths_does_not_import_mujoco() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("damping", [1.2, 0.0])
+def test_closed_form_model_is_the_mujoco_plant(damping: float) -> None:
+    """SingleLinkFJR.ddq / ddtheta (the controller's model, friction on) against the MuJoCo
+    plant's forward dynamics at random states: the trajectory tests above integrate the model
+    itself, so this pins the model (signs of fv, D, f2, the back-EMF) to the plant."""
+    from fjr_mj.linear import PlantODE
+
+    p = preset("paper_sec6").with_values({"joint.damping": damping})
+    model = SingleLinkFJR.from_params(p)
+    plant = PlantODE(p)
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        s = rng.uniform([-2.5, -2, -2.5, -0.1], [2.5, 2, 2.5, 0.1])  # |θ'| ≲ 1/α: f2 steep
+        v = float(rng.uniform(-20, 20))
+        xdot = plant(s, np.array([v]))
+        # The rotor's 1e-12 kg m² body inertia and 1e-9 kg (model.ROTOR_*) perturb MuJoCo's
+        # accelerations at ~1e-11 relative.
+        np.testing.assert_allclose(xdot[1], model.ddq(*s), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(xdot[3], model.ddtheta(*s, v), rtol=1e-9, atol=1e-9)

@@ -55,7 +55,7 @@ def _zoh_deviation(params, target_rad, control_dt: float, duration: float, **set
     # Every 5 ms (the error is smooth; the hold's ripple is what we measure, not missed).
     ks = np.arange(0, res.t.size, max(1, round(5e-3 / control_dt)))
     jets = _jets(ctrl, res, ks)
-    yd = ctrl._desired(ref.sample(0.0), 0.0)[: ctrl.order]  # (r, n): set-point jet
+    yd = ctrl.desired_jet(ref.sample(0.0), 0.0)[: ctrl.order]  # (r, n): set-point jet
     e = jets - yd[None]
     phi = expm(closed_chain(ctrl.gains) * (res.t[ks[1]] - res.t[ks[0]]))
     e_lin = np.empty_like(e)
@@ -122,6 +122,84 @@ def test_smooth_trajectory_is_tracked_with_feedforward() -> None:
     # (measured 2e-4 rad); without them the loop lags by degrees.
     assert errs[True] < 2e-3
     assert errs[False] > 10 * errs[True]
+
+
+def test_flat_desired_jet_follows_the_zero_dynamics() -> None:
+    """y_d = q_d + a q_d' + b θ_d with θ_d from D(θ_d' - q_d') + K(θ_d - q_d) = I q_d'' + mgl
+    sin q_d + fv q_d' (fl.py docstring): θ_d against scipy's integration of that ODE, and each
+    row of the desired jet against a finite difference of the row above."""
+    from scipy.integrate import solve_ivp
+
+    from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+    from fjr_mj.reference import SineReference
+
+    params = preset("paper_sec6")
+    m = SingleLinkFJR.from_params(params)
+    a, b = m.flat_coefficients()
+    ref = SineReference(offset_rad=(1.0,), amplitude_rad=(0.5,), frequency_hz=0.5)
+    i, k, d, fv, mgl = m.inertia, m.stiffness, m.damping, m.fv, m.mgl
+
+    def zero_dynamics(t, th):
+        s = ref.sample(t)
+        q, q1, q2 = s.q[0], s.derivative(1)[0], s.derivative(2)[0]
+        return [q1 + (i * q2 + mgl * math.sin(q) + fv * q1 - k * (th[0] - q)) / d]
+
+    t_end = 3.0
+    th0 = m.static_theta(float(ref.sample(0.0).q[0]))
+    sol = solve_ivp(zero_dynamics, (0.0, t_end), [th0], method="DOP853", rtol=1e-12,
+                    atol=1e-12, dense_output=True)  # fmt: skip
+    assert sol.success
+    rows: list[np.ndarray] = []
+    for dt, bound in ((0.01, 3e-7), (1e-3, 1e-9)):
+        ctrl = FLController(params, FLSettings(), dt)
+        rows, err = [], 0.0
+        for t in np.arange(0.0, t_end + 1e-9, dt):
+            s = ref.sample(float(t))
+            yd = ctrl.desired_jet(s, float(t))[:, 0]
+            rows.append(yd)
+            theta_d = (yd[0] - s.q[0] - a * s.derivative(1)[0]) / b
+            err = max(err, abs(theta_d - float(sol.sol(t)[0])))
+        # The θ_d step is a Taylor series whose 4th derivative omits I q_d^(5)/D (y_d^(4) does
+        # not need it), so it is third order: measured 1.1e-7 rad at 10 ms (8.5x less per
+        # halving), 1.3e-10 at 1 ms. Without the series' 4th term: 9.5e-7 at 10 ms.
+        assert err < bound, (dt, err)
+    jet = np.array(rows)  # (N, 5) at dt = 1 ms
+    h = 1e-3
+    w = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
+    n = jet.shape[0]
+    fd = sum(wj * jet[2 + j : n - 2 + j] for wj, j in zip(w, (-2, -1, 0, 1, 2), strict=True)) / h
+    # 5-point O(h⁴) differences at h = 1 ms of rows of size ≲ 30 (the 4th derivative is
+    # ~ω⁴·0.5): ~1e-9, plus the θ_d step's 1e-10-level error amplified by 1/h: bound 1e-5
+    # relative to the row's size.
+    for r in range(4):
+        scale = 1.0 + np.abs(jet[:, r + 1]).max()
+        np.testing.assert_allclose(fd[:, r], jet[2:-2, r + 1], rtol=0, atol=1e-5 * scale)
+
+
+@pytest.mark.parametrize("q0_deg", [30.0, 90.0])
+def test_integral_loop_follows_the_augmented_chain(q0_deg: float) -> None:
+    """Integral action (fl.py ``_integral_term``): for a small step the error obeys the designed
+    5-chain z' = A_cl z, z = [∫e_y - (D/K) e_y(0), e_y, e_y', e_y'', e_y'''] (the law's
+    k_I (c0/K) ∫(q - q_d) - k_I (D/K) e_y equals k_I ∫e_y up to that constant, since q - q_d =
+    (K e_y + D e_y')/c0 on the linearized plant)."""
+    params = _nominal()
+    outer = {"type": "poles", "poles": [-6.0] * 5, "integral": True}
+    ctrl = FLController(params, FLSettings(outer=outer), 1e-3)
+    q0 = math.radians(q0_deg)
+    ref = StepReference(target_rad=(q0 + math.radians(0.5),))
+    res = simulate(params, ctrl, ref, duration_s=2.5, timestep_s=5e-4, control_dt_s=1e-3,
+                   initial_q=[q0])  # fmt: skip
+    assert res.status.value == "completed", res.reason
+    ks = np.arange(0, res.t.size, 10)
+    e = _jets(ctrl, res, ks)[:, :, 0] - ctrl.desired_jet(ref.sample(0.0), 0.0)[:4, 0]
+    k_over_d = params.joints[0].stiffness / params.joints[0].damping
+    z0 = np.concatenate([[-e[0, 0] / k_over_d], e[0]])
+    a_cl = closed_chain(ctrl.gains)
+    lin = np.array([expm(a_cl * res.t[k]) @ z0 for k in ks])
+    rel = np.max(np.abs(e[:, 0] - lin[:, 1])) / np.max(np.abs(e[:, 0]))
+    # Measured 0.12 % (the 1 ms hold, as in the chain test above, and the 0.5° step's
+    # nonlinearity); without the law's c0/K scale or its -(D/K) k_I correction: 6-42 %.
+    assert rel < 0.01, rel
 
 
 def _final(params, nominal, target_deg: float, duration: float = 8.0, **settings):

@@ -149,3 +149,31 @@ def test_two_link_jet_closed_loop_is_decoupled_chain(damping: float) -> None:
         np.testing.assert_allclose(
             np.asarray(sys(s)), np.eye(2) * (-POLE) ** r / (s - POLE) ** r, rtol=0, atol=2e-6
         )
+
+
+def test_rest_point_under_model_mismatch_is_the_simulated_one() -> None:
+    """The plant heavier than the controller's model: the loop rests off the set-point (the
+    plain law has no integral action), and the linearisation is taken there. The rest point
+    against an 8 s MuJoCo run from the set-point; the DC gain against the rest points of two
+    nearby set-points."""
+    from fjr_mj.reference import StepReference
+    from fjr_mj.simulator import simulate
+
+    nominal = _plant(1.2)
+    plant = nominal.scaled({"link.mass": 1.2})
+    q_d = math.radians(60.0)
+    ctrl = build_controller("fl", nominal, 1e-3, {})
+    sys = closed_loop_statespace(plant, ctrl, [q_d])
+    x_rest = sys.equilibrium["x"]
+    res = simulate(plant, ctrl, StepReference(target_rad=(q_d,)), duration_s=8.0, initial_q=[q_d])
+    x_sim = np.array(
+        [res.q_link[-1, 0], res.dq_link[-1, 0], res.q_motor[-1, 0], res.dq_motor[-1, 0]]
+    )
+    # Measured: rest at 66.8° (6.8° steady error); poles at -6 leave e^-48 of the transient
+    # after 8 s: the two agree to 1e-11 (bound 1e-8 rad).
+    assert abs(math.degrees(x_rest[0] - q_d)) > 3.0
+    np.testing.assert_allclose(x_rest, x_sim, rtol=0, atol=1e-8)
+    h = 1e-4
+    lo, hi = (closed_loop_statespace(plant, ctrl, [q_d + s]).equilibrium["x"][0] for s in (-h, h))
+    # Central difference of the rest angle, O(h²) ~ 1e-8, vs the linear model's DC gain.
+    np.testing.assert_allclose(sys.dcgain(), (hi - lo) / (2 * h), rtol=1e-6)

@@ -107,3 +107,31 @@ def test_redesigns_when_the_target_changes() -> None:
 def test_settings_validation(settings, match) -> None:
     with pytest.raises(ParameterError, match=match):
         build_controller("lqr", preset("paper_sec6"), 1e-3, settings)
+
+
+def test_friction_slope_matches_mujoco_finite_differences() -> None:
+    """``friction_slope``: the θ' column of A against central differences of the MuJoCo plant
+    with the Feeny–Moon friction on (its slope at rest is fc α for any μk, β)."""
+    from fjr_mj.linear import PlantODE
+    from fjr_mj.simulator import static_equilibrium
+
+    p = preset("paper_sec6").with_values(
+        {"friction.coulomb": 0.1, "friction.alpha": 50.0, "friction.mu_k": 0.6}
+    )
+    q_d = np.array([math.radians(70.0)])
+    a_off, _ = linearize_at_rest(p, q_d)
+    a_on, _ = linearize_at_rest(p, q_d, friction_slope=True)
+    f = PlantODE(p)
+    x0 = np.concatenate([q_d, [0.0], static_equilibrium(p, q_d), [0.0]])
+    v0 = p.links[0].mass * 9.8 * p.links[0].com * math.sin(q_d[0]) / (3.3 / 9.0)
+    # h = 1e-7 ≪ 1/α = 0.02 rad/s (the tanh's knee): truncation ~(α h)² ~ 1e-11 relative,
+    # round-off ~1e-16 · 10 / h ~ 1e-8: bound 1e-6.
+    h = 1e-7
+    e = np.eye(4)[3]
+    col = (f(x0 + h * e, v0) - f(x0 - h * e, v0)) / (2 * h)
+    np.testing.assert_allclose(a_on[:, 3], col, rtol=1e-6, atol=1e-6)
+    # Without the slope only the (θ', θ') entry changes, by fc α / J.
+    diff = a_off - a_on
+    np.testing.assert_allclose(diff[3, 3], 0.1 * 50.0 / p.motors[0].inertia, rtol=1e-12)
+    diff[3, 3] = 0.0
+    np.testing.assert_array_equal(diff, 0.0)

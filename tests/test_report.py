@@ -217,12 +217,23 @@ def test_impact_recovery_and_time_to_fraction_on_a_known_signal():
                                "duration_s": 0.05}])  # fmt: skip
     rec = impact_recovery(run, band_deg=1.0)
     assert rec["recovered"]
-    np.testing.assert_allclose(rec["recovery_s"], math.log(5), atol=2e-3)  # one sample: 1 ms
+    # Recovery ends at the first sample back inside the band: the 1 ms grid point at or after
+    # ln 5 (on this grid t is exact to round-off).
+    t_back = t[np.flatnonzero((t >= 1.0) & (np.exp(-(t - 1.0)) * 5.0 <= 1.0))[0]]
+    assert 0.0 <= t_back - (1.0 + math.log(5)) < 1e-3
+    np.testing.assert_allclose(rec["recovery_s"], t_back - 1.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rec["peak_deviation_deg"], 5.0, rtol=1e-9)
-    # A ramp 0 -> 30° over 2 s reaches 90 % at 1.8 s (linear interpolation is exact on a ramp).
-    ramp = _synthetic(t, np.minimum(t / 2, 1) * tgt, np.full_like(t, tgt),
+    # A ramp 0 -> 30° over 2.05 s, sampled every 0.1 s, reaches 90 % at 1.845 s, between two
+    # samples (linear interpolation is exact on a ramp; the next sample would say 1.9 s).
+    tc = np.arange(0, 4.0, 0.1)
+    ramp = _synthetic(tc, np.minimum(tc / 2.05, 1) * tgt, np.full_like(tc, tgt),
                       {"type": "step", "target_deg": [30.0]})  # fmt: skip
-    np.testing.assert_allclose(time_to_fraction(ramp, 0.9), 1.8, atol=1e-9)
+    np.testing.assert_allclose(time_to_fraction(ramp, 0.9), 0.9 * 2.05, rtol=0, atol=1e-12)
+    # The first 90 % crossing counts, not a later one (an overshoot that dips back).
+    dip = np.where(tc < 3.0, np.minimum(tc / 2.05, 1) * tgt, 0.5 * tgt)
+    run = _synthetic(tc, dip, np.full_like(tc, tgt), {"type": "step", "target_deg": [30.0]})
+    np.testing.assert_allclose(time_to_fraction(run, 0.9), 0.9 * 2.05, rtol=0, atol=1e-12)
+    assert time_to_fraction(run, 1.5) is None  # never reached
 
 
 def test_impact_recovery_without_impact_raises():
@@ -230,3 +241,22 @@ def test_impact_recovery_without_impact_raises():
     run = _synthetic(t, t, t, {"type": "step", "target_deg": [30.0]})
     with pytest.raises(ReportError, match="no impact"):
         impact_recovery(run)
+
+
+def test_impact_recovery_that_never_ends_or_never_starts():
+    t = np.arange(0, 3.0, 1e-3)
+    tgt = math.radians(30)
+    imp = [{"type": "impact", "link": 1, "at_s": 1.0, "torque_Nm": 1.0, "duration_s": 0.05}]
+    step = {"type": "step", "target_deg": [30.0]}
+    # Drifts away after the impact: never back in the band; the recovery time is the data's
+    # end minus the impact (a lower bound), the peak the last sample's 2°/s · 2 s − 1 ms.
+    away = np.where(t < 1.0, tgt, tgt + math.radians(2.0) * (t - 1.0))
+    rec = impact_recovery(_synthetic(t, away, np.full_like(t, tgt), step, impacts=imp))
+    assert not rec["recovered"]
+    np.testing.assert_allclose(rec["recovery_s"], t[-1] - 1.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rec["peak_deviation_deg"], 2.0 * (t[-1] - 1.0), rtol=1e-9)
+    # A 0.5° bump inside the 1° band: recovered at once.
+    bump = np.where((t >= 1.0) & (t < 1.2), tgt + math.radians(0.5), tgt)
+    rec = impact_recovery(_synthetic(t, bump, np.full_like(t, tgt), step, impacts=imp))
+    assert rec["recovered"] and rec["recovery_s"] == 0.0
+    np.testing.assert_allclose(rec["peak_deviation_deg"], 0.5, rtol=1e-9)

@@ -16,6 +16,8 @@ from fjr_mj.report import PNG_MAGIC, RunData, RunSet
 from fjr_mj.reproduce import (
     CLAIMS,
     COMPARATOR,
+    FAILS,
+    FRF_LABELS,
     HOLDS,
     NOT_MEASURED,
     PAPER_SCENARIOS,
@@ -140,6 +142,33 @@ def test_a_row_regenerated_from_summary_matches_what_reproduce_wrote(rep):
     assert again == list(rows.values())
 
 
+def test_markdown_tables_are_read_from_the_runs(rep):
+    """REPRODUCTION.md's verdict count, baseline rows and robustness rows, rebuilt here from
+    claims.json and summary.json alone."""
+    md = (rep.out_dir / "REPRODUCTION.md").read_text()
+    rows = json.loads((rep.out_dir / "claims.json").read_text())
+    n = {v: sum(r["verdict"] == v for r in rows) for v in (HOLDS, PARTLY, FAILS, NOT_MEASURED)}
+    assert (f"Verdicts: {n[HOLDS]} HOLDS, {n[PARTLY]} PARTLY, {n[FAILS]} DOES NOT HOLD, "
+            f"{n[NOT_MEASURED]} NOT MEASURED.") in md  # fmt: skip
+    cols = ("settling_time_s", "overshoot_pct", "steady_state_error_deg", "iae_rad_s",
+            "peak_voltage_V", "voltage_tv_V")  # fmt: skip
+    summary = json.loads((rep.out_dir / "runs" / "fig05_07_steps" / "summary.json").read_text())
+    for r in summary["runs"]:
+        label = r["controller"].get("label", r["controller"]["type"])
+        (tg,) = r["reference"]["target_deg"]
+        cells = ["–" if r["metrics"].get(k) is None else fmt(r["metrics"][k]) for k in cols]
+        assert f"| {label} | {tg:g}° | {r['status']} | " + " | ".join(cells) + " |" in md, r["id"]
+    for folder in ("fig10_mass", "monte_carlo_tolerances"):
+        summary = json.loads((rep.out_dir / "runs" / folder / "summary.json").read_text())
+        by: dict[str, list] = {}
+        for r in summary["runs"]:
+            by.setdefault(r["controller"].get("label", r["controller"]["type"]), []).append(r)
+        for label, runs in by.items():
+            ok = [r for r in runs if r["status"] == "completed"]
+            st = [r for r in ok if r["metrics"].get("settling_time_s") is not None]
+            assert f"| {label} | {len(ok)}/{len(runs)} | {len(st)}/{len(runs)} | " in md, label
+
+
 def test_quick_scenario_keeps_the_impact_and_caps_monte_carlo():
     scn = quick_scenario(load_scenario("paper/fig08_impacts"), horizon_s=1.0)
     assert scn.duration_s == 1.0
@@ -156,6 +185,18 @@ def test_cli_reproduce_only_one_scenario(tmp_path, capsys):
     assert rc == 0
     rows = {r["key"]: r for r in json.loads((out / "claims.json").read_text())}
     assert rows["fig9_paper"]["verdict"] != NOT_MEASURED
+    # The linearised loops' poles and zeros do not depend on the (quick) horizon. Both have
+    # the zero of q/y_d = 1 + (D/K) s at K/D (test_linear.py); the exact loop has no pole
+    # besides the designed four (so it cannot be DOES NOT HOLD), the paper loop has some in
+    # 0.2-0.6 Hz (measured 0.27 and 0.32 Hz at 90°).
+    kd_hz = 3.33 / 1.2 / (2 * math.pi)
+    for mode in ("paper", "exact"):
+        got = rows[f"fig9_{mode}"]["measured"]
+        assert got[f"{mode}_model_zeros_in_band"] == 1.0
+        np.testing.assert_allclose(got[f"{mode}_model_zero1_Hz"], kd_hz, rtol=1e-6)
+    assert rows["fig9_exact"]["measured"]["exact_model_extra_poles_in_band"] == 0.0
+    assert rows["fig9_exact"]["verdict"] in (HOLDS, PARTLY)
+    assert rows["fig9_paper"]["measured"]["paper_model_extra_poles_in_band"] >= 1.0
     assert rows["fig5_settling"]["verdict"] == NOT_MEASURED
     assert "no such folder" in rows["fig5_settling"]["reason"]
     assert (out / "figures" / "fig09_frequency_response.png").is_file()
@@ -221,6 +262,205 @@ def test_robustness_verdict_fails_on_a_diverged_run():
     assert m.values["bounded"] == 1.0 and m.values["runs"] == 2.0
 
 
+def _response_run(label, target, *, tau, metrics=None, impacts=(), voltage=None, t_end=12.0):
+    """A first-order step response q = target (1 − e^{−t/τ}), or, with impacts, q at the
+    target knocked 5° off at the first impact and back as 5° e^{−(t − at)/τ}."""
+    t = np.arange(0.0, t_end, 1e-3)
+    tgt = math.radians(target)
+    if impacts:
+        at = impacts[0]["at_s"]
+        q = np.where(t < at, tgt, tgt - math.radians(5.0) * np.exp(-(t - at) / tau))
+    else:
+        q = tgt * (1.0 - np.exp(-t / tau))
+    v = np.zeros_like(t) if voltage is None else voltage(t)
+    arrays = {"t": t, "q_link": q[:, None], "q_ref": np.full((t.size, 1), tgt),
+              "voltage": v[:, None]}  # fmt: skip
+    return RunData(
+        id=f"{label}-{target:g}", controller=label, controller_type=label, settings={},
+        reference={"type": "step", "target_deg": [target]}, overrides={}, status="completed",
+        reason=None, metrics=dict(metrics or {}), mc_sample=None, arrays=arrays,
+        meta={"disturbances": [dict(d) for d in impacts]},
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("tau_c", "settle_c", "verdict", "why"),
+    [
+        (1.0, 3.0, HOLDS, "reaches 90 % and settles later"),
+        (1.0, 1.5, PARTLY, "rises later but settles sooner"),
+        (0.25, 3.0, PARTLY, "settles later but rises faster"),
+        (0.25, 1.5, FAILS, "rises and settles sooner"),
+    ],
+)
+def test_lag_verdict(tau_c, settle_c, verdict, why):
+    rs = RunSet("x", Path("."), (
+        _response_run(PROPOSAL, 90.0, tau=0.5, metrics={"settling_time_s": 2.0}),
+        _response_run(COMPARATOR, 90.0, tau=tau_c, metrics={"settling_time_s": settle_c}),
+    ))  # fmt: skip
+    m, _, v, reason = _claim("fig5_lag")(rs)
+    assert v == verdict and why in reason
+    # 90 % of a first-order step at τ ln 10; linear interpolation on the 1 ms grid of an
+    # exponential: error ≲ (1 ms)² / (8 τ²) relative.
+    np.testing.assert_allclose(m.values["t90_s_proposal@90"], 0.5 * math.log(10), rtol=1e-5)
+    np.testing.assert_allclose(m.values["t90_s_comparator@90"], tau_c * math.log(10), rtol=1e-5)
+    assert m.values["settling_s_comparator@90"] == settle_c
+
+
+@pytest.mark.parametrize(
+    ("iae", "verdict"),
+    [
+        ({(PROPOSAL, 180): 1.0, (COMPARATOR, 180): 2.0, (PROPOSAL, 90): 2.0,
+          (COMPARATOR, 90): 1.0}, HOLDS),
+        ({(PROPOSAL, 180): 1.0, (COMPARATOR, 180): 2.0, (PROPOSAL, 90): 1.0,
+          (COMPARATOR, 90): 2.0}, PARTLY),
+        ({(PROPOSAL, 180): 2.0, (COMPARATOR, 180): 1.0, (PROPOSAL, 90): 2.0,
+          (COMPARATOR, 90): 1.0}, PARTLY),
+        ({(PROPOSAL, 180): 2.0, (COMPARATOR, 180): 1.0, (PROPOSAL, 90): 1.0,
+          (COMPARATOR, 90): 2.0}, FAILS),
+    ],
+)  # fmt: skip
+def test_tracking_error_verdict(iae, verdict):
+    rs = RunSet("x", Path("."), tuple(
+        _run(who, float(tg), {"iae_rad_s": v}) for (who, tg), v in iae.items()
+    ))  # fmt: skip
+    m, _, v, _ = _claim("fig6_error")(rs)
+    assert v == verdict
+    for (who, tg), val in iae.items():
+        name = "proposal" if who == PROPOSAL else "comparator"
+        assert m.values[f"iae_rad_s_{name}@{tg}"] == val
+
+
+@pytest.mark.parametrize(
+    ("tv_c", "peak_c", "verdict"),
+    [(50.0, 30.0, HOLDS), (50.0, 10.0, PARTLY), (5.0, 30.0, PARTLY), (5.0, 10.0, FAILS)],
+)
+def test_voltage_verdict(tv_c, peak_c, verdict):
+    # The comparator's voltage 10 sin(2π t) over 2 s turns 4 times; the proposal's ramp never.
+    rs = RunSet("x", Path("."), (
+        _response_run(PROPOSAL, 180.0, tau=0.5, t_end=2.0, voltage=lambda t: 3.0 * t,
+                      metrics={"voltage_tv_V": 20.0, "peak_voltage_V": 20.0}),
+        _response_run(COMPARATOR, 180.0, tau=0.5, t_end=2.0,
+                      voltage=lambda t: 10.0 * np.sin(2 * np.pi * t),
+                      metrics={"voltage_tv_V": tv_c, "peak_voltage_V": peak_c}),
+    ))  # fmt: skip
+    m, _, v, _ = _claim("fig7_voltage")(rs)
+    assert v == verdict
+    assert m.values["voltage_tv_V_comparator@180"] == tv_c
+    assert m.values["peak_voltage_V_comparator@180"] == peak_c
+    assert m.values["voltage_turns_comparator@180"] == 4.0
+    assert m.values["voltage_turns_proposal@180"] == 0.0
+
+
+_IMPACT = ({"type": "impact", "link": 1, "at_s": 1.0, "torque_Nm": 3.0, "duration_s": 0.05},)
+
+
+def _impact_set(recovery_s: dict[float, float]) -> RunSet:
+    # 5° off, back as e^{−t/τ}: inside the 1° band after τ ln 5 = the wanted recovery time.
+    return RunSet("x", Path("."), tuple(
+        _response_run(PROPOSAL, tg, tau=rec / math.log(5.0), impacts=_IMPACT)
+        for tg, rec in recovery_s.items()
+    ))  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("rec", "verdict"),
+    [({60.0: 2.0, 90.0: 3.0}, HOLDS), ({60.0: 2.0, 90.0: 7.0}, PARTLY),
+     ({60.0: 6.0, 90.0: 7.0}, FAILS)],
+)  # fmt: skip
+def test_impact_fast_verdict(rec, verdict):
+    m, _, v, _ = _claim("fig8_fast")(_impact_set(rec))
+    assert v == verdict
+    for tg, want in rec.items():
+        # The first 1 ms sample back inside the band.
+        assert 0.0 <= m.values[f"impact_recovery_s@{tg:g}"] - want < 1.01e-3
+        np.testing.assert_allclose(m.values[f"impact_peak_deviation_deg@{tg:g}"], 5.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("rec", "verdict"),
+    [({60.0: 2.0, 90.0: 3.0, 180.0: 7.0}, HOLDS), ({60.0: 2.0, 90.0: 3.0, 180.0: 4.0}, PARTLY),
+     ({60.0: 3.0, 90.0: 4.0, 180.0: 2.0}, FAILS)],
+)  # fmt: skip
+def test_impact_slow_verdict(rec, verdict):
+    m, _, v, _ = _claim("fig8_slow")(_impact_set(rec))
+    assert v == verdict
+    assert 0.0 <= m.values["impact_recovery_s@180"] - rec[180.0] < 1.01e-3
+
+
+def test_robustness_verdict_holds_and_partly():
+    ok = {"settling_time_s": 2.0, "steady_state_error_deg": 0.1, "overshoot_pct": 1.0}
+    late = {"settling_time_s": None, "steady_state_error_deg": 3.0, "overshoot_pct": 0.0}
+    m, _, v, _ = _claim("fig10_mass")(RunSet("x", Path("."), (
+        _run(PROPOSAL, 90.0, ok), _run(PROPOSAL, 160.0, ok),
+    )))  # fmt: skip
+    assert v == HOLDS and m.values["settled"] == 2.0 and m.values["worst_settling_s"] == 2.0
+    m, _, v, _ = _claim("fig10_mass")(RunSet("x", Path("."), (
+        _run(PROPOSAL, 90.0, ok), _run(PROPOSAL, 160.0, late),
+    )))  # fmt: skip
+    assert v == PARTLY and m.values["bounded"] == 2.0 and m.values["settled"] == 1.0
+    assert m.values["worst_steady_error_deg"] == 3.0 and "worst_settling_s" in m.lower
+
+
+# Fig. 9: gains of (s + 6)^4 and its response, written out here (independent of report.py).
+_GAINS = [1296.0, 864.0, 216.0, 24.0]
+_FREQS = [0.1, 0.3, 0.5, 1.0]
+
+
+def _chain(f):
+    s = 2j * np.pi * np.asarray(f, dtype=float)
+    return 6.0**4 / (s + 6.0) ** 4
+
+
+def _multisine_run(label: str, gain_db: float) -> RunData:
+    """q_ref a multisine, q_link its image through the 4-pole chain times 10^(gain_db/20)."""
+    t = np.arange(0.0, 22.0, 0.01)  # window [2 s, 22 s): two whole periods of 0.1 Hz
+    h = _chain(_FREQS) * 10 ** (gain_db / 20)
+    ph = np.array([0.1, 0.7, 2.0, 1.3])
+    w = 2 * np.pi * np.outer(t, _FREQS)
+    u = 0.01 * np.sin(w + ph).sum(axis=1)
+    y = 0.01 * (np.abs(h) * np.sin(w + ph + np.angle(h))).sum(axis=1)
+    arrays = {"t": t, "q_link": (1.0 + y)[:, None], "q_ref": (1.0 + u)[:, None],
+              "voltage": np.zeros((t.size, 1))}  # fmt: skip
+    return RunData(
+        id=f"{label}-ms", controller=label, controller_type="fl", settings={},
+        reference={"type": "multisine", "frequencies_hz": _FREQS}, overrides={},
+        status="completed", reason=None, metrics={}, mc_sample=None, arrays=arrays,
+        meta={"controller": {"gains": _GAINS}},
+    )  # fmt: skip
+
+
+_DESIGNED = [-6.0 + 0j] * 4
+
+
+@pytest.mark.parametrize(
+    ("mode", "gain_db", "poles", "zeros", "verdict"),
+    [
+        ("exact", 0.0, _DESIGNED, [], HOLDS),
+        ("exact", 2.0, _DESIGNED, [-3.33 / 1.2 + 0j], PARTLY),
+        ("exact", 0.0, [*_DESIGNED, -2.0 + 0j], [], FAILS),
+        ("paper", 2.0, [*_DESIGNED, -2.0 + 0j], [], HOLDS),
+        ("paper", 2.0, _DESIGNED, [], PARTLY),
+        ("paper", 0.0, _DESIGNED, [-3.33 / 1.2 + 0j], PARTLY),
+        ("paper", 0.0, _DESIGNED, [], FAILS),
+    ],
+)
+def test_frequency_response_verdict(monkeypatch, mode, gain_db, poles, zeros, verdict):
+    """Fig. 9's rules with the linearised loop's poles/zeros given (monkeypatched): a pole at
+    −2 rad/s is 0.32 Hz, inside the 0.2–0.6 Hz band; the designed −6 rad/s (0.95 Hz) is not."""
+    import fjr_mj.reproduce as rp
+
+    monkeypatch.setattr(rp, "linear_model_response", lambda run, f: _chain(f))
+    monkeypatch.setattr(rp, "poles_zeros_hz", lambda run: {"poles": poles, "zeros": zeros})
+    label = FRF_LABELS[mode]
+    m, _, v, _ = _claim(f"fig9_{mode}")(RunSet("x", Path("."), (_multisine_run(label, gain_db),)))
+    assert v == verdict
+    # Least squares over whole periods recovers the gain to round-off.
+    np.testing.assert_allclose(m.values[f"{mode}_max_dev_from_theory_dB"], gain_db, atol=1e-6)
+    np.testing.assert_allclose(m.values[f"{mode}_measured_vs_model_dB"], gain_db, atol=1e-6)
+    n_extra = sum(1 for p in poles if abs(p + 6.0) > 1e-9 and 0.2 <= abs(p) / (2 * np.pi) <= 0.6)
+    assert m.values[f"{mode}_model_extra_poles_in_band"] == n_extra
+
+
 @pytest.mark.slow
 def test_full_horizon_steps_and_frequency_response(tmp_path):
     # The full-length Fig. 5-7 and Fig. 9 scenarios (17 runs, ~20 s on 2 cores): the verdicts
@@ -240,3 +480,19 @@ def test_full_horizon_steps_and_frequency_response(tmp_path):
     # exact loop; the paper loop's fast pole (~30 Hz) and the held voltage leave ~3-4 dB at 3 Hz.
     assert rows["fig9_exact"].measured["exact_measured_vs_model_dB"] < 0.5
     assert rows["fig9_paper"].measured["paper_measured_vs_model_dB"] < 6.0
+
+
+def test_robustness_table_counts_diverged_and_unsettled_runs():
+    from fjr_mj.reproduce import _robust_table
+
+    ok = {"settling_time_s": 2.0, "steady_state_error_deg": 0.1, "overshoot_pct": 1.5}
+    rs = RunSet("x", Path("."), (
+        _run(PROPOSAL, 90.0, ok),
+        _run(PROPOSAL, 160.0, {"settling_time_s": None, "steady_state_error_deg": None,
+                               "overshoot_pct": None}, status="diverged"),
+        _run(COMPARATOR, 90.0, ok),
+    ))  # fmt: skip
+    lines = _robust_table(rs)
+    # 1 of 2 bounded and settled; the worst settling is then a lower bound, the run's 8 s.
+    assert f"| {PROPOSAL} | 1/2 | 1/2 | > 8 | 0.1 | 1.5 |" in lines
+    assert f"| {COMPARATOR} | 1/1 | 1/1 | 2 | 0.1 | 1.5 |" in lines
