@@ -18,9 +18,10 @@ Reference: with ``feedforward: true`` (default) the reference's derivatives ente
 a set-point (a step: no derivatives) gives y_d^(i) = 0 for i ≥ 1. For the flat output with
 D > 0, y_d = q_d + a q_d' + b θ_d needs the motor trajectory θ_d that makes q ≡ q_d; it obeys
 the stable zero dynamics D(θ_d' - q_d') + K(θ_d - q_d) = I q_d'' + mgl sin q_d + fv q_d'
-(rate K/D), which the controller integrates (4th-order Taylor between calls) whenever the
-reference carries derivatives; its y_d'''' does not need q_d^(5) (its coefficient a + b I/D
-vanishes). For a set-point θ_d is the static q_d + mgl sin q_d / K.
+(rate K/D), which the controller integrates whenever the reference carries derivatives (a
+Taylor step between calls, third-order accurate: its θ_d⁽⁴⁾ leaves out I q_d⁽⁵⁾/D); its
+y_d'''' does not need q_d^(5) (its coefficient a + b I/D vanishes). For a set-point θ_d is
+the static q_d + mgl sin q_d / K.
 
 The model is always the nominal one (the constructor's params); the voltage is held by the
 simulator over the control interval (no internal use of it).
