@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from fjr_mj.controllers.base import Measurement, ReferenceSample
 from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
 from fjr_mj.controllers.hinf import (
     FLHinfController,
@@ -98,6 +99,75 @@ def test_hji_residual_falls_at_order_degree_plus_one(sec6, degree):
     # In a few directions the degree d+1 and d+2 terms of the residual nearly cancel (the
     # local slope wanders); the median over 9 rays is within 0.3 of d+1. A wrong coefficient
     # of degree <= d would give a slope <= d.
+    assert abs(np.median(slopes) - (degree + 1)) < 0.3, slopes
+
+
+def _table_iv_columns(c, x):
+    """The paper's eight Table IV fields (last chain row) at chain states x (N, 4) -> (N, 8).
+
+    Written out from the closed forms (eq. 43 coefficients, Table III α, β4 = 0.23,
+    β5 = 0.43), independent of chain_fields; the same table as test_uncertainty's _table_iv.
+    """
+    x1, x2, x3, x4 = x.T
+    return np.stack(
+        [
+            -c.a1N * 0.12 * x4,
+            -c.a2N * 0.1 * x3,
+            -c.a3N * 0.2 * x2,
+            -c.b1N * 0.12 * np.sin(x1),
+            -c.b2N * 0.1 * x2 * np.cos(x1),
+            -c.b3N * 0.2 * (x3 * np.cos(x1) - x2**2 * np.sin(x1)),
+            c.c1 * 0.23 + 0 * x1,
+            c.c2 * 0.43 + 0 * x1,
+        ],
+        axis=1,
+    )
+
+
+@pytest.mark.parametrize("degree", [3, 4, 5])
+def test_fl_hinf_hji_residual_written_out_falls_at_order_degree_plus_one(sec6, degree):
+    """The HJI (eq. 35) evaluated here, not by the solver: only V_x comes from the design.
+
+    V_x f + ½ hᵀh + ½ V_x (Σ_j g_j g_jᵀ/γ_j² − g R⁻¹ gᵀ) V_xᵀ with f = A e (the paper's f_L
+    kept, eq. 46, and e_I' = e1), g = e4, g_j the Table IV fields (sin, cos exact) on the
+    last chain row, h = [q1 e1, q2 e2, q6 e_I]; along rays e = s v it is O(s^(degree+1)).
+    """
+    ctrl = FLHinfController(sec6, {"degree": degree, "gamma": 2.0}, 0.001)
+    s = ctrl.settings
+    q_d = math.radians(120)  # on the design grid (design_grid_deg 0.5)
+    (d,) = ctrl.design_for(np.array([q_d]))
+    c = SingleLinkFJR.from_params(sec6).paper_coefficients()
+    A = np.zeros((5, 5))
+    A[0, 1] = A[1, 2] = A[2, 3] = 1.0
+    A[3, 1:4] = [-c.a3N, -c.a2N, -c.a1N]
+    A[4, 0] = 1.0
+
+    def hji(e):
+        vx = d.solution.gradient(e)  # (N, 5)
+        gj = _table_iv_columns(c, e[:, :4] + [q_d, 0.0, 0.0, 0.0])  # (N, 8): row 4 of g_j
+        hh = (s.q1 * e[:, 0]) ** 2 + (s.q2 * e[:, 1]) ** 2 + (s.q6 * e[:, 4]) ** 2
+        v4 = vx[:, 3]  # g and every g_j act on the last chain row only
+        return (
+            np.einsum("ni,ni->n", vx, e @ A.T)
+            + 0.5 * hh
+            + 0.5 * v4**2 * (np.sum(gj**2, axis=1) / s.gamma**2 - 1.0 / s.r)
+        )
+
+    rng = np.random.default_rng(7)
+    # |e| in [0.05, 0.25]: small enough for the degree+1 term to lead (measured medians
+    # still within 0.1 of d+1 on [0.1, 0.4]), large enough that the residual (measured
+    # >= 1e-13 at s = 0.05 for d = 5) is ~1e4 above the round-off of its terms (<= 0.1 at
+    # s = 0.05: ~1e-17). Below s ~ 0.01 the d = 5 residual reaches that floor.
+    scales = np.geomspace(0.05, 0.25, 5)
+    slopes = []
+    for _ in range(9):
+        v = rng.normal(size=5)
+        v /= np.linalg.norm(v)
+        res = np.abs(hji(scales[:, None] * v))
+        slopes.append(np.polyfit(np.log(scales), np.log(res), 1)[0])
+    # Measured medians 4.00, 4.97, 6.02 (single rays wander where the d+1 and d+2 terms
+    # nearly cancel); a wrong term of degree <= d (e.g. γ for γ² in the degree >= 3
+    # right-hand side) leaves a residual of degree <= d: median slope <= d.
     assert abs(np.median(slopes) - (degree + 1)) < 0.3, slopes
 
 
@@ -267,6 +337,52 @@ def test_nl_hinf_near_expansion_point_is_its_linear_design(sec6):
     assert np.max(np.abs(out[0] - out[1])) < 0.02 * math.radians(2)
 
 
+def test_nl_hinf_degree4_law_differs_from_degree2_at_second_order(sec6):
+    """Companion of the test above: the degree-4 law's extra terms are really there.
+
+    Both designs share the Riccati solution, so the laws agree at O(e); the degree-4 law adds
+    its degree 2 and 3 terms (eq. 37–39), so along rays e = s v the difference of the two
+    controllers' voltages is non-zero and falls like s² (slope 2). A degree-4 law whose
+    higher terms were dropped would give a difference of 0 (round-off).
+    """
+    q_d = math.radians(90)  # on the design grid (design_grid_deg 0.5)
+    ctrls = [NLHinfController(sec6, {"degree": deg}, 0.001) for deg in (2, 4)]
+    d2, d4 = (c.design_for(q_d) for c in ctrls)
+    # O(e): the same Riccati problem, solved by the same code (identical up to round-off).
+    np.testing.assert_allclose(d4.gain, d2.gain, rtol=1e-12, atol=0)
+    ref = ReferenceSample(np.array([q_d]), np.zeros((0, 1)))
+    th_d = ctrls[0].model.static_theta(q_d)
+    rng = np.random.default_rng(5)
+    scales = np.geomspace(0.005, 0.04, 4)
+    for _ in range(4):
+        v = rng.normal(size=4)
+        v /= np.linalg.norm(v)
+        diff, lin = [], []
+        for s in scales:
+            e = s * v
+            meas = Measurement(
+                0.0, np.array([q_d + e[0]]), np.array([e[1]]), np.array([th_d + e[2]]),
+                np.array([e[3]]),
+            )  # fmt: skip
+            u = []
+            for c in ctrls:
+                c.reset()  # integral state 0: the same e for both laws
+                u.append(float(c(meas, ref)[0]))
+            # Holding voltage and friction feed-forward are the same for both: they cancel.
+            diff.append(abs(u[1] - u[0]))
+            lin.append(abs(float(d2.law(np.append(e, 0.0))[0])))
+        # Non-zero: measured 8e-6 .. 5e-5 V at s = 0.005, against round-off of voltages of
+        # ~5 V (V_hold(90°) = 5.1 V: ~1e-15 V); 1e-9 V is far from both.
+        assert min(diff) > 1e-9, diff
+        # Second order: measured slopes 1.998-2.001 on these rays; ±0.2 separates it from 1
+        # (a different linear gain) and from 3 (no quadratic term).
+        slope = np.polyfit(np.log(scales), np.log(diff), 1)[0]
+        assert slope == pytest.approx(2.0, abs=0.2), (slope, diff)
+        # Agreeing at O(e): at s = 0.005 the difference is a small fraction of the linear
+        # law (measured <= 5e-4 of it; 1e-2 leaves room).
+        assert diff[0] < 0.01 * lin[0], (diff, lin)
+
+
 def test_nl_hinf_degrades_far_from_expansion_point(sec6):
     """Paper Fig. 5–6: at 180° the comparator overshoots more than the proposal; at 90° it lags.
 
@@ -342,10 +458,38 @@ def test_three_link_coupled_degree4_designs_in_seconds():
 
 
 def test_per_channel_gamma(sec6):
+    """Per-channel γ_j is the game with Bw_j / γ_j and γ = 1 (eq. 35: Σ_j Bw_j Bw_jᵀ / γ_j²)."""
     names = ["a1N", "b1N", "w7"]
-    ctrl = FLHinfController(sec6, {"uncertain": names, "gamma": [10, 20, 30]}, 0.001)
-    (d,) = ctrl.design_for(np.array([1.0]))
-    assert d.to_meta()["gammas"] == [10.0, 20.0, 30.0]
+    gammas = [10.0, 0.6, 3.0]
+    ctrl = FLHinfController(sec6, {"uncertain": names, "gamma": gammas, "degree": 2}, 0.001)
+    q_d = math.radians(60)  # on the design grid (design_grid_deg 0.5)
+    (d,) = ctrl.design_for(np.array([q_d]))
+    # Independent, as in test_degree2_is_the_linear_hinf_design: A with the paper's f_L
+    # (eq. 46) + integrator, C = diag weights, B = e4, Bw the constant parts of the Table IV
+    # fields at q_d (d1 = −a1N α1 x4 has none; d4 = −b1N β1 sin q_d; d7 = c1 β4).
+    c = SingleLinkFJR.from_params(sec6).paper_coefficients()
+    s = ctrl.settings
+    A = np.zeros((5, 5))
+    A[0, 1] = A[1, 2] = A[2, 3] = 1.0
+    A[3, 1:4] = [-c.a3N, -c.a2N, -c.a1N]
+    A[4, 0] = 1.0
+    B = np.eye(5)[:, [3]]
+    C = np.zeros((3, 5))
+    C[0, 0], C[1, 1], C[2, 4] = s.q1, s.q2, s.q6
+    bw = np.zeros((5, 3))
+    bw[3, 1] = -c.b1N * 0.12 * math.sin(q_d)
+    bw[3, 2] = c.c1 * 0.23
+    r = np.array([[s.r]])
+    ref = hinf_care(A, B, C, gamma=1.0, r=r, bw=bw / np.array(gammas))
+    # Same Riccati problem, written two ways: round-off of a 5x5 Hamiltonian (1e-9 rel).
+    tol = 1e-8 * np.abs(ref.gain).max()
+    np.testing.assert_allclose(d.gain, -ref.gain, rtol=1e-8, atol=tol)
+    # The check can fail: a design with γ[0] (or the largest γ) on every channel has a gain
+    # that differs from the per-channel one by far more than the tolerance (measured 2 %).
+    for common in (gammas[0], max(gammas)):
+        other = hinf_care(A, B, C, gamma=common, r=r, bw=bw)
+        assert np.abs(other.gain - ref.gain).max() > 1e4 * tol
+    assert d.to_meta()["gammas"] == gammas
     with pytest.raises(ParameterError, match=r"fl_hinf.gamma: expected one number or one per"):
         FLHinfController(sec6, {"uncertain": names, "gamma": [10, 20]}, 0.001)
 
