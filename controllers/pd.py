@@ -46,28 +46,40 @@ class PDController:
         self.settings = settings
         self.control_dt = control_dt
         self._gain = np.array([m.gain for m in nominal.motors])
-        # (q_d bytes) -> (θ_d, V_hold): a set-point reference repeats q_d every call, and the
-        # gravity torque plus the spring's Newton solve dominate the call otherwise.
+        self._kp, self._kd = float(settings.kp), float(settings.kd)  # settings are frozen
+        # (q_d bytes) -> (θ_d, V_hold) as lists of Python floats: a set-point reference repeats
+        # q_d every call, and the gravity torque plus the spring's Newton solve dominate the
+        # call otherwise.
         self._cache_key: bytes | None = None
-        self._cache: tuple[np.ndarray, np.ndarray | float] = (np.zeros(0), 0.0)
+        self._cache: tuple[list[float], list[float]] = ([], [])
 
     def reset(self) -> None:
         pass
 
     def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
-        s = self.settings
         q_d = ref.q
         key = q_d.tobytes()
         if key != self._cache_key:
-            if s.gravity_compensation:
+            if self.settings.gravity_compensation:
                 tau_g = gravity_torque(self.params, q_d)
                 theta_d = q_d + spring_deflection_for_torque(self.params, tau_g)
-                self._cache = (theta_d, tau_g / self._gain)
+                v_hold = tau_g / self._gain
             else:
-                self._cache = (np.array(q_d, dtype=float), 0.0)
+                theta_d, v_hold = np.array(q_d, dtype=float), np.zeros(len(q_d))
+            self._cache = (theta_d.tolist(), v_hold.tolist())
             self._cache_key = key
         theta_d, v_hold = self._cache
-        return s.kp * (theta_d - meas.theta) - s.kd * meas.dtheta + v_hold
+        kp, kd = self._kp, self._kd
+        # Scalar math on Python floats: for the few motors of an arm this is ~2x cheaper than
+        # four numpy operations on tiny arrays, and IEEE-identical to them elementwise.
+        return np.array(
+            [
+                kp * (td - th) - kd * dth + vh
+                for td, th, dth, vh in zip(
+                    theta_d, meas.theta.tolist(), meas.dtheta.tolist(), v_hold, strict=True
+                )
+            ]
+        )
 
     def info(self) -> dict[str, Any]:
         return {"type": "pd", **asdict(self.settings)}

@@ -12,11 +12,15 @@ process and is called once per integrator stage (4x per RK4 step) holding the GI
 - one dispatcher is installed for the whole process; it looks the model up by the wrapper the
   binding hands back (``id``; the same MjModel object) or else by its ``mjModel`` pointer
   (``MjModel._address``), so several models in one process each get their own friction;
+- while exactly one registration is open (the usual case: one ``Simulator.run``) that
+  registration's own hook is installed instead of the dispatcher: it serves its model (and the
+  MjData it was given) inline and hands every other call to the dispatcher, so the behaviour is
+  the same, one Python frame and two dict lookups cheaper per call;
 - it is installed only inside the :func:`friction_callback` context (try/finally; nested and
   re-entrant use is fine) and the previous hook is restored when the outermost context exits;
-- the per-call work is a few float operations on precomputed dof addresses (measured: ~1.35 µs
-  a call, of which ~0.8 µs is the binding's Python trampoline; ~0.8x the cost of a bare RK4
-  step of the single link per step).
+- the per-call work is a few float operations on precomputed dof addresses and memoryviews
+  (measured on the single link: ~1.1 µs a call, of which ~0.7 µs is the binding's Python
+  trampoline, i.e. what a hook that does nothing costs).
 
 The forces are explicit in every integrator (MuJoCo does not differentiate a callback), so a
 steep tanh(alpha v) bounds the timestep: alpha fc / J must stay well below 1 / timestep.
@@ -91,12 +95,17 @@ def feeny_moon_derivative(
 
 
 class _Entry:
-    """Friction of one model: precomputed dof addresses and parameters, and a cheap ``apply``."""
+    """Friction of one model: precomputed dof addresses and parameters, a cheap ``apply`` and
+    ``hook``, a stand-alone mjcb_passive for when this is the only registration."""
 
-    __slots__ = ("apply", "data")
+    __slots__ = ("apply", "data", "hook")
 
     def __init__(
-        self, dofs: Sequence[int], frictions: Sequence[FrictionParams], data: Any | None
+        self,
+        dofs: Sequence[int],
+        frictions: Sequence[FrictionParams],
+        model: Any,
+        data: Any | None,
     ) -> None:
         self.data = data
         rows = tuple(
@@ -104,24 +113,42 @@ class _Entry:
             for d, f in zip(dofs, frictions, strict=True)
         )
         exp, tanh = math.exp, math.tanh
-        # Views into the MjData we were given (stable for its lifetime): saves two wrapper
-        # creations per call. Other MjData of the same model take the general path.
-        cached = (data.qvel, data.qfrc_passive) if data is not None else None
+        hook: Callable[[Any, Any], None] | None = None
+        # Memoryviews of the MjData we were given (its arrays are stable for its lifetime):
+        # indexing one reads/writes a Python float, several times cheaper than numpy's
+        # item()/__setitem__, and it saves two wrapper creations per call. Other MjData of the
+        # same model take the general path.
+        cached = (
+            (memoryview(data.qvel), memoryview(data.qfrc_passive)) if data is not None else None
+        )
 
         # Scalar math beats numpy for 1..7 dofs (no temporaries); this runs 4x per RK4 step.
         # sech(x) = 2 e^{-|x|} / (1 + e^{-2|x|}) cannot overflow.
         if len(rows) == 1:
             ((dof, fc, mk, a, b),) = rows
-            one_minus = 1.0 - mk
+            two_one_minus = (1.0 - mk) * 2.0  # exact (x2), same bits as (1 - mk) * 2 * e
 
             def apply(d: Any) -> None:
                 qvel, qfrc = (
                     cached if (cached is not None and d is data) else (d.qvel, d.qfrc_passive)
                 )
-                v = qvel.item(dof)  # Python floats: faster than numpy scalars
+                v = float(qvel[dof])
                 e = exp(-abs(b * v))
-                f2 = fc * (mk + one_minus * 2.0 * e / (1.0 + e * e)) * tanh(a * v)
-                qfrc[dof] = qfrc.item(dof) - f2
+                f2 = fc * (mk + two_one_minus * e / (1.0 + e * e)) * tanh(a * v)
+                qfrc[dof] = float(qfrc[dof]) - f2
+
+            if cached is not None:
+                vel, frc = cached
+
+                # The common case (Simulator.run: one model, one MjData) inlined into the hook
+                # itself: no dispatcher frame, no dict lookups, no apply() call.
+                def hook(m: Any, d: Any) -> None:
+                    if m is model and d is data:
+                        v = vel[dof]
+                        e = exp(-abs(b * v))
+                        frc[dof] -= fc * (mk + two_one_minus * e / (1.0 + e * e)) * tanh(a * v)
+                    else:
+                        _dispatch(m, d)
 
         else:
 
@@ -130,12 +157,22 @@ class _Entry:
                     cached if (cached is not None and d is data) else (d.qvel, d.qfrc_passive)
                 )
                 for dof, fc, mk, a, b in rows:
-                    v = qvel.item(dof)
+                    v = float(qvel[dof])
                     e = exp(-abs(b * v))
                     f2 = fc * (mk + (1.0 - mk) * 2.0 * e / (1.0 + e * e)) * tanh(a * v)
-                    qfrc[dof] = qfrc.item(dof) - f2
+                    qfrc[dof] = float(qfrc[dof]) - f2
 
         self.apply = apply
+        if hook is None:
+
+            def hook(m: Any, d: Any) -> None:
+                # Our model: straight to apply; anything else: the general dispatcher.
+                if m is model:
+                    apply(d)
+                else:
+                    _dispatch(m, d)
+
+        self.hook = hook
 
 
 # Process-wide state of the one mjcb_passive dispatcher. Registrations are stacks (re-entrant
@@ -159,6 +196,20 @@ def _dispatch(model: Any, data: Any) -> None:
     elif _PREVIOUS is not None:
         # A model we do not know: leave it to whatever hook was there before us.
         _PREVIOUS(model, data)
+
+
+def _install_hook() -> None:
+    """Set mjcb_passive for the current registrations (caller holds _LOCK, _DEPTH > 0).
+
+    With exactly one registration (one model, not re-entered) its own ``hook`` goes in: it
+    handles its model inline and hands everything else to :func:`_dispatch`, so behaviour is the
+    same as the dispatcher's, one Python frame and two dict lookups cheaper per call.
+    """
+    import mujoco
+
+    stacks = [v for v in _BY_ID.values() if v]
+    only = stacks[0] if len(stacks) == 1 and len(stacks[0]) == 1 else None
+    mujoco.set_mjcb_passive(only[0].hook if only is not None else _dispatch)
 
 
 def installed_models() -> int:
@@ -208,17 +259,17 @@ def friction_callback(
     if not active:
         yield False
         return
-    entry = _Entry([d for d, _ in active], [f for _, f in active], data)
+    entry = _Entry([d for d, _ in active], [f for _, f in active], model, data)
     keys = ((_BY_ID, id(model)), (_BY_ADDR, _model_address(model)))
     with _LOCK:
         if _DEPTH == 0:
             import mujoco
 
             _PREVIOUS = mujoco.get_mjcb_passive()
-            mujoco.set_mjcb_passive(_dispatch)
         _DEPTH += 1
         for table, key in keys:
             table.setdefault(key, []).append(entry)
+        _install_hook()
     try:
         yield True
     finally:
@@ -238,6 +289,8 @@ def friction_callback(
 
                 mujoco.set_mjcb_passive(_PREVIOUS)
                 _PREVIOUS = None
+            else:
+                _install_hook()
 
 
 @contextmanager

@@ -280,9 +280,15 @@ class Simulator:
 
         self.reset(initial_q)
         controller.reset()
-        # Hot loop: everything it touches is looked up once here (live views into MjData).
+        # Hot loop: everything it touches is looked up once here (live views into MjData). Each
+        # numpy call on these tiny arrays costs ~0.5-1 µs, as much as the arithmetic of a whole
+        # controller, so the loop does as few as it can: the applied (saturated) voltage goes
+        # straight into d.ctrl and its log is rebuilt from the commands after the loop.
         qpos, qvel, ctrl, applied = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
-        warn = d.warning.number  # live view of mjData.warning[:].number (zeroed by the reset)
+        # Live view of mjData.warning[:].number (zeroed by the reset); any() over a memoryview
+        # of it is ~10x cheaper than ndarray.any().
+        warn = d.warning.number
+        warn_any = memoryview(warn)
         pos_idx = np.concatenate([idx.link_qpos, idx.motor_qpos])
         vel_idx = np.concatenate([idx.link_dof, idx.motor_dof])
         lv = idx.link_dof
@@ -290,75 +296,94 @@ class Simulator:
         act = idx.actuator
         v_lo, v_hi = self._v_lo, self._v_hi
         saturate = bool(np.isfinite(v_hi).any())
-        maximum, minimum, dot, step = np.maximum, np.minimum, np.dot, mujoco.mj_step
-        isfinite = math.isfinite
-        # Bounds on the Euclidean norms of all angles and of all speeds (squared, so that one
-        # dot product per vector checks NaN, inf and the bound at once).
-        angle_sq, speed_sq = ANGLE_BOUND_RAD**2, SPEED_BOUND_RAD_S**2
+        sat = np.empty(n)  # the saturated voltage when ctrl is not addressed as a whole
+        maximum, minimum, step = np.maximum, np.minimum, mujoco.mj_step
+        # 0 * x is 0 for every finite x and NaN for NaN or ±inf: one dot product with zeros
+        # checks all n commands at once (and, unlike a sum, cannot overflow on finite values).
+        zeros_n = np.zeros(n)
+        # Bounds on the Euclidean norms of all angles and of all speeds: math.hypot over a
+        # memoryview (Python floats, no numpy call) gives the norm, NaN for a NaN and inf for an
+        # inf, so one comparison per vector checks NaN, inf and the bound at once.
+        hypot, qpos_f, qvel_f = math.hypot, memoryview(qpos), memoryview(qvel)
+        angle_max, speed_max = ANGLE_BOUND_RAD, SPEED_BOUND_RAD_S
         sample = reference.sample
-        times = t_log.tolist()
+        # Per-sample rows and the controller's views of them, made by iterating the arrays (in
+        # C) rather than by indexing and slicing in the loop.
+        rows = zip(
+            t_log.tolist(),
+            pos_log,
+            vel_log,
+            pos_log[:, :n],
+            vel_log[:, :n],
+            pos_log[:, n:],
+            vel_log[:, n:],
+            vcmd,
+            q_ref,
+            strict=True,
+        )
 
         next_event = 0
         n_events = len(profile)
         reason: str | None = None
         taken = N
         with friction_callback(m, self.plant.frictions, idx.motor_dof, data=d):
-            for k in range(N):
-                t = times[k]
-                a2, v2 = dot(qpos, qpos), dot(qvel, qvel)
-                if not (a2 <= angle_sq and v2 <= speed_sq):
-                    reason = self._state_reason(t, a2, v2)
+            for k, (t, pk, vk_, ql, dql, qm, dqm, uk, qr) in enumerate(rows):
+                a_norm, v_norm = hypot(*qpos_f), hypot(*qvel_f)
+                if not (a_norm <= angle_max and v_norm <= speed_max):
+                    reason = self._state_reason(t, a_norm, v_norm)
                     taken = k
                     break
-                pk, vk_ = pos_log[k], vel_log[k]
                 qpos.take(pos_idx, out=pk)
                 qvel.take(vel_idx, out=vk_)
-                ql, qm, dql, dqm = pk[:n], pk[n:], vk_[:n], vk_[n:]
                 ref = sample(t)
                 try:
-                    q_ref[k] = ref.q
+                    qr[:] = ref.q
                 except (ValueError, TypeError):
                     raise ParameterError(
                         f"reference: expected {n} commanded link angles, got {ref.q!r}"
                     ) from None
-                u = controller(Measurement(t=t, q=ql, dq=dql, theta=qm, dtheta=dqm), ref)
-                uk = vcmd[k]
+                # Measurement(t, q, dq, theta, dtheta): positional is cheaper than keywords.
+                u = controller(Measurement(t, ql, dql, qm, dqm), ref)
                 try:
                     uk[:] = u
                 except (ValueError, TypeError):
                     raise ParameterError(
                         f"controller output: expected {n} voltages, got {u!r}"
                     ) from None
-                if not isfinite(uk.sum()):
+                if uk.dot(zeros_n) != 0.0:
                     reason = f"NaN or inf in controller output at t={t:.6g} s: {uk.tolist()}"
                     taken = k
                     break
-                vk = volt[k]
-                if saturate:
-                    maximum(uk, v_lo, out=vk)
-                    minimum(vk, v_hi, out=vk)
+                if not saturate:
+                    if ctrl_all:
+                        ctrl[:] = uk
+                    else:
+                        ctrl[act] = uk
+                elif ctrl_all:
+                    minimum(maximum(uk, v_lo, out=ctrl), v_hi, out=ctrl)
                 else:
-                    vk[:] = uk
-                if ctrl_all:
-                    ctrl[:] = vk
-                else:
-                    ctrl[act] = vk
+                    ctrl[act] = minimum(maximum(uk, v_lo, out=sat), v_hi, out=sat)
                 # Physics steps of this interval, split where an impact pulse starts or ends.
                 j, j_end = k * K, (k + 1) * K
                 while next_event < n_events and profile[next_event][0] < j_end:
                     e, tau = profile[next_event]
                     if e > j:
-                        step(m, d, nstep=e - j)
+                        step(m, d, e - j)
                         j = e
                     applied[lv] = tau
                     next_event += 1
                 if j_end > j:
-                    step(m, d, nstep=j_end - j)
-                if warn.any():
+                    step(m, d, j_end - j)
+                if any(warn_any):
                     reason = self._warning_reason(warn, t)
                     taken = k + 1
                     break
         applied[:] = 0.0
+        # The applied voltages: the same elementwise max/min as in the loop, on every sample.
+        if saturate:
+            minimum(maximum(vcmd[:taken], v_lo, out=volt[:taken]), v_hi, out=volt[:taken])
+        else:
+            volt[:taken] = vcmd[:taken]
 
         status = RunStatus.COMPLETED if reason is None else RunStatus.DIVERGED
         q_link, q_motor = pos_log[:taken, :n].copy(), pos_log[:taken, n:].copy()
@@ -386,17 +411,17 @@ class Simulator:
             meta=meta,
         )
 
-    def _state_reason(self, t: float, a2: float, v2: float) -> str:
+    def _state_reason(self, t: float, a_norm: float, v_norm: float) -> str:
         d = self.data
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             return f"NaN or inf in state at t={t:.6g} s"
-        if not a2 <= ANGLE_BOUND_RAD**2:
+        if not a_norm <= ANGLE_BOUND_RAD:
             return (
-                f"angles beyond the bound: |(q, θ)| = {math.sqrt(a2):.4g} rad > "
+                f"angles beyond the bound: |(q, θ)| = {a_norm:.4g} rad > "
                 f"{ANGLE_BOUND_RAD:g} rad at t={t:.6g} s"
             )
         return (
-            f"speeds beyond the bound: |(q', θ')| = {math.sqrt(v2):.4g} rad/s > "
+            f"speeds beyond the bound: |(q', θ')| = {v_norm:.4g} rad/s > "
             f"{SPEED_BOUND_RAD_S:g} rad/s at t={t:.6g} s"
         )
 
