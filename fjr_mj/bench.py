@@ -55,7 +55,7 @@ def measure(
     import numpy as np
 
     from fjr_mj.controllers.registry import build_controller
-    from fjr_mj.friction import friction_callback
+    from fjr_mj.friction import active_hook, friction_callback
     from fjr_mj.params import preset
     from fjr_mj.reference import StepReference
     from fjr_mj.simulator import Simulator
@@ -76,9 +76,12 @@ def measure(
         mujoco.mj_resetData(model, data)
         mujoco.mj_step(model, data, nstep=n_steps)
 
+    hooks: set[str | None] = set()
+
     def bare_friction() -> None:
         mujoco.mj_resetData(model, data)
         with friction_callback(model, plant.frictions, sim.index.motor_dof, data=data):
+            hooks.add(active_hook())  # "native" (C extension) or "python"
             mujoco.mj_step(model, data, nstep=n_steps)
 
     t_bare = _best(bare, repeat)
@@ -95,6 +98,7 @@ def measure(
         "bare_step_friction_s": t_bare_f,
         "ratio_vs_bare": closed / t_bare,
         "ratio_vs_bare_friction": closed / t_bare_f,
+        "friction_hook": "/".join(sorted(str(h) for h in hooks)),
         "sweep_runs": sweep_runs,
         "sweep_serial_s": t_serial,
         "sweep_parallel_s": t_par,
@@ -111,7 +115,7 @@ def main(quick: bool = False) -> int:
         r = measure()
     print(
         f"closed loop, single link, pd, friction on, {r['duration_s']:g} s "
-        f"({r['physics_steps']} RK4 steps):"
+        f"({r['physics_steps']} RK4 steps), {r['friction_hook']} friction hook:"
     )
     print(f"  closed loop (Simulator.run)          {r['closed_loop_s'] * 1e3:8.1f} ms")
     print(

@@ -22,13 +22,24 @@ process and is called once per integrator stage (4x per RK4 step) holding the GI
   (measured on the single link: ~1.1 µs a call, of which ~0.7 µs is the binding's Python
   trampoline, i.e. what a hook that does nothing costs).
 
+Native hook. When the optional C extension ``fjr_mj._friction_native`` was built (``pip install``
+compiles it against the MuJoCo wheel's headers; without a compiler the build skips it) and no
+foreign mjcb_passive is installed when the outermost context opens, the C function
+``fjr_passive`` goes in instead (through a ctypes function pointer): a table keyed by the
+``mjModel`` pointer holds the top registration of every open model, so the Python bookkeeping
+above (stacks, nesting, restore) is unchanged and only the per-call work moves to C, same
+formula in the same operation order. ``FJR_MJ_PYTHON_FRICTION=1`` in the environment forces the
+Python hook (read when the outermost context opens). :func:`active_hook` says which one is in.
+
 The forces are explicit in every integrator (MuJoCo does not differentiate a callback), so a
 steep tanh(alpha v) bounds the timestep: alpha fc / J must stay well below 1 / timestep.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -49,7 +60,25 @@ __all__ = [
     "friction_callback",
     "installed_models",
     "hook_suspended",
+    "active_hook",
+    "native_available",
 ]
+
+try:  # optional C extension (setup.py builds it when a compiler is there)
+    from fjr_mj import _friction_native as _native
+except ImportError:  # pragma: no cover - depends on the build
+    _native = None
+
+_PASSIVE_FN = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+# The ctypes pointer to the C callback, created once and kept alive for the process (MuJoCo
+# holds the raw address while it is installed).
+_NATIVE_HOOK: Any = _PASSIVE_FN(_native.callback_address) if _native is not None else None
+
+
+def native_available() -> bool:
+    """Whether the native friction hook was built and is not disabled by
+    ``FJR_MJ_PYTHON_FRICTION=1``."""
+    return _native is not None and os.environ.get("FJR_MJ_PYTHON_FRICTION", "") in ("", "0")
 
 
 def _sech(x: np.ndarray) -> np.ndarray:
@@ -98,7 +127,7 @@ class _Entry:
     """Friction of one model: precomputed dof addresses and parameters, a cheap ``apply`` and
     ``hook``, a stand-alone mjcb_passive for when this is the only registration."""
 
-    __slots__ = ("apply", "data", "hook")
+    __slots__ = ("apply", "data", "hook", "rows")
 
     def __init__(
         self,
@@ -112,6 +141,7 @@ class _Entry:
             (int(d), float(f.coulomb), float(f.mu_k), float(f.alpha), float(f.beta))
             for d, f in zip(dofs, frictions, strict=True)
         )
+        self.rows = rows
         exp, tanh = math.exp, math.tanh
         hook: Callable[[Any, Any], None] | None = None
         # Memoryviews of the MjData we were given (its arrays are stable for its lifetime):
@@ -183,6 +213,8 @@ _BY_ID: dict[int, list[_Entry]] = {}
 _BY_ADDR: dict[int, list[_Entry]] = {}
 _DEPTH = 0
 _PREVIOUS: Callable[[Any, Any], None] | None = None
+# True while the outermost context runs on the native hook (decided when it opens).
+_NATIVE_ON = False
 
 
 def _model_address(model: Any) -> int:
@@ -207,9 +239,37 @@ def _install_hook() -> None:
     """
     import mujoco
 
+    if _NATIVE_ON:
+        if mujoco.get_mjcb_passive() is not _NATIVE_HOOK:
+            mujoco.set_mjcb_passive(_NATIVE_HOOK)
+        return
     stacks = [v for v in _BY_ID.values() if v]
     only = stacks[0] if len(stacks) == 1 and len(stacks[0]) == 1 else None
     mujoco.set_mjcb_passive(only[0].hook if only is not None else _dispatch)
+
+
+def _sync_native(address: int) -> None:
+    """Put ``address``'s top registration into the C table (or take it out); caller holds
+    _LOCK. If the table is full or a model has too many dofs, the whole outermost context goes
+    over to the Python hook (the stacks have everything it needs)."""
+    global _NATIVE_ON
+    if not _NATIVE_ON or _native is None:
+        return
+    stack = _BY_ADDR.get(address)
+    if stack:
+        if not _native.register(address, stack[-1].rows):
+            _native.clear()
+            _NATIVE_ON = False
+    else:
+        _native.unregister(address)
+
+
+def active_hook() -> str | None:
+    """Which friction hook is in now: "native", "python", or None outside every context."""
+    with _LOCK:
+        if _DEPTH == 0:
+            return None
+        return "native" if _NATIVE_ON else "python"
 
 
 def installed_models() -> int:
@@ -246,7 +306,7 @@ def friction_callback(
     was before) when it closes, also on an exception. Re-entering for the same model stacks: the
     innermost registration wins until it exits.
     """
-    global _DEPTH, _PREVIOUS
+    global _DEPTH, _PREVIOUS, _NATIVE_ON
     if len(frictions) != len(dofs):
         raise ParameterError(
             f"friction: expected one FrictionParams per motor dof ({len(dofs)}), "
@@ -266,9 +326,12 @@ def friction_callback(
             import mujoco
 
             _PREVIOUS = mujoco.get_mjcb_passive()
+            # native only when nothing foreign is there to be called for other models
+            _NATIVE_ON = _PREVIOUS is None and native_available()
         _DEPTH += 1
         for table, key in keys:
             table.setdefault(key, []).append(entry)
+        _sync_native(keys[1][1])
         _install_hook()
     try:
         yield True
@@ -289,7 +352,11 @@ def friction_callback(
 
                 mujoco.set_mjcb_passive(_PREVIOUS)
                 _PREVIOUS = None
+                if _NATIVE_ON and _native is not None:
+                    _native.clear()
+                _NATIVE_ON = False
             else:
+                _sync_native(keys[1][1])
                 _install_hook()
 
 
