@@ -14,6 +14,9 @@
 #include <stdint.h>
 #include <mujoco/mjdata.h>
 #include <mujoco/mjmodel.h>
+#include <mujoco/mujoco.h> /* mjVERSION_HEADER: the layout compiled against */
+
+#define FJR_MJ_HEADER_VERSION mjVERSION_HEADER
 
 #define FJR_MAX_MODELS 64
 #define FJR_MAX_DOFS 32
@@ -151,5 +154,9 @@ PyMODINIT_FUNC PyInit__friction_native(void) {
   }
   PyModule_AddIntConstant(mod, "MAX_MODELS", FJR_MAX_MODELS);
   PyModule_AddIntConstant(mod, "MAX_DOFS", FJR_MAX_DOFS);
+  /* The mjData layout this was compiled against; fjr_mj.friction uses the hook only when the
+     running MuJoCo reports the same version (mj_version()), else the struct offsets of
+     d->qvel / d->qfrc_passive could differ. */
+  PyModule_AddIntConstant(mod, "HEADER_VERSION", FJR_MJ_HEADER_VERSION);
   return mod;
 }

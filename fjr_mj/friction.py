@@ -76,9 +76,14 @@ _NATIVE_HOOK: Any = _PASSIVE_FN(_native.callback_address) if _native is not None
 
 
 def native_available() -> bool:
-    """Whether the native friction hook was built and is not disabled by
-    ``FJR_MJ_PYTHON_FRICTION=1``."""
-    return _native is not None and os.environ.get("FJR_MJ_PYTHON_FRICTION", "") in ("", "0")
+    """Whether the native friction hook was built, against the headers of the MuJoCo version now
+    running, and is not disabled by ``FJR_MJ_PYTHON_FRICTION=1``."""
+    if _native is None or os.environ.get("FJR_MJ_PYTHON_FRICTION", "") not in ("", "0"):
+        return False
+    import mujoco
+
+    # Built against other headers than the MuJoCo now running: mjData's layout may differ.
+    return int(_native.HEADER_VERSION) == int(mujoco.mj_version())
 
 
 def _sech(x: np.ndarray) -> np.ndarray:

@@ -176,3 +176,21 @@ def test_a_full_native_table_falls_back_to_the_python_hook(
     assert mujoco.get_mjcb_passive() is None and friction._native.registered() == 0
     np.testing.assert_array_equal(f_python, f_native)
     assert np.any(f_native != 0.0)
+
+
+@needs_native
+def test_a_build_against_other_headers_selects_the_python_hook(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The C hook reads mjData fields at the offsets of the headers it was compiled against; a
+    # different running MuJoCo must not get it.
+    monkeypatch.delenv("FJR_MJ_PYTHON_FRICTION", raising=False)
+    assert friction.native_available()
+    monkeypatch.setattr(friction._native, "HEADER_VERSION", mujoco.mj_version() + 1)
+    assert not friction.native_available()
+    plant = preset("paper_sec6", 1)
+    m = build_model(plant)
+    d = mujoco.MjData(m)
+    with friction_callback(m, plant.frictions, ModelIndex.from_model(m).motor_dof, data=d):
+        assert active_hook() == "python"
+    assert mujoco.get_mjcb_passive() is None
