@@ -48,7 +48,7 @@ def _sweep_specs(n_runs: int, duration_s: float):
 
 
 def measure(
-    *, duration_s: float = 10.0, sweep_runs: int = 8, sweep_duration_s: float = 4.0, repeat: int = 3
+    *, duration_s: float = 10.0, sweep_runs: int = 8, sweep_duration_s: float = 4.0, repeat: int = 5
 ) -> dict[str, Any]:
     """Run the three measurements; returns the figures (seconds and ratios)."""
     import mujoco
@@ -67,8 +67,6 @@ def measure(
     ref = StepReference((np.radians(90.0),))
     n_steps = round(duration_s / sim.control_dt_s) * sim.steps_per_control
 
-    closed = _best(lambda: sim.run(ctrl, ref, duration_s=duration_s), repeat)
-
     model = sim.model
     data = mujoco.MjData(model)
 
@@ -84,12 +82,19 @@ def measure(
             hooks.add(active_hook())  # "native" (C extension) or "python"
             mujoco.mj_step(model, data, nstep=n_steps)
 
-    t_bare = _best(bare, repeat)
-    t_bare_f = _best(bare_friction, repeat)
+    # Interleaved repetitions, best of each: a slow spell of the shared machine then hits all
+    # three alike instead of skewing the ratios.
+    closed = t_bare = t_bare_f = float("inf")
+    for _ in range(repeat):
+        closed = min(closed, _best(lambda: sim.run(ctrl, ref, duration_s=duration_s), 1))
+        t_bare = min(t_bare, _best(bare, 1))
+        t_bare_f = min(t_bare_f, _best(bare_friction, 1))
 
     specs = _sweep_specs(sweep_runs, sweep_duration_s)
-    t_serial = _best(lambda: run_all(specs, workers=1, progress=False), 1)
-    t_par = _best(lambda: run_all(specs, workers=2, progress=False), 1)
+    t_serial = t_par = float("inf")
+    for _ in range(2):  # interleaved, best of each (as above)
+        t_serial = min(t_serial, _best(lambda: run_all(specs, workers=1, progress=False), 1))
+        t_par = min(t_par, _best(lambda: run_all(specs, workers=2, progress=False), 1))
     return {
         "duration_s": duration_s,
         "physics_steps": n_steps,
