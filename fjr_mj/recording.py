@@ -116,35 +116,26 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
     ref_pts = forward_kinematics(np.asarray(result.q_ref)[sel], ell)
     m = sel.size
     rtime = [rr.TimeColumn("time", duration=ts)]
-    rec.log(
-        f"{base}/robot/links",
+
+    def send(path: str, style: Any, columns: Any) -> None:
+        # static style once, then the per-sample geometry in one send_columns call
+        rec.log(f"{base}/robot/{path}", style, static=True)
+        rec.send_columns(f"{base}/robot/{path}", indexes=rtime, columns=columns)
+
+    send(
+        "links",
         rr.LineStrips3D.from_fields(colors=[_LINK_COLOR], radii=[0.012]),
-        static=True,
+        rr.LineStrips3D.columns(strips=list(pts)).partition([1] * m),
     )
-    rec.send_columns(
-        f"{base}/robot/links",
-        indexes=rtime,
-        columns=rr.LineStrips3D.columns(strips=list(pts)).partition([1] * m),
-    )
-    rec.log(
-        f"{base}/robot/reference",
+    send(
+        "reference",
         rr.LineStrips3D.from_fields(colors=[_REF_COLOR], radii=[0.006]),
-        static=True,
+        rr.LineStrips3D.columns(strips=list(ref_pts)).partition([1] * m),
     )
-    rec.send_columns(
-        f"{base}/robot/reference",
-        indexes=rtime,
-        columns=rr.LineStrips3D.columns(strips=list(ref_pts)).partition([1] * m),
-    )
-    rec.log(
-        f"{base}/robot/joints",
+    send(
+        "joints",
         rr.Points3D.from_fields(colors=[(40, 40, 40)], radii=[0.025]),
-        static=True,
-    )
-    rec.send_columns(
-        f"{base}/robot/joints",
-        indexes=rtime,
-        columns=rr.Points3D.columns(positions=pts[:, :n].reshape(-1, 3)).partition([n] * m),
+        rr.Points3D.columns(positions=pts[:, :n].reshape(-1, 3)).partition([n] * m),
     )
     # Motor ticks: from joint i along the motor's absolute angle φ_{i-1} + θ_i.
     theta = np.asarray(result.q_motor)[sel]
@@ -155,15 +146,10 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
         [-tick * np.sin(ang), np.zeros_like(ang), -tick * np.cos(ang)], axis=-1
     )
     ticks = np.stack([pts[:, :n], ends], axis=2).reshape(m * n, 2, 3)
-    rec.log(
-        f"{base}/robot/motors",
+    send(
+        "motors",
         rr.LineStrips3D.from_fields(colors=[_MOTOR_COLOR], radii=[0.008]),
-        static=True,
-    )
-    rec.send_columns(
-        f"{base}/robot/motors",
-        indexes=rtime,
-        columns=rr.LineStrips3D.columns(strips=list(ticks)).partition([n] * m),
+        rr.LineStrips3D.columns(strips=list(ticks)).partition([n] * m),
     )
 
 
