@@ -12,7 +12,14 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Measurement", "ReferenceSample", "Controller"]
+__all__ = [
+    "Measurement",
+    "ReferenceSample",
+    "Controller",
+    "BatchMeasurement",
+    "BatchReference",
+    "as_batch_controller",
+]
 
 
 @dataclass(frozen=True)
@@ -69,3 +76,63 @@ class Controller(Protocol):
     def info(self) -> dict[str, Any]:
         """JSON-ready settings and design data, written into the run's meta."""
         ...
+
+
+@dataclass(frozen=True)
+class BatchMeasurement:
+    """Measured states of nsim simulations at one time t (rows: simulations)."""
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+
+    def row(self, i: int) -> Measurement:
+        return Measurement(self.t, self.q[i], self.dq[i], self.theta[i], self.dtheta[i])
+
+
+@dataclass(frozen=True)
+class BatchReference:
+    """References of nsim simulations at one time: q (nsim, n), derivatives (nsim, k, n)."""
+
+    q: np.ndarray
+    derivatives: np.ndarray
+
+    def row(self, i: int) -> ReferenceSample:
+        return ReferenceSample(self.q[i], self.derivatives[i])
+
+
+class _PerRow:
+    def __init__(self, ctrl: Any) -> None:
+        self._proto = ctrl
+        self._rows: list[Any] = []
+
+    def reset_batch(self, nsim: int) -> None:
+        import copy
+
+        if nsim == 1:
+            self._rows = [self._proto]
+        else:
+            self._rows = [copy.deepcopy(self._proto) for _ in range(nsim)]
+        for c in self._rows:
+            if hasattr(c, "reset"):
+                c.reset()
+
+    def batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        return np.array(
+            [
+                np.asarray(c(meas.row(i), ref.row(i)), dtype=float).reshape(-1)
+                for i, c in enumerate(self._rows)
+            ]
+        )
+
+    def info(self) -> dict[str, Any]:
+        return self._proto.info() if hasattr(self._proto, "info") else {}
+
+
+def as_batch_controller(ctrl: Any) -> Any:
+    """ctrl itself when it has ``batch``; else a per-row wrapper (one deep copy per row)."""
+    if hasattr(ctrl, "batch") and hasattr(ctrl, "reset_batch"):
+        return ctrl
+    return _PerRow(ctrl)

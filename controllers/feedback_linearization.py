@@ -427,8 +427,8 @@ class ChainJet:
         self.order = 3 if np.all(d > 0) else 4
         self.step = float(step)
         model = build_model(nominal)
-        # Springs, dampers and the passive callback (friction) are off: T is M q'' + bias only;
-        # fv, K, D and f2 are added here per joint.
+        # Springs and dampers are off, and the motor speeds are held at 0 (so the friction
+        # plugin's f2(0) = 0): T is M q'' + bias only; fv, K, D and f2 are added here per joint.
         model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SPRING) | int(
             mujoco.mjtDisableBit.mjDSBL_DAMPER
         )

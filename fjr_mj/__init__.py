@@ -1,7 +1,10 @@
 """fjr_mj: a MuJoCo testbed for flexible-joint robots (FJR) and their controllers.
 
-Public names are imported lazily so that ``import fjr_mj.controllers.hji`` (pure maths) does
-not pull in MuJoCo.
+Importing the package registers the ``fjr.feeny_moon`` friction engine plugin with MuJoCo
+(:mod:`fjr_mj.plugin`), so that every fjr_mj model, ``models/single_link.xml`` included, has its
+friction wherever it is loaded. Public names are imported lazily, and the plugin is loaded
+through ``ctypes``, so that ``import fjr_mj.controllers.hji`` (pure maths) does not pull in the
+``mujoco`` Python package.
 """
 
 from __future__ import annotations
@@ -9,7 +12,11 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from fjr_mj import plugin as _plugin
+
 __version__ = "0.1.0"
+
+_plugin.load()
 
 _EXPORTS: dict[str, str] = {
     "FjrError": "fjr_mj.errors",

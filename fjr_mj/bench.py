@@ -1,30 +1,49 @@
-"""``fjr-mj bench``: the cost of the closed loop over bare MuJoCo stepping, and sweep speed-up.
+"""``fjr-mj bench`` and ``fjr-mj bench sweep``: what the closed loop costs over bare MuJoCo.
 
-Measured in one process run, best of a few repetitions (wall clock, ``time.perf_counter``):
+Every figure is a ratio of two timings taken in the same process run, best of a few
+interleaved repetitions (wall clock, ``time.perf_counter``), so that a slow spell of a shared
+machine hits both sides alike. Nothing here asserts a time; the targets are printed beside the
+measured figures.
 
-1. Closed loop: the single-link paper_sec6 plant (friction on), pd controller, 90° step,
-   10 s at timestep 0.5 ms / control 1 ms (RK4): ``Simulator.run`` (model built beforehand).
-2. Bare stepping: ``mujoco.mj_step`` on the same MjModel for the same number of physics steps,
-   (a) without the friction callback (pure MuJoCo) and (b) with it installed (same physics as
-   the closed loop, no controller, no logging).
-3. Sweep: 8 runs (4 s each) of :func:`fjr_mj.sweep.run_all` with workers=2 against workers=1;
-   the speed-up includes starting the process pool.
+``fjr-mj bench`` (single run):
 
-Targets: closed loop ≤ 2× bare stepping (a); sweep speed-up ≥ 1.7 on 2 cores.
+1. Closed loop: the single-link paper_sec6 plant (friction on, the ``fjr.feeny_moon`` plugin),
+   pd controller, 90° step, 10 s at timestep 0.5 ms / control 1 ms (RK4): ``Simulator.run``
+   (model built beforehand). It is a batch of one, the same loop a sweep runs.
+2. Bare stepping: ``mujoco.mj_step`` on the same MjModel (friction plugin included) for the
+   same number of physics steps, no controller, no logging.
+
+Target: closed loop ≤ 1.5× bare stepping.
+
+``fjr-mj bench sweep`` (batched sweeps):
+
+1. A Monte Carlo of the single link (paper_sec6, every Tables I–II tolerance, friction on),
+   4 s per run, under ``pd`` and under ``fl_hinf``, through ``fjr-mj run``'s own code path
+   (:func:`fjr_mj.sweep.run_scenario` with every output written: npz, summary, recording).
+2. Bare ``mj_step`` of the same model for the same number of physics steps: serial, and in a
+   ``mujoco.batch.Batch`` on 2 threads without control.
+
+Per physics step, each is divided by the serial bare step. Targets: pd ≤ 0.65×, fl_hinf ≤ 0.9×
+(2 threads' limit: 0.5×).
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 import time
 from typing import Any
 
-__all__ = ["measure", "main"]
+__all__ = ["measure", "measure_sweep", "main", "main_sweep"]
 
 _PD = {"type": "pd", "kp": 40.0, "kd": 20.0}
 
+#: Targets printed beside the figures (ratios to one bare serial mj_step per physics step).
+SINGLE_TARGET = 1.5
+SWEEP_TARGETS = {"pd": 0.65, "fl_hinf": 0.9}
 
-def _best(fn, repeat: int) -> float:
+
+def _best(fn: Any, repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -33,33 +52,22 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
-def _sweep_specs(n_runs: int, duration_s: float):
-    from fjr_mj.scenario import expand, parse_scenario
-
-    data = {
-        "name": "bench_sweep",
-        "model": {"links": 1, "preset": "paper_sec6"},
-        "controllers": [dict(_PD)],
-        "reference": {"type": "step", "target_deg": [90.0]},
-        "duration_s": duration_s,
-        "sweep": {"scale": {"link.mass": [0.6 + 0.1 * i for i in range(n_runs)]}},
-    }
-    return expand(parse_scenario(data, source="<bench>"))
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
 
 
-def measure(
-    *, duration_s: float = 10.0, sweep_runs: int = 8, sweep_duration_s: float = 4.0, repeat: int = 5
-) -> dict[str, Any]:
-    """Run the three measurements; returns the figures (seconds and ratios)."""
+def measure(*, duration_s: float = 10.0, repeat: int = 5) -> dict[str, Any]:
+    """The single-run figures: closed loop against bare stepping (seconds and the ratio)."""
     import mujoco
     import numpy as np
 
     from fjr_mj.controllers.registry import build_controller
-    from fjr_mj.friction import active_hook, friction_callback
     from fjr_mj.params import preset
     from fjr_mj.reference import StepReference
     from fjr_mj.simulator import Simulator
-    from fjr_mj.sweep import run_all
 
     plant = preset("paper_sec6", 1)
     sim = Simulator(plant, timestep_s=0.0005, control_dt_s=0.001, integrator="RK4")
@@ -74,67 +82,134 @@ def measure(
         mujoco.mj_resetData(model, data)
         mujoco.mj_step(model, data, nstep=n_steps)
 
-    hooks: set[str | None] = set()
-
-    def bare_friction() -> None:
-        mujoco.mj_resetData(model, data)
-        with friction_callback(model, plant.frictions, sim.index.motor_dof, data=data):
-            hooks.add(active_hook())  # "native" (C extension) or "python"
-            mujoco.mj_step(model, data, nstep=n_steps)
-
-    # Interleaved repetitions, best of each: a slow spell of the shared machine then hits all
-    # three alike instead of skewing the ratios.
-    closed = t_bare = t_bare_f = float("inf")
-    for _ in range(repeat):
+    closed = t_bare = float("inf")
+    for _ in range(repeat):  # interleaved, best of each
         closed = min(closed, _best(lambda: sim.run(ctrl, ref, duration_s=duration_s), 1))
         t_bare = min(t_bare, _best(bare, 1))
-        t_bare_f = min(t_bare_f, _best(bare_friction, 1))
-
-    specs = _sweep_specs(sweep_runs, sweep_duration_s)
-    t_serial = t_par = float("inf")
-    for _ in range(2):  # interleaved, best of each (as above)
-        t_serial = min(t_serial, _best(lambda: run_all(specs, workers=1, progress=False), 1))
-        t_par = min(t_par, _best(lambda: run_all(specs, workers=2, progress=False), 1))
     return {
         "duration_s": duration_s,
         "physics_steps": n_steps,
+        "friction_instances": int(model.nplugin),
         "closed_loop_s": closed,
         "bare_step_s": t_bare,
-        "bare_step_friction_s": t_bare_f,
         "ratio_vs_bare": closed / t_bare,
-        "ratio_vs_bare_friction": closed / t_bare_f,
-        "friction_hook": "/".join(sorted(str(h) for h in hooks)),
-        "sweep_runs": sweep_runs,
-        "sweep_serial_s": t_serial,
-        "sweep_parallel_s": t_par,
-        "sweep_speedup": t_serial / t_par,
-        "cpu_count": os.cpu_count(),
+        "cpu_count": _cpus(),
+    }
+
+
+def _monte_carlo(controller: dict[str, Any], samples: int, duration_s: float) -> Any:
+    from fjr_mj.scenario import parse_scenario
+
+    data = {
+        "name": f"bench_mc_{controller['type']}",
+        "model": {"links": 1, "preset": "paper_sec6"},
+        "controllers": [dict(controller)],
+        "reference": {"type": "step", "target_deg": [90.0]},
+        "duration_s": duration_s,
+        "monte_carlo": {"samples": samples, "seed": 1},
+    }
+    return parse_scenario(data, source="<bench>")
+
+
+def measure_sweep(
+    *, samples: int = 1000, duration_s: float = 4.0, repeat: int = 1, threads: int = 2
+) -> dict[str, Any]:
+    """The batched-sweep figures (see the module docstring); seconds, runs/s and ratios."""
+    import mujoco
+    import mujoco.batch
+
+    from fjr_mj.model import build_model
+    from fjr_mj.params import preset
+    from fjr_mj.scenario import expand
+    from fjr_mj.sweep import run_scenario
+
+    control_dt, timestep = 0.001, 0.0005
+    steps_per_run = round(duration_s / control_dt) * round(control_dt / timestep)
+    total_steps = samples * steps_per_run
+    model = build_model(preset("paper_sec6", 1), timestep_s=timestep)
+
+    def bare_serial() -> None:
+        data = mujoco.MjData(model)
+        for _ in range(samples):
+            mujoco.mj_resetData(model, data)
+            mujoco.mj_step(model, data, nstep=steps_per_run)
+
+    def bare_batch() -> None:
+        b = mujoco.batch.Batch(model, samples, nthread=threads)
+        b.step(nstep=steps_per_run)
+
+    laws = {"pd": dict(_PD), "fl_hinf": {"type": "fl_hinf"}}
+    scenarios = {k: _monte_carlo(v, samples, duration_s) for k, v in laws.items()}
+    for scn in scenarios.values():
+        assert len(expand(scn)) == samples
+
+    timings = {"bare_serial": float("inf"), "bare_batch": float("inf")}
+    timings |= {k: float("inf") for k in laws}
+    with tempfile.TemporaryDirectory(prefix="fjr_mj_bench_") as tmp:
+        for _ in range(repeat):  # interleaved, best of each
+            timings["bare_serial"] = min(timings["bare_serial"], _best(bare_serial, 1))
+            timings["bare_batch"] = min(timings["bare_batch"], _best(bare_batch, 1))
+            for k, scn in scenarios.items():
+                out = os.path.join(tmp, k)
+
+                def run(scn: Any = scn, out: str = out) -> None:
+                    run_scenario(scn, out_dir=out, progress=False)
+
+                timings[k] = min(timings[k], _best(run, 1))
+    per_step = {k: v / total_steps for k, v in timings.items()}
+    serial = per_step["bare_serial"]
+    return {
+        "samples": samples,
+        "duration_s": duration_s,
+        "physics_steps": total_steps,
+        "threads": threads,
+        "cpu_count": _cpus(),
+        "seconds": timings,
+        "runs_per_s": {k: samples / timings[k] for k in laws},
+        "per_step_us": {k: v * 1e6 for k, v in per_step.items()},
+        "ratio_vs_bare_serial": {k: v / serial for k, v in per_step.items()},
     }
 
 
 def main(quick: bool = False) -> int:
-    """Print the figures of :func:`measure` (``quick``: 2 s runs, rough figures)."""
+    """Print the figures of :func:`measure` (``quick``: 2 s runs; a smoke check, not a target)."""
+    r = measure(duration_s=2.0, repeat=1) if quick else measure()
     if quick:
-        r = measure(duration_s=2.0, sweep_runs=4, sweep_duration_s=1.0, repeat=1)
-    else:
-        r = measure()
+        print("bench --quick: a smoke check of the benchmark; the figures are not the targets'")
     print(
-        f"closed loop, single link, pd, friction on, {r['duration_s']:g} s "
-        f"({r['physics_steps']} RK4 steps), {r['friction_hook']} friction hook:"
+        f"closed loop, single link, pd, friction plugin on ({r['friction_instances']} instance), "
+        f"{r['duration_s']:g} s ({r['physics_steps']} RK4 steps):"
     )
     print(f"  closed loop (Simulator.run)          {r['closed_loop_s'] * 1e3:8.1f} ms")
     print(
-        f"  bare mj_step, no callback            {r['bare_step_s'] * 1e3:8.1f} ms   "
-        f"ratio {r['ratio_vs_bare']:.2f}x (target <= 2x)"
+        f"  bare mj_step, same model             {r['bare_step_s'] * 1e3:8.1f} ms   "
+        f"ratio {r['ratio_vs_bare']:.2f}x (target <= {SINGLE_TARGET}x)"
     )
+    return 0
+
+
+def main_sweep(quick: bool = False) -> int:
+    """Print the figures of :func:`measure_sweep` (``quick``: 50 runs of 1 s; a smoke check)."""
+    r = measure_sweep(samples=50, duration_s=1.0) if quick else measure_sweep()
+    if quick:
+        print("bench sweep --quick: a smoke check of the benchmark; the figures are not targets")
     print(
-        f"  bare mj_step, friction callback      {r['bare_step_friction_s'] * 1e3:8.1f} ms   "
-        f"ratio {r['ratio_vs_bare_friction']:.2f}x"
+        f"Monte Carlo of the single link, {r['samples']} runs x {r['duration_s']:g} s "
+        f"({r['physics_steps']} physics steps), {r['cpu_count']} CPUs, through fjr-mj run's "
+        "code path with every output written:"
     )
-    print(f"sweep of {r['sweep_runs']} runs ({r['cpu_count']} CPUs):")
-    print(f"  workers=1                            {r['sweep_serial_s']:8.2f} s")
-    print(
-        f"  workers=2                            {r['sweep_parallel_s']:8.2f} s   "
-        f"speed-up {r['sweep_speedup']:.2f} (target >= 1.7)"
-    )
+    ratio, sec, us = r["ratio_vs_bare_serial"], r["seconds"], r["per_step_us"]
+    print(f"  {'':28s}{'s':>9s}{'us/step':>10s}{'runs/s':>9s}{'vs bare':>9s}")
+    rows = [
+        ("bare mj_step, serial", "bare_serial", None),
+        (f"bare Batch, {r['threads']} threads", "bare_batch", None),
+        ("pd Monte Carlo", "pd", SWEEP_TARGETS["pd"]),
+        ("fl_hinf Monte Carlo", "fl_hinf", SWEEP_TARGETS["fl_hinf"]),
+    ]
+    for label, key, target in rows:
+        rate = f"{r['runs_per_s'][key]:9.1f}" if key in r["runs_per_s"] else f"{'':9s}"
+        line = f"  {label:28s}{sec[key]:9.2f}{us[key]:10.2f}{rate}{ratio[key]:8.2f}x"
+        if target is not None:
+            line += f"  (target <= {target}x)"
+        print(line)
     return 0

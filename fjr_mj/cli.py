@@ -3,7 +3,8 @@
     fjr-mj run SCENARIO --out DIR [--workers N] [--duration S] [--no-recording]
     fjr-mj check SCENARIO                 validate and list the runs, run nothing
     fjr-mj list                           models, presets, controllers, scenarios
-    fjr-mj bench [hji]                    timing figures (fjr_mj.bench / fjr_mj.bench_hji)
+    fjr-mj view MODEL_OR_SCENARIO [--run ID]  MuJoCo's interactive viewer, friction on
+    fjr-mj bench [hji|sweep]              timing figures (fjr_mj.bench / fjr_mj.bench_hji)
     fjr-mj report DIR [--out FIGDIR]      PNG figures of a run folder (fjr_mj.report)
     fjr-mj reproduce [--out DIR] [--quick]  the paper's §6: runs, figures, REPRODUCTION.md
 
@@ -24,6 +25,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from fjr_mj.errors import FjrError
 
@@ -63,7 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="processes for the runs (default: CPU count; 1 = serial)",
+        help="processes for the batches (default 1: one process, its batches stepped on one "
+        "thread per CPU)",
     )
     r.add_argument(
         "--duration",
@@ -80,13 +84,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="built-in models, presets, controllers and scenarios")
 
+    v = sub.add_parser(
+        "view",
+        help="open MuJoCo's interactive viewer on a model file or a scenario's plant (friction "
+        "on; needs a display)",
+    )
+    v.add_argument(
+        "target",
+        metavar="MODEL_OR_SCENARIO",
+        help="an MJCF file (e.g. models/single_link.xml), or a scenario YAML / built-in name",
+    )
+    v.add_argument(
+        "--run",
+        default=None,
+        metavar="ID",
+        help="for a scenario: the run whose plant and initial state to show (default: the first)",
+    )
+
     b = sub.add_parser("bench", help="timing figures (see fjr_mj.bench)")
     b.add_argument(
         "which",
         nargs="?",
         default=None,
-        choices=["hji"],
-        help="'hji': the Taylor-series HJI solver benchmark (fjr_mj.bench_hji)",
+        choices=["hji", "sweep"],
+        help="'hji': the Taylor-series HJI solver benchmark (fjr_mj.bench_hji); 'sweep': "
+        "batched Monte Carlo sweeps against bare MuJoCo stepping (fjr_mj.bench)",
     )
     b.add_argument("--quick", action="store_true", help="shorter runs (rough figures)")
 
@@ -152,6 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_check(args)
         if args.command == "list":
             return _cmd_list()
+        if args.command == "view":
+            return _cmd_view(args)
         if args.command == "bench":
             return _cmd_bench(args)
         if args.command == "report":
@@ -174,6 +198,73 @@ def _load(name: str, duration: float | None = None):
     if duration is not None:
         scn = with_duration(scn, duration)
     return scn, expand(scn)
+
+
+def view_model(target: str, run_id: str | None = None) -> tuple[Any, Any, str]:
+    """The (MjModel, MjData, description) ``fjr-mj view`` shows.
+
+    An ``.xml``/``.mjcf`` path is loaded as it is (``mujoco.MjModel.from_xml_path``: its
+    ``fjr.feeny_moon`` instances are live, the plugin being registered by ``import fjr_mj``).
+    Anything else is a scenario: the plant of run ``run_id`` (default the first) at its
+    initial state, motors at their static equilibrium.
+
+    Raises:
+        ScenarioError: a bad scenario, or no run with that id.
+    """
+    import mujoco
+
+    from fjr_mj.errors import ScenarioError
+
+    path = Path(target)
+    if path.suffix.lower() in (".xml", ".mjcf"):
+        if not path.is_file():
+            packaged = importlib.resources.files("fjr_mj.models").joinpath(path.name)
+            if not packaged.is_file():
+                raise ScenarioError(f"{target}: no such model file")
+            path = Path(str(packaged))
+        try:
+            model = mujoco.MjModel.from_xml_path(str(path))
+        except ValueError as e:
+            raise ScenarioError(f"{path}: MuJoCo cannot load it: {e}") from None
+        return model, mujoco.MjData(model), f"{path} ({model.nplugin} friction instance(s))"
+    from fjr_mj.model import ModelIndex, build_model
+    from fjr_mj.simulator import static_equilibrium
+
+    scn, specs = _load(target)
+    if run_id is None:
+        spec = specs[0]
+    else:
+        found = [s for s in specs if s.id == run_id]
+        if not found:
+            ids = ", ".join(s.id for s in specs[:10]) + (" ..." if len(specs) > 10 else "")
+            raise ScenarioError(f"{target}: --run {run_id!r}: no such run; runs: {ids}")
+        spec = found[0]
+    plant = spec.plant_params()
+    model = build_model(plant, timestep_s=spec.timestep_s, integrator=spec.integrator)
+    data = mujoco.MjData(model)
+    idx = ModelIndex.from_model(model)
+    q0 = np.asarray(spec.initial_q_rad, dtype=float)
+    data.qpos[idx.link_qpos] = q0
+    data.qpos[idx.motor_qpos] = static_equilibrium(plant, q0)
+    mujoco.mj_forward(model, data)
+    return model, data, f"scenario {scn.resolved().name!r}, run {spec.id}"
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    model, data, what = view_model(args.target, args.run)
+    import mujoco.viewer
+
+    print(f"fjr-mj view: {what}", file=sys.stderr)
+    try:
+        mujoco.viewer.launch(model, data)
+    except Exception as e:  # no display, no GL: say so instead of a traceback
+        print(
+            f"error: the MuJoCo viewer could not start ({type(e).__name__}: {e}); it needs a "
+            "display (DISPLAY or WAYLAND_DISPLAY) and OpenGL",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_FAILED
+    return EXIT_OK
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -205,11 +296,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"error: --out {out}: cannot create the folder: {e.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, len(specs))
+    workers = args.workers if args.workers is not None else 1
     if not args.quiet:
+        where = f"{workers} processes" if workers > 1 else f"{os.cpu_count() or 1} thread(s)"
         print(
             f"scenario {name!r}: {len(specs)} run(s), {scn.duration_s:g} s each, "
-            f"{workers} worker(s)",
+            f"stepped as batches on {where}",
             file=sys.stderr,
         )
     t0 = time.perf_counter()
@@ -313,6 +405,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return int(rc or 0)
     from fjr_mj import bench
 
+    if args.which == "sweep":
+        return bench.main_sweep(quick=args.quick)
     return bench.main(quick=args.quick)
 
 

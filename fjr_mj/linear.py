@@ -26,7 +26,6 @@ import scipy.optimize as so
 
 from fjr_mj.controllers.base import Controller, Measurement, ReferenceSample
 from fjr_mj.errors import FjrError, ParameterError
-from fjr_mj.friction import feeny_moon
 from fjr_mj.model import ModelIndex, build_model
 from fjr_mj.params import RobotParams
 
@@ -41,8 +40,9 @@ __all__ = [
 class PlantODE:
     """x' = f(x, V) of the MuJoCo plant, x = [q, q', θ, θ'] (blocks of n), friction included.
 
-    The Feeny–Moon friction is applied through ``qfrc_applied`` (no global hook); the voltage
-    limit is ignored (linearisation about an interior operating point).
+    The model carries the Feeny–Moon friction itself (its ``fjr.feeny_moon`` plugin instances,
+    evaluated by mj_forward); the voltage limit is ignored (linearisation about an interior
+    operating point).
     """
 
     def __init__(self, plant: RobotParams) -> None:
@@ -55,10 +55,6 @@ class PlantODE:
         self._lq, self._lv = np.asarray(idx.link_qpos), np.asarray(idx.link_dof)
         self._mq, self._mv = np.asarray(idx.motor_qpos), np.asarray(idx.motor_dof)
         self._act = np.asarray(idx.actuator)
-        fr = plant.frictions
-        self._fr = {
-            k: np.array([getattr(f, k) for f in fr]) for k in ("coulomb", "mu_k", "alpha", "beta")
-        }
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         n, d = self.n, self.data
@@ -66,8 +62,6 @@ class PlantODE:
         d.qpos[self._lq], d.qvel[self._lv] = q, dq
         d.qpos[self._mq], d.qvel[self._mv] = th, dth
         d.ctrl[self._act] = v
-        d.qfrc_applied[:] = 0.0
-        d.qfrc_applied[self._mv] = -feeny_moon(dth, **self._fr)
         mujoco.mj_forward(self.model, d)
         return np.concatenate([dq, d.qacc[self._lv], dth, d.qacc[self._mv]])
 

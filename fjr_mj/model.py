@@ -14,7 +14,9 @@ Joint i (1-based) consists of
 - fixed tendon ``spring{i}`` = motor{i} - link{i}, springlength 0, stiffness ``[K, 0, K3]``
   (MuJoCo's polynomial tendon spring: force -(K x + K3 x³)), damping D_i;
 - general actuator ``motor{i}`` on motor{i}: force (Km/R) V - (Km Kb/R) θ' (paper eq. 10),
-  ctrl = volts, ctrlrange ±voltage_limit when set.
+  ctrl = volts, ctrlrange ±voltage_limit when set;
+- plugin instance ``friction{i}`` of ``fjr.feeny_moon`` (:mod:`fjr_mj.plugin`) on motor{i}, with
+  the joint's Feeny–Moon parameters as its config: the model carries its own friction.
 
 Links hang along -z at q = 0 and turn about y, gravity -z; rotor and link i+1 are children of
 link i at distance l_i along it, so angles are relative (DESIGN §2).
@@ -30,8 +32,9 @@ import mujoco
 import numpy as np
 
 from fjr_mj.errors import ParameterError
-from fjr_mj.friction import hook_suspended
+from fjr_mj.friction import plugin_config
 from fjr_mj.params import RobotParams
+from fjr_mj.plugin import PLUGIN_NAME
 
 __all__ = [
     "ROTOR_MASS",
@@ -136,6 +139,18 @@ def _set_joint_values(spec: mujoco.MjSpec, params: RobotParams, i: int) -> None:
         act.ctrllimited = int(mujoco.mjtLimited.mjLIMITED_TRUE)
         act.ctrlrange = [-motor.voltage_limit, motor.voltage_limit]
 
+    friction = _friction_instance(spec, k)
+    friction.config = plugin_config(params.frictions[i], f"motor{k}")
+
+
+def _friction_instance(spec: mujoco.MjSpec, k: int) -> mujoco.MjsPlugin:
+    """Plugin instance ``friction{k}`` of ``fjr.feeny_moon``, added when the spec lacks it."""
+    name = f"friction{k}"
+    for p in spec.plugins:
+        if p.name == name:
+            return p
+    return spec.add_plugin(name=name, plugin_name=PLUGIN_NAME, active=True)
+
 
 def _add_joint_blocks(spec: mujoco.MjSpec, parent: mujoco.MjsBody, k: int, at: float) -> None:
     """Add rotor{k}, link{k}, spring{k} and motor{k} (1-based) as children of ``parent``."""
@@ -201,10 +216,7 @@ def build_model(
     params: RobotParams, *, timestep_s: float = 0.0005, integrator: str = "RK4"
 ) -> mujoco.MjModel:
     """Compile :func:`build_spec` (same arguments) into an MjModel."""
-    spec = build_spec(params, timestep_s=timestep_s, integrator=integrator)
-    # A passive hook open in this process (another run's friction) must not see the compile.
-    with hook_suspended():
-        return spec.compile()
+    return build_spec(params, timestep_s=timestep_s, integrator=integrator).compile()
 
 
 def _named_id(model: mujoco.MjModel, obj: int, name: str, what: str) -> int:

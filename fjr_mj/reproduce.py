@@ -16,7 +16,8 @@ metrics, or an analysis of the npz arrays in :mod:`fjr_mj.report`), never typed 
 :func:`evaluate_claims` takes only the run folders. The thresholds that turn a number into a
 verdict are the module constants below, and REPRODUCTION.md states them.
 
-All runs of all scenarios go to one process pool (``--workers``, default the CPU count), as
+All runs of all scenarios go through one :func:`fjr_mj.sweep.run_all` (batches; ``--workers``
+processes, default 1), as
 ``fjr-mj run`` does for one scenario. ``--quick`` (CI) shortens every run to ``QUICK_S``
 seconds, moves an impact that would fall after the end to half the horizon, and caps Monte
 Carlo at ``QUICK_MC_SAMPLES`` samples: the pipeline and the table's shape are exercised, the
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -721,7 +721,8 @@ def reproduce(
         out_dir: the output folder (created).
         quick: short horizons for CI (see :func:`quick_scenario`).
         quick_s: the quick horizon, s.
-        workers: processes for all runs together (default: the CPU count).
+        workers: processes for all batches together (default 1: one process, each batch
+            stepped on one thread per CPU).
         scenarios: built-in names or paths (default :data:`PAPER_SCENARIOS`). Claims are
             evaluated from every scenario folder under ``out_dir/runs``, so running a subset
             into an existing reproduction refreshes those folders and keeps the others (the
@@ -750,9 +751,9 @@ def reproduce(
             scn = quick_scenario(scn, horizon_s=quick_s)
         loaded.append((folder_name(name), scn, expand(scn)))
     specs = [s for _, _, sp in loaded for s in sp]
-    n = workers if workers is not None else (os.cpu_count() or 1)
+    n = workers if workers is not None else 1
     n = max(1, min(n, len(specs)))
-    say(f"reproduce: {len(loaded)} scenario(s), {len(specs)} run(s), {n} worker(s)"
+    say(f"reproduce: {len(loaded)} scenario(s), {len(specs)} run(s) as batches, {n} process(es)"
         + (f", quick ({quick_s:g} s horizons)" if quick else ""))  # fmt: skip
     t0 = time.perf_counter()
     outcomes = run_all(specs, workers=n, progress=progress)

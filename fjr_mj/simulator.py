@@ -1,6 +1,6 @@
-"""Closed-loop simulation of an FJR in MuJoCo: a thin runner that owns MjModel/MjData.
+"""Closed-loop simulation of FJRs in MuJoCo: many runs of one model structure stepped as one batch.
 
-The plant (DESIGN §2; paper eq. 9–11, 40) for joint i::
+The plant (paper eq. 9–11, 40) for joint i::
 
     M(q) q'' + C(q, q') + g(q) + fv q' = K (θ - q) + K3 (θ - q)³ + D (θ' - q') + τ_impact
     J θ'' + (B + Km Kb / R) θ' + f2(θ') + K (θ - q) + K3 (θ - q)³ + D (θ' - q') = (Km / R) V
@@ -9,40 +9,55 @@ The controller is called every ``control_dt_s`` with the measured state and the 
 voltage, saturated at ``motor.voltage_limit``, is held (zero-order) over the next control
 interval, which is a whole number of physics steps.
 
-Integrator: RK4 by default. The Feeny–Moon friction enters through ``mjcb_passive`` and is
-explicit in every MuJoCo integrator, and spring tendon 1 spans two kinematic trees (rotor1 and
-link1 are both children of the world), for which ``implicitfast`` does not treat the tendon
-damping implicitly either; so an implicit scheme buys little stability here, while a 4th-order
-explicit one buys accuracy: the plant matches an independent ODE solution to ~1e-11 rad over
-10 s at 0.5 ms (tests/test_simulator.py). The paper's plants are not stiff: the fastest
-linearized mode is the link-side one, λ ≈ -(fv + D)/I ≈ -32 s⁻¹ (paper_table and paper_sec6,
-hanging or upright), and the friction's slope adds α fc / J ≈ 2.3 s⁻¹, so h |λ| ≈ 0.016 at
-0.5 ms, far inside RK4's stability limit (h |λ| ≲ 2.8). RK4 calls the friction hook 4x per step.
+:class:`BatchSimulator` steps nsim closed loops in a ``mujoco.batch.Batch`` (a thread pool that
+releases the GIL, bit-identical to one MjData per simulation): each simulation has its own plant
+parameters (its own compiled model, friction plugin configuration included), initial state,
+reference and impacts; each distinct controller object is evaluated once per control step on
+the (nsim, n) arrays of the simulations it drives. :class:`Simulator` is the batch of one, so
+a single run and a sweep go through the same loop.
 
-Divergence: a run stops, with status DIVERGED and a readable reason, when the state or the
-controller's output is NaN/inf, when a MuJoCo warning counter increases (MuJoCo then resets the
-state itself), or when the Euclidean norm of all angles (q, θ) exceeds :data:`ANGLE_BOUND_RAD`
-(1e3 rad, ~160 turns) or that of all speeds (q', θ') exceeds :data:`SPEED_BOUND_RAD_S`
-(1e4 rad/s); the state is checked at every control sample. The arrays then hold every sample
-whose state and command were valid (for a MuJoCo warning, up to the interval in which it
-fired). A diverged run is a result, not an exception.
+Integrator: RK4 by default. The Feeny–Moon friction (the ``fjr.feeny_moon`` plugin) is explicit
+in every MuJoCo integrator, and spring tendon 1 spans two kinematic trees (rotor1 and link1 are
+both children of the world), for which ``implicitfast`` does not treat the tendon damping
+implicitly either; so an implicit scheme buys little stability here, while a 4th-order explicit
+one buys accuracy: the plant matches an independent ODE solution to ~1e-11 rad over 10 s at
+0.5 ms (tests/test_simulator.py). The paper's plants are not stiff: the fastest linearized mode
+is the link-side one, λ ≈ -(fv + D)/I ≈ -32 s⁻¹ (paper_table and paper_sec6, hanging or
+upright), and the friction's slope adds α fc / J ≈ 2.3 s⁻¹, so h |λ| ≈ 0.016 at 0.5 ms, far
+inside RK4's stability limit (h |λ| ≲ 2.8).
+
+Divergence, per simulation: a simulation stops, with status DIVERGED and a readable reason, when
+its state or its controller output is NaN/inf, when one of its MuJoCo warning counters
+increases (MuJoCo then resets that state itself) or MuJoCo raises an error in it, or when the
+Euclidean norm of all its angles (q, θ) exceeds :data:`ANGLE_BOUND_RAD` (1e3 rad, ~160 turns)
+or that of all its speeds (q', θ') exceeds :data:`SPEED_BOUND_RAD_S` (1e4 rad/s); the state is
+checked at every control sample. The others go on. The arrays then hold every sample whose
+state and command were valid (for a MuJoCo warning, up to the interval in which it fired). A
+diverged run is a result, not an exception.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 import mujoco
+import mujoco.batch
 import numpy as np
 
-from fjr_mj.controllers.base import Controller, Measurement, ReferenceSample
+from fjr_mj.controllers.base import (
+    BatchMeasurement,
+    BatchReference,
+    Controller,
+    ReferenceSample,
+    as_batch_controller,
+)
 from fjr_mj.controllers.chain import gravity_torque, spring_deflection_for_torque
 from fjr_mj.errors import ParameterError
-from fjr_mj.friction import friction_callback
 from fjr_mj.model import ModelIndex, build_model
 from fjr_mj.params import RobotParams
 
@@ -53,9 +68,11 @@ __all__ = [
     "Impact",
     "SimResult",
     "Reference",
+    "BatchSimulator",
     "Simulator",
     "simulate",
     "static_equilibrium",
+    "steps_per_control",
 ]
 
 #: |q|, |θ| above this (rad) count as divergence.
@@ -174,8 +191,527 @@ def _pulse_profile(
     return out
 
 
+def steps_per_control(timestep_s: float, control_dt_s: float) -> int:
+    """Physics steps per control interval: control_dt_s / timestep_s, a whole number ≥ 1.
+
+    Raises:
+        ParameterError: a non-positive or non-finite time, or control_dt_s not a whole multiple
+            of timestep_s (to 1e-9 relative).
+    """
+    timestep_s = _finite_number("timestep_s", timestep_s, positive=True)
+    control_dt_s = _finite_number("control_dt_s", control_dt_s, positive=True)
+    ratio = control_dt_s / timestep_s
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
+        raise ParameterError(
+            f"control_dt_s: expected a whole multiple of timestep_s = {timestep_s:g} s, "
+            f"got control_dt_s = {control_dt_s:g} s ({ratio:.6g} steps)"
+        )
+    return int(k)
+
+
+def _default_threads(nsim: int) -> int:
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(nsim, cpus))
+
+
+class _ReferenceGrid:
+    """The references of a batch sampled once on the control grid.
+
+    Distinct reference objects (by identity, or by equality for hashable ones such as the
+    frozen dataclasses of :mod:`fjr_mj.reference`) are sampled at every t[k]; simulation i reads
+    row ``index[i]``. When every reference is constant in time (steps), one
+    :class:`BatchReference` serves every sample.
+    """
+
+    def __init__(self, references: Sequence[Any], t: np.ndarray, n: int) -> None:
+        uniq: list[Any] = []
+        where: dict[Any, int] = {}
+        index = []
+        for ref in references:
+            try:
+                key: Any = ("eq", ref)
+                hash(key)
+            except TypeError:
+                key = ("id", id(ref))
+            if key not in where:
+                where[key] = len(uniq)
+                uniq.append(ref)
+            index.append(where[key])
+        self.index = np.array(index, dtype=np.intp)
+        samples = [[self._sample(r, float(tk), n) for tk in t.tolist()] for r in uniq]
+        order = max((s.derivatives.shape[0] for rs in samples for s in rs), default=0)
+        N, U = len(t), len(uniq)
+        self.q = np.empty((N, U, n))  # [k, u] = reference u at t[k]
+        self.d = np.zeros((N, U, order, n))
+        for u, rs in enumerate(samples):
+            for k, s in enumerate(rs):
+                self.q[k, u] = s.q
+                kd = s.derivatives.shape[0]
+                if kd:
+                    self.d[k, u, :kd] = s.derivatives
+        self.nsim = len(references)
+        self.constant = bool(np.all(self.q == self.q[:1]) and np.all(self.d == self.d[:1]))
+        self._fixed = self._at(0) if self.constant else None
+
+    @staticmethod
+    def _sample(ref: Any, t: float, n: int) -> ReferenceSample:
+        s = ref.sample(t)
+        q = np.asarray(s.q, dtype=float).reshape(-1)
+        d = np.asarray(s.derivatives, dtype=float)
+        if q.shape != (n,):
+            raise ParameterError(f"reference: expected {n} commanded link angles, got {s.q!r}")
+        if d.size == 0:
+            d = np.zeros((0, n))
+        if d.ndim != 2 or d.shape[1] != n:
+            raise ParameterError(
+                f"reference: expected derivatives of shape (k, {n}), got shape {d.shape}"
+            )
+        return ReferenceSample(q=q, derivatives=d)
+
+    def _at(self, k: int) -> BatchReference:
+        if len(self.q[k]) == 1:  # one reference for all: broadcast views, no copies
+            q = np.broadcast_to(self.q[k, 0], (self.nsim, self.q.shape[2]))
+            d = np.broadcast_to(self.d[k, 0], (self.nsim, *self.d.shape[2:]))
+        else:
+            q = self.q[k].take(self.index, axis=0)
+            d = self.d[k].take(self.index, axis=0)
+            q.setflags(write=False)
+            d.setflags(write=False)
+        return BatchReference(q=q, derivatives=d)
+
+    def at(self, k: int) -> BatchReference:
+        """The batch's reference at sample k (read-only arrays)."""
+        return self._fixed if self._fixed is not None else self._at(k)
+
+    def q_log(self, i: int, taken: int) -> np.ndarray:
+        """(taken, n) commanded angles of simulation i."""
+        return self.q[:taken, self.index[i]].copy()
+
+
+class BatchSimulator:
+    """Steps nsim closed loops of one model structure in a ``mujoco.batch.Batch``.
+
+    Args:
+        plants: one (possibly perturbed) plant per simulation, all with the same number of
+            links. Equal plants share one compiled model; distinct ones get their own
+            (``Batch.set_models``), friction plugin configuration included.
+        timestep_s: physics timestep, s.
+        control_dt_s: control period, s; a whole multiple of timestep_s.
+        integrator: MuJoCo integrator name (RK4 recommended, see the module docstring).
+        nthread: the batch's threads (default: one per CPU this process may use, at most nsim).
+            Results do not depend on it.
+
+    Raises:
+        ParameterError: no plants, plants of different link counts, control_dt_s not a positive
+            whole multiple of timestep_s, a bad timestep or integrator.
+    """
+
+    def __init__(
+        self,
+        plants: Sequence[RobotParams],
+        *,
+        timestep_s: float = 0.0005,
+        control_dt_s: float = 0.001,
+        integrator: str = "RK4",
+        nthread: int | None = None,
+    ) -> None:
+        plants = tuple(plants)
+        if not plants:
+            raise ParameterError("plants: expected at least one plant")
+        for p in plants:
+            if not isinstance(p, RobotParams):
+                raise ParameterError(f"plants: expected RobotParams, got {type(p).__name__}")
+        n = plants[0].n_links
+        if any(p.n_links != n for p in plants):
+            counts = sorted({p.n_links for p in plants})
+            raise ParameterError(
+                f"plants: a batch steps one model structure; got link counts {counts} "
+                "(run them as separate batches)"
+            )
+        self.steps_per_control = steps_per_control(timestep_s, control_dt_s)
+        self.timestep_s = float(timestep_s)
+        self.control_dt_s = float(control_dt_s)
+        self.integrator = integrator
+        self.plants = plants
+        self.nsim = len(plants)
+        compiled: dict[RobotParams, mujoco.MjModel] = {}
+        self.models = []
+        for p in plants:
+            if p not in compiled:
+                compiled[p] = build_model(p, timestep_s=timestep_s, integrator=integrator)
+            self.models.append(compiled[p])
+        self.model = self.models[0]
+        self.index = ModelIndex.from_model(self.model)
+        self.nthread = _default_threads(self.nsim) if nthread is None else int(nthread)
+        shared = len(compiled) == 1
+        # Distinct models: one MjData per simulation (persistent), so that each simulation's
+        # plugin data is parsed from its own model once, not again at every switch of model.
+        self.batch = mujoco.batch.Batch(self.model, self.nsim, self.nthread, persistent=not shared)
+        if not shared:
+            self.batch.set_models(self.models)
+        lim = [
+            [np.inf if m.voltage_limit is None else m.voltage_limit for m in p.motors]
+            for p in plants
+        ]
+        self._v_hi = np.array(lim, dtype=float)
+        self._v_lo = -self._v_hi
+
+    def reset(self, initial_q: Sequence[Any] | None = None) -> None:
+        """Reset every simulation: links at initial_q[i] (zeros by default), motors at their
+        static equilibrium, speeds zero; then mj_forward."""
+        n, idx, b = self.index.n_links, self.index, self.batch
+        q0s = self._initial(initial_q)
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        qpos = b.bind("qpos")
+        for i, (p, q0) in enumerate(zip(self.plants, q0s, strict=True)):
+            qpos[i, idx.link_qpos] = q0
+            qpos[i, idx.motor_qpos] = static_equilibrium(p, q0)
+        assert qpos.shape[1] == 2 * n
+        b.forward()
+
+    def _initial(self, initial_q: Sequence[Any] | None) -> list[np.ndarray]:
+        n = self.index.n_links
+        if initial_q is None:
+            return [np.zeros(n)] * self.nsim
+        if len(initial_q) != self.nsim:
+            raise ParameterError(
+                f"initial_q: expected one entry per simulation ({self.nsim}), got {len(initial_q)}"
+            )
+        out = []
+        for q in initial_q:
+            q0 = np.zeros(n) if q is None else np.asarray(q, dtype=float).reshape(-1)
+            if q0.shape != (n,) or not np.all(np.isfinite(q0)):
+                raise ParameterError(
+                    f"initial_q: expected {n} finite link angles in rad, got {q!r}"
+                )
+            out.append(q0)
+        return out
+
+    def run(
+        self,
+        controllers: Sequence[Any],
+        references: Sequence[Any],
+        *,
+        duration_s: float,
+        initial_q: Sequence[Any] | None = None,
+        disturbances: Sequence[Sequence[Impact]] | None = None,
+    ) -> list[SimResult]:
+        """Run every closed loop for ``duration_s``, logged at the control rate.
+
+        Args:
+            controllers: one per simulation. The same object given for several simulations is
+                evaluated once per control step on all of them (its ``batch`` method; a plain
+                ``(Measurement, ReferenceSample) -> volts`` controller is wrapped by
+                :func:`~fjr_mj.controllers.base.as_batch_controller`, one copy per simulation).
+                Each distinct object is reset (``reset_batch``) at the start.
+            references: one per simulation, anything with ``sample(t) -> ReferenceSample``;
+                sampled once on the control grid before the loop.
+            duration_s: run length, s; N = round(duration_s / control_dt_s) samples.
+            initial_q: per simulation, link angles at t = 0 (rad, (n,); None: hanging down).
+            disturbances: per simulation, a sequence of :class:`Impact` torque pulses.
+
+        Returns:
+            One :class:`SimResult` per simulation; DIVERGED (arrays truncated) instead of an
+            exception when a simulation blows up.
+
+        Raises:
+            ParameterError: bad duration, initial_q, impacts, a reference or controller output
+                of the wrong shape, or lists not of length nsim.
+            Exception: whatever a controller raises (the batch is then abandoned: callers that
+                must not lose the other runs rerun its simulations one by one).
+        """
+        nsim = self.nsim
+        duration_s = _finite_number("duration_s", duration_s, positive=True)
+        controllers, references = list(controllers), list(references)
+        dists = [()] * nsim if disturbances is None else [tuple(d) for d in disturbances]
+        for name, seq in (
+            ("controllers", controllers),
+            ("references", references),
+            ("disturbances", dists),
+        ):
+            if len(seq) != nsim:
+                raise ParameterError(
+                    f"{name}: expected one entry per simulation ({nsim}), got {len(seq)}"
+                )
+        for ds in dists:
+            for dist in ds:
+                if not isinstance(dist, Impact):
+                    raise ParameterError(f"disturbances: expected Impact items, got {dist!r}")
+        b, idx = self.batch, self.index
+        n, K, dt = idx.n_links, self.steps_per_control, self.control_dt_s
+        N = max(1, round(duration_s / dt))
+        t_log = np.arange(N) * dt
+        events = _merged_events(dists, n, self.timestep_s, N * K)
+        refs = _ReferenceGrid(references, t_log, n)
+        groups = _controller_groups(controllers)
+
+        # Logs as [k, sim, ...]: row k of every simulation is written at once, contiguously.
+        pos_log = np.empty((N, nsim, 2 * n))
+        vel_log = np.empty((N, nsim, 2 * n))
+        vcmd = np.empty((N, nsim, n))
+
+        self.reset(initial_q)
+        for ctrl, ids in groups:
+            ctrl.reset_batch(nsim if ids is None else len(ids))
+        qpos, qvel, ctrl_in = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        applied = b.bind("qfrc_applied")
+        warn = b.warning  # (nsim, warnings, [lastinfo, number]), zeroed by the reset
+        warn_flat = warn.reshape(-1)
+        pos_idx = np.concatenate([idx.link_qpos, idx.motor_qpos])
+        vel_idx = np.concatenate([idx.link_dof, idx.motor_dof])
+        lv = idx.link_dof
+        act = idx.actuator
+        ctrl_all = bool(np.array_equal(act, np.arange(self.model.nu)))
+        v_lo, v_hi = self._v_lo, self._v_hi
+        saturate = bool(np.isfinite(v_hi).any())
+        a2_max, v2_max = ANGLE_BOUND_RAD**2, SPEED_BOUND_RAD_S**2
+        check_state = _state_checker(qpos, qvel, nsim)
+        if warn_flat.size <= 64:  # any() over a memoryview: ~10x cheaper than ndarray.any()
+            warn_mv = memoryview(warn_flat)
+
+            def any_warning() -> bool:
+                return any(warn_mv)
+        else:
+            any_warning = warn_flat.any
+        step = b.step
+        alive = np.ones(nsim, dtype=bool)
+        ids_alive: np.ndarray | None = None  # None: every simulation
+        taken = np.full(nsim, N, dtype=np.intp)
+        reasons: list[str | None] = [None] * nsim
+        ev_steps = [e for e, _ in events]
+        n_events, next_event = len(events), 0
+
+        def kill(sims: Any, k_taken: int, why: Any) -> None:
+            nonlocal ids_alive
+            for i in np.atleast_1d(sims).tolist():
+                if alive[i]:
+                    alive[i] = False
+                    taken[i] = k_taken
+                    reasons[i] = why(i) if callable(why) else why
+            ids_alive = np.flatnonzero(alive).astype(np.int32)
+
+        def advance(nstep: int) -> None:
+            try:
+                step(ids_alive, nstep)
+            except mujoco.batch.SimulationError as e:
+                t0, t1 = k * dt, (k + 1) * dt
+                kill(
+                    e.ids,
+                    k + 1,
+                    lambda i: f"MuJoCo error during t=[{t0:.6g}, {t1:.6g}) s: {b.error(i)}",
+                )
+
+        rows = zip(
+            t_log.tolist(),
+            pos_log,
+            vel_log,
+            pos_log[:, :, :n],
+            vel_log[:, :, :n],
+            pos_log[:, :, n:],
+            vel_log[:, :, n:],
+            vcmd,
+            vcmd[:, 0],
+            strict=True,
+        )
+        zeros_n = np.zeros(n)
+        with np.errstate(all="ignore"):  # dead rows may hold inf; outputs are checked below
+            for k, (t, pk, vk, ql, dql, qm, dqm, uk, u0) in enumerate(rows):
+                bad = check_state(a2_max, v2_max)
+                if bad is not None:
+                    new = [i for i in bad if alive[i]]
+                    if new:
+                        kill(new, k, lambda i, t=t: self._state_reason(i, t))
+                    if not alive.any():
+                        break
+                qpos.take(pos_idx, axis=1, out=pk)
+                qvel.take(vel_idx, axis=1, out=vk)
+                meas = BatchMeasurement(t, ql, dql, qm, dqm)
+                ref = refs.at(k)
+                for ctrl, ids in groups:
+                    if ids is None:
+                        u = ctrl.batch(meas, ref)
+                        try:
+                            uk[:] = u
+                        except (ValueError, TypeError):
+                            raise _output_error(n, len(uk), u) from None
+                    else:
+                        sub_m = BatchMeasurement(t, ql[ids], dql[ids], qm[ids], dqm[ids])
+                        sub_r = BatchReference(ref.q[ids], ref.derivatives[ids])
+                        u = np.asarray(ctrl.batch(sub_m, sub_r), dtype=float)
+                        if u.shape != (len(ids), n):
+                            raise _output_error(n, len(ids), u)
+                        uk[ids] = u
+                # 0 * x is 0 for every finite x and NaN for NaN or ±inf: one dot product checks a
+                # row's n commands at once (and, unlike a sum, cannot overflow on finite values).
+                if nsim == 1:
+                    if u0.dot(zeros_n) != 0.0:
+                        kill(0, k, f"NaN or inf in controller output at t={t:.6g} s: {u0.tolist()}")
+                        break
+                else:
+                    new_bad = (uk.dot(zeros_n) != 0.0) & alive
+                    if new_bad.any():
+                        kill(
+                            np.flatnonzero(new_bad),
+                            k,
+                            lambda i, t=t, uk=uk: (
+                                f"NaN or inf in controller output at t={t:.6g} s: {uk[i].tolist()}"
+                            ),
+                        )
+                        if not alive.any():
+                            break
+                if not saturate:
+                    if ctrl_all:
+                        ctrl_in[...] = uk
+                    else:
+                        ctrl_in[:, act] = uk
+                elif ctrl_all:
+                    np.minimum(np.maximum(uk, v_lo), v_hi, out=ctrl_in)
+                else:
+                    ctrl_in[:, act] = np.minimum(np.maximum(uk, v_lo), v_hi)
+                # Physics steps of this interval, split where an impact pulse starts or ends.
+                j, j_end = k * K, (k + 1) * K
+                while next_event < n_events and ev_steps[next_event] < j_end:
+                    e, changes = events[next_event]
+                    if e > j:
+                        advance(e - j)
+                        j = e
+                    for i, tau in changes:
+                        applied[i, lv] = tau
+                    next_event += 1
+                if j_end > j:
+                    advance(j_end - j)
+                if any_warning():
+                    number = warn[:, :, 1]
+                    fired = np.flatnonzero(number.any(axis=1) & alive)
+                    if len(fired):
+                        kill(fired, k + 1, lambda i, t=t, w=number: self._warning_reason(w[i], t))
+                if ids_alive is not None and len(ids_alive) == 0:
+                    break
+        applied[...] = 0.0
+        return [
+            self._result(
+                i, t_log, pos_log, vel_log, vcmd, refs, int(taken[i]), reasons[i], dists[i]
+            )
+            for i in range(nsim)
+        ]
+
+    def _result(
+        self,
+        i: int,
+        t_log: np.ndarray,
+        pos_log: np.ndarray,
+        vel_log: np.ndarray,
+        vcmd: np.ndarray,
+        refs: _ReferenceGrid,
+        taken: int,
+        reason: str | None,
+        dists: Sequence[Impact],
+    ) -> SimResult:
+        n = self.index.n_links
+        cmd = vcmd[:taken, i].copy()
+        # The applied voltages: the same elementwise max/min as in the loop.
+        volt = np.minimum(np.maximum(cmd, self._v_lo[i]), self._v_hi[i])
+        return SimResult(
+            t=t_log[:taken].copy(),
+            q_link=pos_log[:taken, i, :n].copy(),
+            dq_link=vel_log[:taken, i, :n].copy(),
+            q_motor=pos_log[:taken, i, n:].copy(),
+            dq_motor=vel_log[:taken, i, n:].copy(),
+            voltage=volt,
+            voltage_command=cmd,
+            q_ref=refs.q_log(i, taken),
+            status=RunStatus.COMPLETED if reason is None else RunStatus.DIVERGED,
+            reason=reason,
+            meta={
+                "timestep": self.timestep_s,
+                "control_dt": self.control_dt_s,
+                "integrator": self.integrator,
+                "disturbances": [asdict(x) for x in dists],
+                "params": self.plants[i].to_meta(),
+            },
+        )
+
+    def _state_reason(self, i: int, t: float) -> str:
+        qpos, qvel = self.batch.bind("qpos")[i], self.batch.bind("qvel")[i]
+        if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
+            return f"NaN or inf in state at t={t:.6g} s"
+        a_norm, v_norm = math.hypot(*qpos.tolist()), math.hypot(*qvel.tolist())
+        if not a_norm <= ANGLE_BOUND_RAD:
+            return (
+                f"angles beyond the bound: |(q, θ)| = {a_norm:.4g} rad > "
+                f"{ANGLE_BOUND_RAD:g} rad at t={t:.6g} s"
+            )
+        return (
+            f"speeds beyond the bound: |(q', θ')| = {v_norm:.4g} rad/s > "
+            f"{SPEED_BOUND_RAD_S:g} rad/s at t={t:.6g} s"
+        )
+
+    def _warning_reason(self, number: np.ndarray, t: float) -> str:
+        names = [mujoco.mjtWarning(j).name for j in np.flatnonzero(number)]
+        t1 = t + self.control_dt_s
+        return f"MuJoCo warning {', '.join(names)} during t=[{t:.6g}, {t1:.6g}) s"
+
+
+def _output_error(n: int, rows: int, u: Any) -> ParameterError:
+    each = f" for each of {rows} simulations" if rows > 1 else ""
+    return ParameterError(f"controller output: expected {n} voltages{each}, got {u!r}")
+
+
+def _state_checker(qpos: np.ndarray, qvel: np.ndarray, nsim: int) -> Any:
+    """check(a2_max, v2_max) -> None, or the simulations whose state is out of bounds or not
+    finite (NaN fails every comparison)."""
+    if nsim == 1:
+        # math.hypot over a memoryview (Python floats, no numpy call): NaN for a NaN, inf for an
+        # inf, so one comparison per vector checks NaN, inf and the bound at once.
+        hypot, qf, vf = math.hypot, memoryview(qpos[0]), memoryview(qvel[0])
+        a_max, v_max = ANGLE_BOUND_RAD, SPEED_BOUND_RAD_S
+
+        def check_one(a2_max: float, v2_max: float) -> list[int] | None:
+            return None if hypot(*qf) <= a_max and hypot(*vf) <= v_max else [0]
+
+        return check_one
+
+    def check_many(a2_max: float, v2_max: float) -> list[int] | None:
+        a2 = np.einsum("ij,ij->i", qpos, qpos)
+        v2 = np.einsum("ij,ij->i", qvel, qvel)
+        ok = (a2 <= a2_max) & (v2 <= v2_max)
+        return None if ok.all() else np.flatnonzero(~ok).tolist()
+
+    return check_many
+
+
+def _merged_events(
+    dists: Sequence[Sequence[Impact]], n: int, timestep: float, n_steps: int
+) -> list[tuple[int, list[tuple[int, np.ndarray]]]]:
+    """Every simulation's impact change points merged: (physics step, [(sim, torque (n,))])."""
+    merged: dict[int, list[tuple[int, np.ndarray]]] = {}
+    for i, ds in enumerate(dists):
+        for e, tau in _pulse_profile(ds, n, timestep, n_steps):
+            merged.setdefault(e, []).append((i, tau))
+    return sorted(merged.items())
+
+
+def _controller_groups(controllers: Sequence[Any]) -> list[tuple[Any, np.ndarray | None]]:
+    """(batch controller, its simulations or None for all) per distinct controller object."""
+    order: dict[int, list[int]] = {}
+    objs: dict[int, Any] = {}
+    for i, c in enumerate(controllers):
+        order.setdefault(id(c), []).append(i)
+        objs[id(c)] = c
+    if len(order) == 1:
+        (key,) = order
+        return [(as_batch_controller(objs[key]), None)]
+    return [
+        (as_batch_controller(objs[key]), np.array(ids, dtype=np.intp)) for key, ids in order.items()
+    ]
+
+
 class Simulator:
-    """Owns the MjModel/MjData of one plant and runs closed loops on it.
+    """One plant's closed loop: the :class:`BatchSimulator` of one simulation.
 
     Args:
         plant: the (possibly perturbed) plant parameters.
@@ -196,44 +732,36 @@ class Simulator:
         control_dt_s: float = 0.001,
         integrator: str = "RK4",
     ) -> None:
-        timestep_s = _finite_number("timestep_s", timestep_s, positive=True)
-        control_dt_s = _finite_number("control_dt_s", control_dt_s, positive=True)
-        ratio = control_dt_s / timestep_s
-        k = round(ratio)
-        if k < 1 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
-            raise ParameterError(
-                f"control_dt_s: expected a whole multiple of timestep_s = {timestep_s:g} s, "
-                f"got control_dt_s = {control_dt_s:g} s ({ratio:.6g} steps)"
-            )
+        self._batch = BatchSimulator(
+            [plant],
+            timestep_s=timestep_s,
+            control_dt_s=control_dt_s,
+            integrator=integrator,
+            nthread=1,
+        )
         self.plant = plant
-        self.timestep_s = timestep_s
-        self.control_dt_s = control_dt_s
+        self.timestep_s = self._batch.timestep_s
+        self.control_dt_s = self._batch.control_dt_s
         self.integrator = integrator
-        self.steps_per_control = int(k)
-        self.model = build_model(plant, timestep_s=timestep_s, integrator=integrator)
-        self.data = mujoco.MjData(self.model)
-        self.index = ModelIndex.from_model(self.model)
-        lim = [m.voltage_limit for m in plant.motors]
-        self._v_hi = np.array([np.inf if v is None else v for v in lim], dtype=float)
-        self._v_lo = -self._v_hi
+        self.steps_per_control = self._batch.steps_per_control
+        self.model = self._batch.model
+        self.index = self._batch.index
+        #: the ``mujoco.batch.Batch`` of one that runs (its bound arrays are the live state)
+        self.batch = self._batch.batch
+        self.data: mujoco.MjData | None = None
 
-    def reset(self, initial_q: Sequence[float] | np.ndarray | None = None) -> None:
-        """Reset MjData: links at initial_q (zeros by default), motors at static equilibrium."""
-        n = self.index.n_links
-        q0 = np.zeros(n) if initial_q is None else np.asarray(initial_q, dtype=float).reshape(-1)
-        if q0.shape != (n,) or not np.all(np.isfinite(q0)):
-            raise ParameterError(
-                f"initial_q: expected {n} finite link angles in rad, got {initial_q!r}"
-            )
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        d.qpos[self.index.link_qpos] = q0
-        d.qpos[self.index.motor_qpos] = static_equilibrium(self.plant, q0)
-        mujoco.mj_forward(m, d)
+    def reset(self, initial_q: Sequence[float] | np.ndarray | None = None) -> mujoco.MjData:
+        """The initial state of a run (links at initial_q, motors at static equilibrium, speeds
+        zero) with every mj_forward quantity, as ``self.data`` (a copy, for inspection)."""
+        self._batch.reset([initial_q])
+        data = self._batch.batch.get_data(0)
+        mujoco.mj_forward(self.model, data)
+        self.data = data
+        return data
 
     def run(
         self,
-        controller: Controller,
+        controller: Controller | Any,
         reference: Reference,
         *,
         duration_s: float,
@@ -243,9 +771,9 @@ class Simulator:
         """Run the closed loop for ``duration_s`` and log it at the control rate.
 
         Args:
-            controller: follows :class:`fjr_mj.controllers.base.Controller`; reset at the start,
-                then called every control_dt with a Measurement and ``reference.sample(t)``.
-                The Measurement's arrays are views of the log's rows: read them, do not write.
+            controller: follows :class:`fjr_mj.controllers.base.Controller` (or any callable
+                ``(Measurement, ReferenceSample) -> volts``); reset at the start, then called
+                every control_dt.
             reference: anything with ``sample(t) -> ReferenceSample``.
             duration_s: run length, s; N = round(duration_s / control_dt_s) samples.
             initial_q: initial link angles, rad (n,); zeros (hanging down) by default. Motors
@@ -260,180 +788,19 @@ class Simulator:
             ParameterError: bad duration, initial_q, impact link, or a controller output of the
                 wrong shape.
         """
-        duration_s = _finite_number("duration_s", duration_s, positive=True)
-        for dist in disturbances:
-            if not isinstance(dist, Impact):
-                raise ParameterError(f"disturbances: expected Impact items, got {dist!r}")
-        m, d, idx = self.model, self.data, self.index
-        n, K, dt = idx.n_links, self.steps_per_control, self.control_dt_s
-        N = max(1, round(duration_s / dt))
-        profile = _pulse_profile(disturbances, n, self.timestep_s, N * K)
-
-        t_log = np.arange(N) * dt
-        # Angles and rates logged as [links..., motors...] per row: one take() each per sample;
-        # the Measurement handed to the controller holds views of these rows (read-only use).
-        pos_log = np.empty((N, 2 * n))
-        vel_log = np.empty((N, 2 * n))
-        volt = np.empty((N, n))
-        vcmd = np.empty((N, n))
-        q_ref = np.empty((N, n))
-
-        self.reset(initial_q)
-        controller.reset()
-        # Hot loop: everything it touches is looked up once here (live views into MjData). Each
-        # numpy call on these tiny arrays costs ~0.5-1 µs, as much as the arithmetic of a whole
-        # controller, so the loop does as few as it can: the applied (saturated) voltage goes
-        # straight into d.ctrl and its log is rebuilt from the commands after the loop.
-        qpos, qvel, ctrl, applied = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
-        # Live view of mjData.warning[:].number (zeroed by the reset); any() over a memoryview
-        # of it is ~10x cheaper than ndarray.any().
-        warn = d.warning.number
-        warn_any = memoryview(warn)
-        pos_idx = np.concatenate([idx.link_qpos, idx.motor_qpos])
-        vel_idx = np.concatenate([idx.link_dof, idx.motor_dof])
-        lv = idx.link_dof
-        ctrl_all = bool(np.array_equal(idx.actuator, np.arange(m.nu)))
-        act = idx.actuator
-        v_lo, v_hi = self._v_lo, self._v_hi
-        saturate = bool(np.isfinite(v_hi).any())
-        sat = np.empty(n)  # the saturated voltage when ctrl is not addressed as a whole
-        maximum, minimum, step = np.maximum, np.minimum, mujoco.mj_step
-        # 0 * x is 0 for every finite x and NaN for NaN or ±inf: one dot product with zeros
-        # checks all n commands at once (and, unlike a sum, cannot overflow on finite values).
-        zeros_n = np.zeros(n)
-        # Bounds on the Euclidean norms of all angles and of all speeds: math.hypot over a
-        # memoryview (Python floats, no numpy call) gives the norm, NaN for a NaN and inf for an
-        # inf, so one comparison per vector checks NaN, inf and the bound at once.
-        hypot, qpos_f, qvel_f = math.hypot, memoryview(qpos), memoryview(qvel)
-        angle_max, speed_max = ANGLE_BOUND_RAD, SPEED_BOUND_RAD_S
-        sample = reference.sample
-        # Per-sample rows and the controller's views of them, made by iterating the arrays (in
-        # C) rather than by indexing and slicing in the loop.
-        rows = zip(
-            t_log.tolist(),
-            pos_log,
-            vel_log,
-            pos_log[:, :n],
-            vel_log[:, :n],
-            pos_log[:, n:],
-            vel_log[:, n:],
-            vcmd,
-            q_ref,
-            strict=True,
+        (res,) = self._batch.run(
+            [controller],
+            [reference],
+            duration_s=duration_s,
+            initial_q=[initial_q],
+            disturbances=[tuple(disturbances)],
         )
-
-        next_event = 0
-        n_events = len(profile)
-        reason: str | None = None
-        taken = N
-        with friction_callback(m, self.plant.frictions, idx.motor_dof, data=d):
-            for k, (t, pk, vk_, ql, dql, qm, dqm, uk, qr) in enumerate(rows):
-                a_norm, v_norm = hypot(*qpos_f), hypot(*qvel_f)
-                if not (a_norm <= angle_max and v_norm <= speed_max):
-                    reason = self._state_reason(t, a_norm, v_norm)
-                    taken = k
-                    break
-                qpos.take(pos_idx, out=pk)
-                qvel.take(vel_idx, out=vk_)
-                ref = sample(t)
-                try:
-                    qr[:] = ref.q
-                except (ValueError, TypeError):
-                    raise ParameterError(
-                        f"reference: expected {n} commanded link angles, got {ref.q!r}"
-                    ) from None
-                # Measurement(t, q, dq, theta, dtheta): positional is cheaper than keywords.
-                u = controller(Measurement(t, ql, dql, qm, dqm), ref)
-                try:
-                    uk[:] = u
-                except (ValueError, TypeError):
-                    raise ParameterError(
-                        f"controller output: expected {n} voltages, got {u!r}"
-                    ) from None
-                if uk.dot(zeros_n) != 0.0:
-                    reason = f"NaN or inf in controller output at t={t:.6g} s: {uk.tolist()}"
-                    taken = k
-                    break
-                if not saturate:
-                    if ctrl_all:
-                        ctrl[:] = uk
-                    else:
-                        ctrl[act] = uk
-                elif ctrl_all:
-                    minimum(maximum(uk, v_lo, out=ctrl), v_hi, out=ctrl)
-                else:
-                    ctrl[act] = minimum(maximum(uk, v_lo, out=sat), v_hi, out=sat)
-                # Physics steps of this interval, split where an impact pulse starts or ends.
-                j, j_end = k * K, (k + 1) * K
-                while next_event < n_events and profile[next_event][0] < j_end:
-                    e, tau = profile[next_event]
-                    if e > j:
-                        step(m, d, e - j)
-                        j = e
-                    applied[lv] = tau
-                    next_event += 1
-                if j_end > j:
-                    step(m, d, j_end - j)
-                if any(warn_any):
-                    reason = self._warning_reason(warn, t)
-                    taken = k + 1
-                    break
-        applied[:] = 0.0
-        # The applied voltages: the same elementwise max/min as in the loop, on every sample.
-        if saturate:
-            minimum(maximum(vcmd[:taken], v_lo, out=volt[:taken]), v_hi, out=volt[:taken])
-        else:
-            volt[:taken] = vcmd[:taken]
-
-        status = RunStatus.COMPLETED if reason is None else RunStatus.DIVERGED
-        q_link, q_motor = pos_log[:taken, :n].copy(), pos_log[:taken, n:].copy()
-        dq_link, dq_motor = vel_log[:taken, :n].copy(), vel_log[:taken, n:].copy()
-        if taken < N:
-            t_log, volt, vcmd, q_ref = (a[:taken].copy() for a in (t_log, volt, vcmd, q_ref))
-        meta = {
-            "timestep": self.timestep_s,
-            "control_dt": self.control_dt_s,
-            "integrator": self.integrator,
-            "disturbances": [asdict(x) for x in disturbances],
-            "params": self.plant.to_meta(),
-        }
-        return SimResult(
-            t=t_log,
-            q_link=q_link,
-            dq_link=dq_link,
-            q_motor=q_motor,
-            dq_motor=dq_motor,
-            voltage=volt,
-            voltage_command=vcmd,
-            q_ref=q_ref,
-            status=status,
-            reason=reason,
-            meta=meta,
-        )
-
-    def _state_reason(self, t: float, a_norm: float, v_norm: float) -> str:
-        d = self.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            return f"NaN or inf in state at t={t:.6g} s"
-        if not a_norm <= ANGLE_BOUND_RAD:
-            return (
-                f"angles beyond the bound: |(q, θ)| = {a_norm:.4g} rad > "
-                f"{ANGLE_BOUND_RAD:g} rad at t={t:.6g} s"
-            )
-        return (
-            f"speeds beyond the bound: |(q', θ')| = {v_norm:.4g} rad/s > "
-            f"{SPEED_BOUND_RAD_S:g} rad/s at t={t:.6g} s"
-        )
-
-    def _warning_reason(self, warn: np.ndarray, t: float) -> str:
-        names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(warn)]
-        t1 = t + self.control_dt_s
-        return f"MuJoCo warning {', '.join(names)} during t=[{t:.6g}, {t1:.6g}) s"
+        return res
 
 
 def simulate(
     plant: RobotParams,
-    controller: Controller,
+    controller: Controller | Any,
     reference: Reference,
     *,
     duration_s: float,

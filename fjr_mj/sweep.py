@@ -1,11 +1,15 @@
-"""Running the runs of a scenario: one at a time, in processes, or on any Executor; and the
-files they produce (``summary.json``, ``<id>.npz``, the metrics table).
+"""Running the runs of a scenario as batches, and the files they produce (``summary.json``,
+``<id>.npz``, the metrics table).
 
-:func:`run_one` is a pure function of its :class:`~fjr_mj.scenario.RunSpec` (the plant, the
-controller and the reference are built inside, the controller always with the nominal
-parameters), so results do not depend on where it runs: :func:`run_all` in a
-ProcessPoolExecutor returns exactly what a serial loop does. An exception inside a run becomes
-a ``failed`` outcome with its reason; the other runs go on.
+The runs that share one model structure (link count, timestep, control period, integrator,
+duration) step together in a :class:`~fjr_mj.simulator.BatchSimulator`: each with its own plant
+parameters, initial state, reference and impacts, every distinct controller (type and settings;
+always designed on the nominal model) evaluated once per control step for all of its runs.
+:func:`run_batch` is a pure function of its :class:`~fjr_mj.scenario.RunSpec` list, so results
+do not depend on how runs are grouped or where a batch runs: :func:`run_all` in a
+ProcessPoolExecutor, or on any Executor, returns exactly what one process does. An exception
+inside a run becomes a ``failed`` outcome with its reason; the other runs go on (a batch whose
+controller raises is rerun one run at a time, so that only the run that raised fails).
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ import concurrent.futures as cf
 import json
 import os
 import sys
-import threading
 import time
 import traceback
 from collections.abc import Sequence
@@ -31,6 +34,8 @@ __all__ = [
     "RunOutcome",
     "ARRAY_NAMES",
     "run_one",
+    "run_batch",
+    "batch_key",
     "run_all",
     "run_meta",
     "save_npz",
@@ -54,12 +59,6 @@ ARRAY_NAMES = (
 )
 
 COMPLETED, DIVERGED, FAILED = "completed", "diverged", "failed"
-
-# MuJoCo's mjcb_passive (the friction hook) is one global per process: while one thread's run
-# has it installed, compiling a model in another thread fails ("engine error: Python exception
-# raised"). Runs in threads of one process therefore take turns (they would serialise on the
-# GIL anyway, DESIGN §7); processes are what parallelises.
-_PROCESS_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -97,31 +96,139 @@ class RunOutcome:
 
 
 def run_one(spec: RunSpec) -> RunOutcome:
-    """Simulate one run and compute its metrics; never raises for a problem inside the run.
+    """Simulate one run and compute its metrics (the batch of one); never raises for a problem
+    inside the run.
 
     Returns:
         A RunOutcome; ``failed`` with the exception's type and message as reason when building
         or running raised.
     """
-    from fjr_mj.controllers.registry import CONTROLLERS
-    from fjr_mj.simulator import Impact, RunStatus, simulate
+    return run_batch([spec], nthread=1)[0]
 
-    t0 = time.perf_counter()
-    info: dict[str, Any] | None = None
+
+def batch_key(spec: RunSpec) -> tuple[Any, ...]:
+    """What runs must share to step in one batch: the model structure and the time grid."""
+    return (spec.n_links, spec.timestep_s, spec.control_dt_s, spec.integrator, spec.duration_s)
+
+
+def _controller_key(spec: RunSpec) -> Any:
+    key = (spec.controller_type, spec.controller_settings, spec.control_dt_s, spec.nominal_params())
     try:
-        plant = spec.plant_params()
-        nominal = spec.nominal_params()
-        if spec.controller_type not in CONTROLLERS:
-            raise KeyError(f"controller type {spec.controller_type!r} is not registered")
-        with _PROCESS_LOCK:
-            ctrl = CONTROLLERS[spec.controller_type].build(
-                nominal, spec.controller_settings, spec.control_dt_s
+        hash(key)
+    except TypeError:  # unhashable settings: one controller per run
+        return ("run", spec.index)
+    return key
+
+
+def _failed(spec: RunSpec, e: BaseException, info: Any = None, wall: float = 0.0) -> RunOutcome:
+    return RunOutcome(
+        spec=spec,
+        status=FAILED,
+        reason=f"{type(e).__name__}: {e}",
+        metrics=None,
+        result=None,
+        controller_info=info,
+        traceback="".join(traceback.format_exception(type(e), e, e.__traceback__)),
+        wall_s=wall,
+    )
+
+
+def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[RunOutcome]:
+    """Simulate runs that share :func:`batch_key` as one batch, and compute their metrics.
+
+    Never raises for a problem inside a run: a plant or controller that cannot be built fails
+    the runs that need it, and a batch whose stepping raises (a controller's exception) is run
+    again one run at a time, so that only the run that raised is ``failed``.
+
+    Args:
+        specs: runs with one :func:`batch_key`.
+        nthread: the batch's threads (default: one per CPU, at most one per run).
+
+    Returns:
+        One RunOutcome per spec, in order.
+    """
+    from fjr_mj.controllers.registry import CONTROLLERS
+    from fjr_mj.simulator import BatchSimulator
+
+    specs = list(specs)
+    if not specs:
+        return []
+    keys = {batch_key(s) for s in specs}
+    if len(keys) != 1:
+        raise ValueError(f"run_batch: runs of different structures {sorted(map(str, keys))}")
+    t0 = time.perf_counter()
+    out: list[RunOutcome | None] = [None] * len(specs)
+    ctrls: dict[Any, Any] = {}
+    build_errors: dict[Any, BaseException] = {}
+    plants: list[Any] = []
+    live: list[int] = []
+    for i, spec in enumerate(specs):
+        try:
+            plant = spec.plant_params()
+            key = _controller_key(spec)
+            if key in build_errors:
+                raise build_errors[key]
+            if key not in ctrls:
+                if spec.controller_type not in CONTROLLERS:
+                    raise KeyError(f"controller type {spec.controller_type!r} is not registered")
+                try:
+                    ctrls[key] = CONTROLLERS[spec.controller_type].build(
+                        spec.nominal_params(), spec.controller_settings, spec.control_dt_s
+                    )
+                except Exception as e:
+                    build_errors[key] = e
+                    raise
+        except Exception as e:  # this run cannot start; the others go on
+            out[i] = _failed(spec, e)
+            continue
+        plants.append(plant)
+        live.append(i)
+    if live:
+        run_specs = [specs[i] for i in live]
+        controllers = [ctrls[_controller_key(s)] for s in run_specs]
+        try:
+            sim = BatchSimulator(
+                plants,
+                timestep_s=run_specs[0].timestep_s,
+                control_dt_s=run_specs[0].control_dt_s,
+                integrator=run_specs[0].integrator,
+                nthread=nthread,
             )
-            info = _jsonable(ctrl.info())
-            res = _simulate(simulate, Impact, spec, plant, ctrl)
-            # again after the run: controllers that design lazily (one H-inf design per
-            # set-point) only know their designs once they have been called
-            info = _jsonable(ctrl.info())
+            results = sim.run(
+                controllers,
+                [s.reference for s in run_specs],
+                duration_s=run_specs[0].duration_s,
+                initial_q=[np.array(s.initial_q_rad) for s in run_specs],
+                disturbances=[_impacts(s) for s in run_specs],
+            )
+        except Exception:
+            if len(live) == 1:
+                e = sys.exc_info()[1]
+                out[live[0]] = _failed(specs[live[0]], e, _safe_info(controllers[0]))  # type: ignore[arg-type]
+                results = None
+            else:  # find the run that raised: the others must not be lost
+                for i in live:
+                    out[i] = run_batch([specs[i]], nthread=1)[0]
+                results = None
+        if results is not None:
+            wall = (time.perf_counter() - t0) / len(live)
+            infos = {id(c): _jsonable(c.info()) for c in controllers}
+            for i, spec, ctrl, res in zip(live, run_specs, controllers, results, strict=True):
+                out[i] = _outcome(spec, res, infos[id(ctrl)], wall)
+    return out  # type: ignore[return-value]
+
+
+def _safe_info(ctrl: Any) -> dict[str, Any] | None:
+    try:
+        return _jsonable(ctrl.info())
+    except Exception:  # the run's own failure is what gets reported
+        return None
+
+
+def _outcome(spec: RunSpec, res: Any, info: Any, wall: float) -> RunOutcome:
+    from fjr_mj.simulator import RunStatus
+
+    try:
         completed = res.status == RunStatus.COMPLETED
         metrics = compute_metrics(
             res.t,
@@ -132,43 +239,51 @@ def run_one(spec: RunSpec) -> RunOutcome:
             step_target=spec.step_target_rad,
             bounded=completed,
         )
-        return RunOutcome(
-            spec=spec,
-            status=COMPLETED if completed else DIVERGED,
-            reason=res.reason,
-            metrics=metrics,
-            result=res,
-            controller_info=info,
-            wall_s=time.perf_counter() - t0,
-        )
-    except Exception as e:  # one failing run must not lose the others
-        return RunOutcome(
-            spec=spec,
-            status=FAILED,
-            reason=f"{type(e).__name__}: {e}",
-            metrics=None,
-            result=None,
-            controller_info=info,
-            traceback=traceback.format_exc(),
-            wall_s=time.perf_counter() - t0,
-        )
-
-
-def _simulate(simulate: Any, impact: type, spec: RunSpec, plant: Any, ctrl: Any) -> Any:
-    return simulate(
-        plant,
-        ctrl,
-        spec.reference,
-        duration_s=spec.duration_s,
-        timestep_s=spec.timestep_s,
-        control_dt_s=spec.control_dt_s,
-        integrator=spec.integrator,
-        initial_q=np.array(spec.initial_q_rad),
-        disturbances=tuple(
-            impact(link=d.link, at_s=d.at_s, torque_Nm=d.torque_Nm, duration_s=d.duration_s)
-            for d in spec.disturbances
-        ),
+    except Exception as e:
+        return _failed(spec, e, info, wall)
+    return RunOutcome(
+        spec=spec,
+        status=COMPLETED if completed else DIVERGED,
+        reason=res.reason,
+        metrics=metrics,
+        result=res,
+        controller_info=info,
+        wall_s=wall,
     )
+
+
+def _impacts(spec: RunSpec) -> tuple[Any, ...]:
+    from fjr_mj.simulator import Impact
+
+    return tuple(
+        Impact(link=d.link, at_s=d.at_s, torque_Nm=d.torque_Nm, duration_s=d.duration_s)
+        for d in spec.disturbances
+    )
+
+
+def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
+    """Runs grouped by :func:`batch_key` (first-seen order), each group cut into chunks."""
+    groups: dict[Any, list[RunSpec]] = {}
+    for s in specs:
+        groups.setdefault(batch_key(s), []).append(s)
+    out = []
+    for g in groups.values():
+        out.extend(g[i : i + size] for i in range(0, len(g), size))
+    return out
+
+
+def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
+    """Runs per batch such that one batch's logs stay near :data:`BATCH_LOG_BYTES`."""
+    if not specs:
+        return 1
+    s = specs[0]
+    samples = max(1, round(s.duration_s / s.control_dt_s))
+    per_run = samples * 5 * s.n_links * 8  # positions, speeds (2n each) and commands (n)
+    return int(max(1, min(len(specs), BATCH_LOG_BYTES // per_run)))
+
+
+#: Bytes of logged arrays one batch may hold while it runs (bounds a chunk's size).
+BATCH_LOG_BYTES = 64 * 2**20
 
 
 def _progress(total: int, enabled: bool):
@@ -186,63 +301,70 @@ def run_all(
     executor: cf.Executor | None = None,
     workers: int | None = None,
     progress: bool = True,
+    batch_size: int | None = None,
 ) -> list[RunOutcome]:
-    """Run every spec; outcomes in spec order, identical whichever way they ran.
+    """Run every spec as batches; outcomes in spec order, identical whichever way they ran.
 
     Args:
         specs: the runs (from :func:`fjr_mj.scenario.expand`).
-        executor: any ``concurrent.futures.Executor`` (processes, threads, a cluster's); used
-            as is and not shut down. None: a ProcessPoolExecutor with ``workers`` processes.
-        workers: processes when no executor is given (default ``os.cpu_count()``, capped at the
-            number of runs); 1 runs serially in this process.
+        executor: any ``concurrent.futures.Executor`` (processes, threads, a cluster's); each
+            task is one batch (:func:`run_batch`). Used as is and not shut down.
+        workers: processes when no executor is given. None or 1: every batch in this process,
+            stepped on one thread per CPU; N > 1: a ProcessPoolExecutor of N processes, each
+            batch on CPUs / N threads.
         progress: a tqdm bar on stderr (only on a TTY and for 4 or more runs).
+        batch_size: runs per batch (default: as many as keep a batch's logs near
+            :data:`BATCH_LOG_BYTES`).
 
     Returns:
         One RunOutcome per spec, in the order of ``specs``.
     """
     specs = list(specs)
+    size = batch_size if batch_size is not None else _auto_batch_size(specs)
+    if size < 1:
+        raise ValueError(f"batch_size: expected a positive number of runs, got {size}")
+    n = workers if workers is not None else 1
+    if n < 1:
+        raise ValueError(f"workers: expected a positive number of processes, got {n}")
+    if executor is None and n > 1:
+        # enough batches to keep every process busy
+        size = max(1, min(size, -(-len(specs) // n)))
+    chunks = _chunks(specs, size)
+    position = {id(s): i for i, s in enumerate(specs)}
+    out: list[RunOutcome | None] = [None] * len(specs)
     bar = _progress(len(specs), progress)
+
+    def done(chunk: list[RunSpec], outcomes: list[RunOutcome]) -> None:
+        for s, o in zip(chunk, outcomes, strict=True):
+            out[position[id(s)]] = o
+        if bar is not None:
+            bar.update(len(chunk))
+
     try:
-        if executor is None:
-            n = workers if workers is not None else (os.cpu_count() or 1)
-            if n < 1:
-                raise ValueError(f"workers: expected a positive number of processes, got {n}")
-            n = min(n, max(1, len(specs)))
-            if n == 1:
-                out = []
-                for s in specs:
-                    out.append(run_one(s))
-                    if bar is not None:
-                        bar.update()
-                return out
-            with cf.ProcessPoolExecutor(max_workers=n) as pool:
-                return _collect(pool, specs, bar)
-        return _collect(executor, specs, bar)
+        if executor is None and n == 1:
+            for chunk in chunks:
+                done(chunk, run_batch(chunk))
+        elif executor is None:
+            threads = max(1, (os.cpu_count() or 1) // n)
+            with cf.ProcessPoolExecutor(max_workers=min(n, len(chunks) or 1)) as pool:
+                _collect(pool, chunks, done, threads)
+        else:
+            _collect(executor, chunks, done, None)
     finally:
         if bar is not None:
             bar.close()
-
-
-def _collect(executor: cf.Executor, specs: list[RunSpec], bar: Any) -> list[RunOutcome]:
-    futures = {executor.submit(run_one, s): i for i, s in enumerate(specs)}
-    out: list[RunOutcome | None] = [None] * len(specs)
-    for fut in cf.as_completed(futures):
-        i = futures[fut]
-        try:
-            out[i] = fut.result()
-        except Exception as e:  # the executor itself failed (e.g. a worker process died)
-            out[i] = RunOutcome(
-                spec=specs[i],
-                status=FAILED,
-                reason=f"{type(e).__name__}: {e}",
-                metrics=None,
-                result=None,
-                controller_info=None,
-                traceback=traceback.format_exc(),
-            )
-        if bar is not None:
-            bar.update()
     return out  # type: ignore[return-value]
+
+
+def _collect(executor: cf.Executor, chunks: list[list[RunSpec]], done: Any, threads: Any) -> None:
+    futures = {executor.submit(run_batch, c, nthread=threads): c for c in chunks}
+    for fut in cf.as_completed(futures):
+        chunk = futures[fut]
+        try:
+            outcomes = fut.result()
+        except Exception as e:  # the executor itself failed (e.g. a worker process died)
+            outcomes = [_failed(s, e) for s in chunk]
+        done(chunk, outcomes)
 
 
 # --------------------------------------------------------------------------------------------

@@ -19,9 +19,15 @@
                      stiffness "K 0 K3" (MuJoCo's polynomial tendon spring: force
                      -(K x + K2 x^2 + K3 x^3)), damping D.
     actuator motor{i} general on motor{i}: force (Km/R) ctrl - (Km Kb / R) theta', ctrl = volts.
-  Feeny-Moon friction f2 is not native: fjr_mj.friction adds it with a passive-force callback.
+  extension friction{i}: an instance of the fjr.feeny_moon passive engine plugin on motor{i}:
+                     qfrc_passive -= f2(theta'), f2(v) = fc (mu_k + (1 - mu_k) sech(beta v))
+                     tanh(alpha v) (paper eq. 9). The plugin ships with fjr_mj and is registered
+                     by `import fjr_mj`; after that, mujoco.MjModel.from_xml_path(this file) and
+                     `fjr-mj view` give the same physics as fjr_mj's own runs.
+                     paper_table: fc = 0.1 N m, mu_k = 0.6, alpha = 50 s/rad, beta = 10 s/rad.
   Geoms are for drawing only: no contacts, no mass (every body has an explicit inertial).
-  paper_table: Km/R = 3.3/9 = 0.366666666666667 N m/V, Km Kb/R = 3.3*5.62/9 = 2.06066666666667.
+  paper_table: Km/R = 3.3/9 = 0.36666666666666664 N m/V, Km Kb/R = 3.3*5.62/9 = 2.0606666666666666
+  (written to 17 digits, the doubles fjr_mj computes, so this file and fjr_mj.model agree bit for bit).
 -->
 <mujoco model="fjr_single_link">
   <compiler angle="radian" autolimits="true"/>
@@ -32,6 +38,18 @@
   <visual>
     <global azimuth="90" elevation="-10"/>
   </visual>
+
+  <extension>
+    <plugin plugin="fjr.feeny_moon">
+      <instance name="friction1">
+        <config key="joint" value="motor1"/>
+        <config key="coulomb" value="0.1"/>
+        <config key="mu_k" value="0.6"/>
+        <config key="alpha" value="50.0"/>
+        <config key="beta" value="10.0"/>
+      </instance>
+    </plugin>
+  </extension>
 
   <default>
     <default class="fjr">
@@ -51,7 +69,7 @@
       </default>
       <default class="motor">
         <general gaintype="fixed" biastype="affine" ctrllimited="false"
-                 gainprm="0.366666666666667" biasprm="0 0 -2.06066666666667"/>
+                 gainprm="0.36666666666666664" biasprm="0 0 -2.0606666666666666"/>
       </default>
     </default>
   </default>

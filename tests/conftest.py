@@ -1,10 +1,9 @@
-"""Shared fixtures: parameter presets, a step reference, and the no-leaked-hook guard."""
+"""Shared fixtures: parameter presets and a step reference."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -26,16 +25,6 @@ class StepReference:
 
     def sample(self, t: float) -> ReferenceSample:
         return self._after if t >= self.at_s else self._before
-
-
-@pytest.fixture(autouse=True)
-def _no_passive_callback_left() -> Iterator[None]:
-    """Every test in the suite must leave MuJoCo's global mjcb_passive uninstalled."""
-    assert mujoco.get_mjcb_passive() is None, "a passive callback was installed before this test"
-    yield
-    leaked = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(None)  # do not cascade the failure into later tests
-    assert leaked is None, f"test left mjcb_passive installed: {leaked!r}"
 
 
 @pytest.fixture

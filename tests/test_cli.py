@@ -122,12 +122,12 @@ def test_missing_file_and_bad_usage_exit_2(tmp_path, capsys):
 
 
 def test_crashed_run_exits_1(tmp_path, capsys, monkeypatch):
-    import fjr_mj.sweep as sweep
+    from fjr_mj.simulator import BatchSimulator
 
     def boom(*a, **k):
         raise RuntimeError("internal")
 
-    monkeypatch.setattr(sweep, "_simulate", boom)
+    monkeypatch.setattr(BatchSimulator, "run", boom)
     scn = tmp_path / "tiny.yaml"
     scn.write_text(TINY)
     assert main(["run", str(scn), "--out", str(tmp_path / "o"), "--workers", "1"]) == 1
@@ -210,12 +210,16 @@ def test_diverged_run_is_a_result_exit_0(tmp_path, capsys):
 def test_bench_measure_smoke():
     # fjr_mj.bench at toy sizes: the figures are consistent with each other (the timings
     # themselves are the benchmark's business, not a test's).
-    from fjr_mj.bench import measure
+    from fjr_mj.bench import measure, measure_sweep
 
-    r = measure(duration_s=0.05, sweep_runs=2, sweep_duration_s=0.05, repeat=1)
+    r = measure(duration_s=0.05, repeat=1)
     assert r["physics_steps"] == 100  # 0.05 s at 0.5 ms
-    for key in ("closed_loop_s", "bare_step_s", "bare_step_friction_s"):
+    assert r["friction_instances"] == 1
+    for key in ("closed_loop_s", "bare_step_s"):
         assert r[key] > 0, key
     assert r["ratio_vs_bare"] == r["closed_loop_s"] / r["bare_step_s"]
-    assert r["sweep_speedup"] == r["sweep_serial_s"] / r["sweep_parallel_s"]
-    assert r["sweep_runs"] == 2
+    s = measure_sweep(samples=3, duration_s=0.05)
+    assert s["physics_steps"] == 3 * 100
+    assert s["ratio_vs_bare_serial"]["bare_serial"] == 1.0
+    for k in ("pd", "fl_hinf"):
+        assert s["runs_per_s"][k] == 3 / s["seconds"][k]

@@ -1,19 +1,24 @@
-"""Feeny–Moon friction (paper eq. 9) and its scoped, per-model passive-force callback."""
+"""Feeny–Moon friction (paper eq. 9): the formula, and the ``fjr.feeny_moon`` engine plugin that
+puts it into every model, checked against the formula as an independent oracle."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import mujoco
+import mujoco.batch
 import numpy as np
 import pytest
 
-from fjr_mj.errors import ParameterError
-from fjr_mj.friction import (
-    feeny_moon,
-    feeny_moon_derivative,
-    friction_callback,
-    installed_models,
-)
-from fjr_mj.model import ModelIndex, build_model
+import fjr_mj
+from fjr_mj import plugin
+from fjr_mj.friction import feeny_moon, feeny_moon_derivative, plugin_config
+from fjr_mj.model import ModelIndex, build_model, single_link_xml_path
 from fjr_mj.params import FrictionParams, preset
 
 FM = {"coulomb": 0.1, "mu_k": 0.6, "alpha": 50.0, "beta": 10.0}
@@ -71,148 +76,206 @@ def _random_state(model: mujoco.MjModel, data: mujoco.MjData, seed: int) -> None
     data.qvel[:] = rng.uniform(-0.5, 0.5, model.nv)
 
 
-@pytest.mark.parametrize("n_links", [1, 3])
-def test_callback_adds_exactly_minus_f2_on_motor_dofs(n_links: int) -> None:
-    params = preset("paper_table", n_links).with_values({"friction[1].coulomb": 0.25})
-    model = build_model(params)
-    data = mujoco.MjData(model)
-    idx = ModelIndex.from_model(model)
-    _random_state(model, data, seed=n_links)
-    without = _passive(model, data)
-    with friction_callback(model, params.frictions, idx.motor_dof, data=data) as active:
-        assert active
-        with_hook = _passive(model, data)
-        other = mujoco.MjData(model)  # a second MjData takes the uncached path
-        other.qpos[:], other.qvel[:] = data.qpos, data.qvel
-        with_hook_other = _passive(model, other)
-    fr = params.frictions
-    f2 = feeny_moon(
-        data.qvel[idx.motor_dof],
-        coulomb=[f.coulomb for f in fr],
-        mu_k=[f.mu_k for f in fr],
-        alpha=[f.alpha for f in fr],
-        beta=[f.beta for f in fr],
+def _f2(v: np.ndarray, frictions: tuple[FrictionParams, ...]) -> np.ndarray:
+    return np.array(
+        [
+            feeny_moon(x, coulomb=f.coulomb, mu_k=f.mu_k, alpha=f.alpha, beta=f.beta)
+            for x, f in zip(v, frictions, strict=True)
+        ]
     )
-    expected = np.zeros(model.nv)
-    expected[idx.motor_dof] = -f2
-    # Scalar math in the hook vs numpy here: a few ulps of |f2| ≤ 0.25 N m.
-    np.testing.assert_allclose(with_hook - without, expected, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(with_hook_other - without, expected, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("n_links", [1, 3])
+def test_plugin_adds_exactly_minus_f2_on_every_motor_dof(n_links: int) -> None:
+    # Each joint its own friction (the instances are per joint), compared with the same model
+    # with friction off: the difference is -f2(θ') on the motor dofs and nothing elsewhere.
+    values = {"friction[1].coulomb": 0.25}
+    if n_links == 3:
+        values |= {"friction[2].mu_k": 0.2, "friction[3].alpha": 20.0, "friction[3].beta": 3.0}
+    params = preset("paper_table", n_links).with_values(values)
+    off = params.with_values({"friction.coulomb": 0.0})
+    model, model_off = build_model(params), build_model(off)
+    assert model.nplugin == n_links
+    data, data_off = mujoco.MjData(model), mujoco.MjData(model_off)
+    idx = ModelIndex.from_model(model)
+    for seed in range(5):
+        _random_state(model, data, seed)
+        data_off.qpos[:], data_off.qvel[:] = data.qpos, data.qvel
+        diff = _passive(model, data) - _passive(model_off, data_off)
+        expected = np.zeros(model.nv)
+        expected[idx.motor_dof] = -_f2(data.qvel[idx.motor_dof], params.frictions)
+        # The plugin evaluates the formula in numpy's order of operations, but with libm's
+        # exp/tanh (numpy's may differ by an ulp) and after the tendon and damper forces were
+        # summed (the difference of two sums loses ~eps of their size, ≲ 1e-15 N m here).
+        np.testing.assert_allclose(diff, expected, rtol=1e-13, atol=1e-15)
+        assert np.all(diff[idx.link_dof] == 0.0)
+
+
+def test_plugin_config_reads_back_the_same_doubles() -> None:
+    f = FrictionParams(coulomb=0.1 / 3, mu_k=1 / 7, alpha=50.0 + 1e-12, beta=np.pi)
+    cfg = plugin_config(f, "motor2")
+    assert cfg["joint"] == "motor2"
+    assert [float(cfg[k]) for k in ("coulomb", "mu_k", "alpha", "beta")] == [
+        f.coulomb,
+        f.mu_k,
+        f.alpha,
+        f.beta,
+    ]
+
+
+def test_packaged_xml_opened_by_plain_mujoco_has_the_same_physics() -> None:
+    # What a user gets from mujoco.MjModel.from_xml_path after `import fjr_mj`: the same
+    # trajectory, bit for bit, as fjr_mj's own model of the paper_table single link.
+    assert plugin.loaded() is not None
+    plain = mujoco.MjModel.from_xml_path(str(single_link_xml_path()))
+    ours = build_model(preset("paper_table"))
+    assert plain.nplugin == 1
+    trajectories = []
+    for m in (plain, ours):
+        d = mujoco.MjData(m)
+        d.qpos[:] = [0.4, 0.9]
+        out = []
+        for k in range(2000):
+            d.ctrl[0] = 10.0 * np.sin(0.01 * k)
+            mujoco.mj_step(m, d)
+            out.append(np.concatenate([d.qpos, d.qvel]))
+        trajectories.append(np.array(out))
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
+    # and friction is really on in it: without the plugin the motor would move otherwise
+    off = build_model(preset("paper_table").with_values({"friction.coulomb": 0.0}))
+    d = mujoco.MjData(off)
+    d.qpos[:] = [0.4, 0.9]
+    for k in range(2000):
+        d.ctrl[0] = 10.0 * np.sin(0.01 * k)
+        mujoco.mj_step(off, d)
+    assert abs(d.qpos[0] - trajectories[0][-1, 0]) > 1e-6
+
+
+@pytest.mark.parametrize("persistent", [False, True])
+def test_batch_simulations_each_get_their_own_models_friction(persistent: bool) -> None:
+    # Batch.set_models: one model per simulation with different friction. However the batch
+    # shares MjData among simulations, each must feel its own model's friction: bit-identical to
+    # stepping each model in its own MjData.
+    coulombs = [0.0, 0.1, 0.5, 0.1]
+    models = [
+        build_model(preset("paper_sec6").with_values({"friction.coulomb": c})) for c in coulombs
+    ]
+    b = mujoco.batch.Batch(models[0], len(models), nthread=2, persistent=persistent)
+    b.set_models(models)
+    b.bind("qvel")[:] = [0.3, -0.2]
+    b.step(nstep=50)
+    for i, m in enumerate(models):
+        d = mujoco.MjData(m)
+        d.qvel[:] = [0.3, -0.2]
+        mujoco.mj_step(m, d, 50)
+        np.testing.assert_array_equal(b.bind("qvel")[i], d.qvel)
+    assert not np.array_equal(b.bind("qvel")[1], b.bind("qvel")[2])
+
+
+_EXT = """
+  <extension>
+    <plugin plugin="fjr.feeny_moon">
+      <instance name="f1">{configs}</instance>
+    </plugin>
+  </extension>"""
+
+
+def _with_config(**cfg: str) -> str:
+    xml = single_link_xml_path().read_text()
+    start, end = xml.index("  <extension>"), xml.index("</extension>") + len("</extension>")
+    configs = "".join(f'<config key="{k}" value="{v}"/>' for k, v in cfg.items())
+    return xml[:start] + _EXT.format(configs=configs).lstrip("\n") + xml[end:]
+
+
+GOOD = {"joint": "motor1", "coulomb": "0.1", "mu_k": "0.6", "alpha": "50", "beta": "10"}
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"joint": "nope"}, "config 'joint' = 'nope': no joint of that name"),
+        ({"mu_k": "2"}, "config 'mu_k' = '2': expected a finite number in [0, 1]"),
+        ({"coulomb": "-1"}, "config 'coulomb' = '-1'"),
+        ({"alpha": "fast"}, "config 'alpha' = 'fast'"),
+        ({"beta": "nan"}, "config 'beta' = 'nan'"),
+    ],
+)
+def test_bad_plugin_config_in_a_hand_written_mjcf_names_the_key(
+    change: dict[str, str], message: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo may write MUJOCO_LOG.TXT for the warning
+    # MuJoCo makes an mjData while compiling, so the plugin's check fires at load already
+    with pytest.raises(ValueError, match="plugin") as err:
+        mujoco.MjData(mujoco.MjModel.from_xml_string(_with_config(**(GOOD | change))))
+    assert message in str(err.value)
+
+
+def test_missing_config_key_is_refused(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.chdir(tmp_path)
+    cfg = dict(GOOD)
+    del cfg["beta"]
+    with pytest.raises(ValueError, match="config 'beta' is missing"):
+        mujoco.MjData(mujoco.MjModel.from_xml_string(_with_config(**cfg)))
+
+
+def test_load_is_idempotent_and_no_global_passive_callback_is_used() -> None:
+    first = plugin.load()
+    assert plugin.load() == first == plugin.loaded()
     assert mujoco.get_mjcb_passive() is None
+    src = Path(fjr_mj.__file__).parent
+    needle = "mjcb" + "_passive"
+    files = [*src.rglob("*.py"), *src.rglob("*.c"), *(src.parent / "controllers").rglob("*.py")]
+    for path in files:
+        assert needle not in path.read_text(), path
 
 
-def test_two_models_in_one_process_get_their_own_friction() -> None:
-    pa = preset("paper_table").with_values({"friction.coulomb": 0.1, "friction.mu_k": 1.0})
-    pb = preset("paper_table", 2).with_values({"friction.coulomb": 0.7, "friction.alpha": 5.0})
-    ma, mb = build_model(pa), build_model(pb)
-    da, db = mujoco.MjData(ma), mujoco.MjData(mb)
-    ia, ib = ModelIndex.from_model(ma), ModelIndex.from_model(mb)
-    _random_state(ma, da, seed=1)
-    _random_state(mb, db, seed=2)
-    base_a, base_b = _passive(ma, da), _passive(mb, db)
-    with friction_callback(ma, pa.frictions, ia.motor_dof, data=da):
-        with friction_callback(mb, pb.frictions, ib.motor_dof, data=db):
-            fa, fb = _passive(ma, da) - base_a, _passive(mb, db) - base_b
-        # Inner context closed: model a keeps its friction, model b has none.
-        fa_after, fb_after = _passive(ma, da) - base_a, _passive(mb, db) - base_b
-        assert installed_models() == 1
-    assert installed_models() == 0
-    exp_a = -0.1 * np.tanh(50.0 * da.qvel[ia.motor_dof])  # mu_k = 1: no Stribeck term
-    exp_b = -feeny_moon(db.qvel[ib.motor_dof], coulomb=0.7, mu_k=0.6, alpha=5.0, beta=10.0)
-    np.testing.assert_allclose(fa[ia.motor_dof], exp_a, rtol=0, atol=1e-15)  # round-off
-    np.testing.assert_allclose(fb[ib.motor_dof], exp_b, rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(fa_after, fa)
-    np.testing.assert_array_equal(fb_after, 0.0)
+def _import_fjr_mj(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", "import fjr_mj"],
+        env={**os.environ, **env},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
-def test_reentrant_for_the_same_model_innermost_wins() -> None:
-    p1 = preset("paper_table").with_values({"friction.coulomb": 0.1})
-    p2 = preset("paper_table").with_values({"friction.coulomb": 0.3})
-    model = build_model(p1)
-    data = mujoco.MjData(model)
-    idx = ModelIndex.from_model(model)
-    _random_state(model, data, seed=3)
-    base = _passive(model, data)
-    with friction_callback(model, p1.frictions, idx.motor_dof):
-        f1 = _passive(model, data) - base
-        with friction_callback(model, p2.frictions, idx.motor_dof):
-            f2 = _passive(model, data) - base
-        f1_again = _passive(model, data) - base
-    np.testing.assert_allclose(f2, 3.0 * f1, rtol=1e-14, atol=1e-17)  # f2 is linear in fc
-    np.testing.assert_array_equal(f1_again, f1)
+def test_a_missing_plugin_is_a_clear_error_at_import(tmp_path: Path) -> None:
+    res = _import_fjr_mj({"FJR_MJ_PLUGIN": str(tmp_path / "none.so")})
+    assert res.returncode != 0
+    assert "PluginError" in res.stderr and "FJR_MJ_PLUGIN" in res.stderr
 
 
-def test_no_hook_after_context_even_after_an_exception() -> None:
-    params = preset("paper_table")
-    model = build_model(params)
-    idx = ModelIndex.from_model(model)
-    with pytest.raises(RuntimeError, match="boom"):
-        with friction_callback(model, params.frictions, idx.motor_dof):
-            assert mujoco.get_mjcb_passive() is not None
-            raise RuntimeError("boom")
-    assert mujoco.get_mjcb_passive() is None
-    assert installed_models() == 0
+@pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler to build a fake plugin")
+def test_a_plugin_built_against_other_headers_is_refused(tmp_path: Path) -> None:
+    # A library that answers another header version: must be refused, never used.
+    src = tmp_path / "fake.c"
+    src.write_text("int fjr_feeny_moon_header_version(void) { return 1; }\n")
+    lib = tmp_path / "libfake.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-o", str(lib), str(src)], check=True)
+    res = _import_fjr_mj({"FJR_MJ_PLUGIN": str(lib)})
+    assert res.returncode != 0
+    assert "built against MuJoCo headers 1" in res.stderr
+    assert "pip install" in res.stderr  # names the fix
 
 
-def test_previous_hook_is_restored_and_serves_unknown_models() -> None:
-    params = preset("paper_table")
-    model, foreign = build_model(params), build_model(params)
-    idx = ModelIndex.from_model(model)
-    calls: list[int] = []
-
-    def previous(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        calls.append(1)
-
-    mujoco.set_mjcb_passive(previous)
-    try:
-        with friction_callback(model, params.frictions, idx.motor_dof):
-            mujoco.mj_forward(model, mujoco.MjData(model))
-            assert calls == []  # our model: dispatched to our friction only
-            mujoco.mj_forward(foreign, mujoco.MjData(foreign))
-            assert calls == [1]  # a model we do not know: the previous hook
-        assert mujoco.get_mjcb_passive() is previous
-    finally:
-        mujoco.set_mjcb_passive(None)
+def test_a_library_that_does_not_load_names_the_fix(tmp_path: Path) -> None:
+    bogus = tmp_path / "bogus.so"
+    bogus.write_text("not a shared library")
+    res = _import_fjr_mj({"FJR_MJ_PLUGIN": str(bogus)})
+    assert res.returncode != 0
+    assert "does not load" in res.stderr and "pip install" in res.stderr
 
 
-def test_friction_off_installs_nothing() -> None:
-    params = preset("paper_table").with_values({"friction.coulomb": 0.0})
-    model = build_model(params)
-    idx = ModelIndex.from_model(model)
-    with friction_callback(model, params.frictions, idx.motor_dof) as active:
-        assert active is False
-        assert mujoco.get_mjcb_passive() is None
-
-
-def test_bad_arguments_are_rejected() -> None:
-    params = preset("paper_table")
-    model = build_model(params)
-    with pytest.raises(ParameterError, match="one FrictionParams per motor dof"):
-        with friction_callback(model, (FrictionParams(),) * 2, [0]):
-            pass
-    with pytest.raises(ParameterError, match="dof address 5 out of range"):
-        with friction_callback(model, params.frictions, [5]):
-            pass
-
-
-def test_building_a_model_inside_an_open_friction_context() -> None:
-    # The binding cannot pass a model under compilation to a Python passive hook; build_model
-    # suspends the hook while compiling, and the open context keeps working afterwards.
-    p = preset("paper_sec6")
-    m = build_model(p)
-    d = mujoco.MjData(m)
-    dof = [int(m.joint("motor1").dofadr[0])]
-    d.qvel[dof[0]] = 0.3
-    mujoco.mj_forward(m, d)
-    without = float(d.qfrc_passive[dof[0]])
-    with friction_callback(m, p.frictions, dof, data=d):
-        hook = mujoco.get_mjcb_passive()
-        other = build_model(preset("paper_table", 2))
-        assert other.nu == 2
-        assert mujoco.get_mjcb_passive() is hook
-        mujoco.mj_forward(m, d)
-        f = p.frictions[0]
-        expected = -feeny_moon(0.3, coulomb=f.coulomb, mu_k=f.mu_k, alpha=f.alpha, beta=f.beta)
-        # same operations in the same order up to the hook's scalar sech: round-off only
-        np.testing.assert_allclose(d.qfrc_passive[dof[0]] - without, expected, rtol=1e-12)
-    assert mujoco.get_mjcb_passive() is None
+def test_importing_the_control_maths_loads_the_plugin_without_the_mujoco_package() -> None:
+    code = textwrap.dedent(
+        """
+        import sys
+        import fjr_mj.controllers.hji
+        import fjr_mj.plugin as p
+        assert p.loaded() is not None
+        print("mujoco" in sys.modules)
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "False"

@@ -165,8 +165,9 @@ def test_spring_rest_length_does_not_come_from_the_spring_reference(
     np.testing.assert_array_equal(model.tendon_lengthspring, [[0.0, 0.0]])
 
 
-def test_damping_terms(paper_table: RobotParams) -> None:
-    params = paper_table.with_values({"motor.viscous": 0.4})
+def test_damping_terms(paper_table_frictionless: RobotParams) -> None:
+    # friction off: the plugin's -f2(θ') would add to the motor's passive force
+    params = paper_table_frictionless.with_values({"motor.viscous": 0.4})
     model = build_model(params)
     data = mujoco.MjData(model)
     idx = ModelIndex.from_model(model)

@@ -15,7 +15,7 @@ from fjr_mj.controllers.base import Measurement, ReferenceSample
 from fjr_mj.controllers.chain import gravity_torque
 from fjr_mj.controllers.pd import PDController, PDSettings
 from fjr_mj.errors import ParameterError
-from fjr_mj.friction import feeny_moon, friction_callback
+from fjr_mj.friction import feeny_moon
 from fjr_mj.model import ROTOR_INERTIA, ROTOR_MASS, ModelIndex, build_model
 from fjr_mj.params import RobotParams, preset
 from fjr_mj.simulator import Impact, RunStatus, SimResult, Simulator, simulate
@@ -380,17 +380,17 @@ def test_impact_acts_on_exactly_the_physics_steps_in_its_window(paper_table: Rob
     mujoco.mj_forward(model, data)
     q = [float(data.qpos[idx.link_qpos[0]])]
     with_pulse = []
-    with friction_callback(model, paper_table.frictions, idx.motor_dof):
-        for k in range(len(res.t) - 1):
-            data.ctrl[:] = res.voltage[k]
-            for s in range(4):
-                j = 4 * k + s
-                on = 201 <= j < 206
-                data.qfrc_applied[idx.link_dof[0]] = 2.0 if on else 0.0
-                if on:
-                    with_pulse.append(j)
-                mujoco.mj_step(model, data)
-            q.append(float(data.qpos[idx.link_qpos[0]]))
+    # the model carries its friction (plugin): a plain MjData replays it
+    for k in range(len(res.t) - 1):
+        data.ctrl[:] = res.voltage[k]
+        for s in range(4):
+            j = 4 * k + s
+            on = 201 <= j < 206
+            data.qfrc_applied[idx.link_dof[0]] = 2.0 if on else 0.0
+            if on:
+                with_pulse.append(j)
+            mujoco.mj_step(model, data)
+        q.append(float(data.qpos[idx.link_qpos[0]]))
     assert with_pulse == [201, 202, 203, 204, 205]
     assert sim.steps_per_control == 4
     # Same model, same steps, same forces: identical to the last bit.
@@ -399,7 +399,7 @@ def test_impact_acts_on_exactly_the_physics_steps_in_its_window(paper_table: Rob
 
 def test_impact_reaches_the_link_it_names() -> None:
     # Two links, a pulse on link 2 over [0.1, 0.15) s: what MuJoCo holds in qfrc_applied while
-    # the run goes on (seen by a controller that peeks at the simulator's MjData) is 3 N m on
+    # the run goes on (seen by a controller that peeks at the simulator's batch) is 3 N m on
     # link 2's dof and nothing on link 1's or on the motors'.
     p = preset("paper_sec6", 2)
     sim = Simulator(p)
@@ -407,7 +407,7 @@ def test_impact_reaches_the_link_it_names() -> None:
 
     class _Peek(_Recorder):
         def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
-            seen.append(sim.data.qfrc_applied.copy())
+            seen.append(sim.batch.bind("qfrc_applied")[0].copy())
             return self.pd(meas, ref)
 
     impact = Impact(link=2, at_s=0.1, torque_Nm=3.0, duration_s=0.05)
