@@ -55,6 +55,10 @@ class Reference(Protocol):
         """q_ref(t), rad, shape (n,), and derivatives, shape (4, n)."""
         ...
 
+    def grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`sample` at every t[k] at once: q (N, n) and derivatives (N, 4, n)."""
+        ...
+
     def to_meta(self) -> dict[str, Any]:
         """JSON-ready description (``type`` plus its parameters, degrees where named ``_deg``)."""
         ...
@@ -125,6 +129,13 @@ class StepReference:
 
     def sample(self, t: float) -> ReferenceSample:
         return self._constant()
+
+    def grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = self._constant()
+        N = len(t)
+        return np.broadcast_to(s.q, (N, *s.q.shape)), np.broadcast_to(
+            s.derivatives, (N, *s.derivatives.shape)
+        )
 
     def to_meta(self) -> dict[str, Any]:
         return {"type": "step", "target_deg": _deg(self.target_rad)}
@@ -213,6 +224,23 @@ class SmoothStepReference:
         rows = [jet[j] * inv**j for j in range(1, DERIVATIVE_ORDER + 1)]
         return ReferenceSample(q=q0 + jet[0] * dq, derivatives=np.outer(rows, dq))
 
+    def grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # sample()'s Horner scheme and scalings, elementwise over τ: the same roundings.
+        q0, dq = self._arrays()
+        tau = (np.asarray(t, dtype=float) - self.start_s) / self.ramp_s
+        inside = (tau > 0.0) & (tau < 1.0)
+        jets = []
+        for j, table in enumerate(_SMOOTH_HORNER):
+            acc = np.zeros_like(tau)
+            for c in table:
+                acc = acc * tau + c
+            done = 1.0 if j == 0 else 0.0
+            jets.append(np.where(inside, acc, np.where(tau >= 1.0, done, 0.0)))
+        inv = 1.0 / self.ramp_s
+        q = q0 + jets[0][:, None] * dq
+        d = np.stack([(jets[j] * inv**j)[:, None] * dq for j in range(1, 5)], axis=1)
+        return q, d
+
     def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
         cached = self.__dict__.get("_cache")
         if cached is None:
@@ -274,6 +302,17 @@ class SineReference:
         off, amp = self._arrays()
         rows = _sine_rows(t, 2 * math.pi * self.frequency_hz, self.phase_rad)
         return ReferenceSample(q=off + rows[0] * amp, derivatives=np.outer(rows[1:], amp))
+
+    def grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        off, amp = self._arrays()
+        omega = 2 * math.pi * self.frequency_hz
+        arg = omega * np.asarray(t, dtype=float) + self.phase_rad
+        sn, cs = np.sin(arg), np.cos(arg)
+        w2 = omega * omega
+        rows = [sn, omega * cs, -w2 * sn, -w2 * omega * cs, w2 * w2 * sn]
+        q = off + rows[0][:, None] * amp
+        d = np.stack([r[:, None] * amp for r in rows[1:]], axis=1)
+        return q, d
 
     def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
         cached = self.__dict__.get("_cache")
@@ -349,6 +388,14 @@ class MultisineReference:
         arg = omega * t + phase
         rows = s_mat @ np.sin(arg) + c_mat @ np.cos(arg)
         return ReferenceSample(q=off + rows[0], derivatives=np.outer(rows[1:], np.ones_like(off)))
+
+    def grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        off, omega, phase, s_mat, c_mat = self._arrays()
+        arg = np.asarray(t, dtype=float)[:, None] * omega + phase  # (N, K)
+        rows = np.sin(arg) @ s_mat.T + np.cos(arg) @ c_mat.T  # (N, 5)
+        q = off + rows[:, :1]
+        d = rows[:, 1:, None] * np.ones_like(off)
+        return q, d
 
     def _arrays(self) -> tuple[np.ndarray, ...]:
         cached = self.__dict__.get("_cache")

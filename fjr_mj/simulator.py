@@ -242,20 +242,40 @@ class _ReferenceGrid:
                 uniq.append(ref)
             index.append(where[key])
         self.index = np.array(index, dtype=np.intp)
-        samples = [[self._sample(r, float(tk), n) for tk in t.tolist()] for r in uniq]
-        order = max((s.derivatives.shape[0] for rs in samples for s in rs), default=0)
+        grids = [self._grid(r, t, n) for r in uniq]
+        order = max((d.shape[1] for _, d in grids), default=0)
         N, U = len(t), len(uniq)
         self.q = np.empty((N, U, n))  # [k, u] = reference u at t[k]
         self.d = np.zeros((N, U, order, n))
-        for u, rs in enumerate(samples):
-            for k, s in enumerate(rs):
-                self.q[k, u] = s.q
-                kd = s.derivatives.shape[0]
-                if kd:
-                    self.d[k, u, :kd] = s.derivatives
+        for u, (q, d) in enumerate(grids):
+            self.q[:, u] = q
+            self.d[:, u, : d.shape[1]] = d
         self.nsim = len(references)
         self.constant = bool(np.all(self.q == self.q[:1]) and np.all(self.d == self.d[:1]))
         self._fixed = self._at(0) if self.constant else None
+
+    @classmethod
+    def _grid(cls, ref: Any, t: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(q (N, n), derivatives (N, k, n)) of one reference: its ``grid`` when it has one,
+        else ``sample`` at every t."""
+        if hasattr(ref, "grid"):
+            q, d = (np.asarray(x, dtype=float) for x in ref.grid(t))
+            if q.shape != (len(t), n):
+                raise ParameterError(
+                    f"reference: expected {n} commanded link angles, got shape {q.shape[1:]}"
+                )
+            if d.ndim != 3 or d.shape[0] != len(t) or d.shape[2] != n:
+                raise ParameterError(
+                    f"reference: expected derivatives of shape (k, {n}), got {d.shape[1:]}"
+                )
+            return q, d
+        rows = [cls._sample(ref, float(tk), n) for tk in t.tolist()]
+        order = max(s.derivatives.shape[0] for s in rows)
+        q = np.array([s.q for s in rows])
+        d = np.zeros((len(t), order, n))
+        for k, s in enumerate(rows):
+            d[k, : s.derivatives.shape[0]] = s.derivatives
+        return q, d
 
     @staticmethod
     def _sample(ref: Any, t: float, n: int) -> ReferenceSample:
@@ -552,7 +572,8 @@ class BatchSimulator:
                         kill(0, k, f"NaN or inf in controller output at t={t:.6g} s: {u0.tolist()}")
                         break
                 else:
-                    new_bad = (uk.dot(zeros_n) != 0.0) & alive
+                    # (not a matrix-vector product: BLAS may skip the zeros and lose a NaN)
+                    new_bad = ~np.isfinite(uk).all(axis=1) & alive
                     if new_bad.any():
                         kill(
                             np.flatnonzero(new_bad),

@@ -31,6 +31,9 @@
 -->
 <mujoco model="fjr_single_link">
   <compiler angle="radian" autolimits="true"/>
+  <!-- arena for MjData: a 7-link chain uses ~21 KB (implicit integrator), so 256 KB leaves
+       room; the 13 MB default would make a batch of 1000 persistent simulations weigh GBs -->
+  <size memory="256K"/>
   <option timestep="0.0005" integrator="RK4" gravity="0 0 -9.8">
     <flag contact="disable"/>
   </option>

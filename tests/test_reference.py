@@ -111,3 +111,25 @@ def test_references_follow_the_protocol_and_pickle():
 def test_bad_references(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+@pytest.mark.parametrize(
+    "ref",
+    [
+        StepReference((1.0, 0.5)),
+        SmoothStepReference((0.1, 0.2), (1.0, 0.5), ramp_s=1.5, start_s=0.3),
+        SineReference((0.1,), (0.3,), frequency_hz=0.7, phase_rad=0.2),
+        MultisineReference((0.1, -0.2), (0.01, 0.02, 0.005), (0.1, 0.5, 1.3)),
+    ],
+)
+def test_grid_is_sample_at_every_time(ref) -> None:
+    # The simulator samples references once on the control grid (grid); it must be sample()
+    # at each t. Same formulas elementwise; a multisine sums its tones by a matrix product in
+    # another order (round-off: a few ulp of the largest term, |a ω⁴| ≲ 0.3 here).
+    t = np.arange(0.0, 3.0, 1e-3)
+    q, d = ref.grid(t)
+    assert q.shape == (len(t), ref.n_links) and d.shape == (len(t), 4, ref.n_links)
+    qs = np.array([ref.sample(x).q for x in t])
+    ds = np.array([ref.sample(x).derivatives for x in t])
+    np.testing.assert_allclose(q, qs, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(d, ds, rtol=0, atol=1e-13)
