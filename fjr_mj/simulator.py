@@ -38,10 +38,13 @@ diverged run is a result, not an exception.
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import enum
 import math
 import os
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
@@ -189,6 +192,39 @@ def _pulse_profile(
                 tau[i] += torque
         out.append((e, tau))
     return out
+
+
+_QUIET_LOCK = threading.Lock()
+_QUIET_DEPTH = 0
+_QUIET_SAVED: Any = None
+
+
+@contextlib.contextmanager
+def quiet_mujoco() -> Iterator[None]:
+    """Keep MuJoCo's default log handler off the console and out of ``MUJOCO_LOG.TXT``.
+
+    Inside, a MuJoCo warning (a NaN state, an unstable simulation) reaches the run only through
+    the warning counters that :class:`BatchSimulator` turns into the run's reason. Re-entrant
+    and thread-safe (a count of open contexts); the previous configuration comes back when
+    the last one closes.
+    """
+    global _QUIET_DEPTH, _QUIET_SAVED
+    with _QUIET_LOCK:
+        if _QUIET_DEPTH == 0:
+            _QUIET_SAVED = mujoco.MjLogConfig.get()
+            quiet = copy.copy(_QUIET_SAVED)
+            quiet.logto_console = False
+            quiet.logto_file = False
+            quiet.set()
+        _QUIET_DEPTH += 1
+    try:
+        yield
+    finally:
+        with _QUIET_LOCK:
+            _QUIET_DEPTH -= 1
+            if _QUIET_DEPTH == 0 and _QUIET_SAVED is not None:
+                _QUIET_SAVED.set()
+                _QUIET_SAVED = None
 
 
 def steps_per_control(timestep_s: float, control_dt_s: float) -> int:
@@ -538,7 +574,8 @@ class BatchSimulator:
             strict=True,
         )
         zeros_n = np.zeros(n)
-        with np.errstate(all="ignore"):  # dead rows may hold inf; outputs are checked below
+        # dead rows may hold inf (outputs are checked below); MuJoCo's warnings become reasons
+        with np.errstate(all="ignore"), quiet_mujoco():
             for k, (t, pk, vk, ql, dql, qm, dqm, uk, u0) in enumerate(rows):
                 bad = check_state(a2_max, v2_max)
                 if bad is not None:
@@ -609,7 +646,7 @@ class BatchSimulator:
                     number = warn[:, :, 1]
                     fired = np.flatnonzero(number.any(axis=1) & alive)
                     if len(fired):
-                        kill(fired, k + 1, lambda i, t=t, w=number: self._warning_reason(w[i], t))
+                        kill(fired, k + 1, lambda i, t=t: self._warning_reason(i, t))
                 if ids_alive is not None and len(ids_alive) == 0:
                     break
         applied[...] = 0.0
@@ -671,10 +708,18 @@ class BatchSimulator:
             f"{SPEED_BOUND_RAD_S:g} rad/s at t={t:.6g} s"
         )
 
-    def _warning_reason(self, number: np.ndarray, t: float) -> str:
-        names = [mujoco.mjtWarning(j).name for j in np.flatnonzero(number)]
+    def _warning_reason(self, i: int, t: float) -> str:
+        """Simulation i's MuJoCo warnings, in MuJoCo's own words (mju_warningText)."""
+        warn = self.batch.warning[i]  # (warnings, [lastinfo, number])
+        texts = []
+        for j in np.flatnonzero(warn[:, 1]):
+            try:
+                text = mujoco.mju_warningText(int(j), int(warn[j, 0]))
+            except Exception:  # pragma: no cover - binding without it
+                text = ""
+            texts.append(f"{mujoco.mjtWarning(j).name}" + (f" ({text})" if text else ""))
         t1 = t + self.control_dt_s
-        return f"MuJoCo warning {', '.join(names)} during t=[{t:.6g}, {t1:.6g}) s"
+        return f"MuJoCo warning {', '.join(texts)} during t=[{t:.6g}, {t1:.6g}) s"
 
 
 def _output_error(n: int, rows: int, u: Any) -> ParameterError:

@@ -479,11 +479,18 @@ def test_divergence_is_a_result(
     paper_table: RobotParams,
     monkeypatch: pytest.MonkeyPatch,
     tmp_path: Any,
+    capfd: pytest.CaptureFixture[str],
 ) -> None:
-    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT on warnings
+    monkeypatch.chdir(tmp_path)  # MuJoCo's default handler would write MUJOCO_LOG.TXT here
     res = simulate(paper_table, _Unstable(kind), StepReference([0.0]), duration_s=10.0)
     assert res.status is RunStatus.DIVERGED
     assert res.reason is not None and reason in res.reason
+    # MuJoCo's own noise stays out of the user's folder and terminal: the reason carries it
+    assert list(tmp_path.iterdir()) == []
+    out, err = capfd.readouterr()
+    assert "WARNING" not in out + err
+    if kind == "huge":
+        assert "Nan, Inf or huge value in CTRL" in res.reason
     n = len(res.t)
     assert 0 < n < 10_000
     if samples is not None:
