@@ -195,7 +195,12 @@ def _bias(p: RobotParams, x: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("n_links", [2, 3])
 def test_chain_dynamics_match_independent_lagrangian(n_links: int) -> None:
-    p = preset("paper_sec6", n_links).with_values({"link[2].mass": 0.4, "link[2].com": 0.2})
+    # Every link its own length (presets repeat one link, so a joint placed at the wrong
+    # link's length would pass with them), its own mass and centre of mass.
+    values = {"link[2].mass": 0.4, "link[2].com": 0.2, "link[1].length": 0.41}
+    values |= {f"link[{i}].length": 0.67 - 0.15 * (i - 2) for i in range(2, n_links + 1)}
+    p = preset("paper_sec6", n_links).with_values(values)
+    assert len({lk.length for lk in p.links}) == n_links
     model = build_model(p)
     data = mujoco.MjData(model)
     rng = np.random.default_rng(n_links)
@@ -543,3 +548,28 @@ def test_n_link_closed_loop_runs_cleanly(n_links: int) -> None:
     assert res.q_link.shape == (500, n_links)
     assert np.all(np.isfinite(res.q_link)) and np.all(np.isfinite(res.voltage))
     np.testing.assert_array_equal(res.q_ref, np.broadcast_to(target, res.q_ref.shape))
+
+
+def test_impact_at_the_end_of_the_run(paper_table: RobotParams) -> None:
+    # Step j covers [j h, (j+1) h): a pulse starting at duration_s covers no step of the run,
+    # one starting a step earlier covers exactly the last step. The log ends with the state
+    # before the last control interval, so the final state (the batch's, after the run) shows
+    # what the last steps did.
+    h, duration = 0.0005, 0.2
+    ref = StepReference([0.5])
+
+    def run(impacts: list[Impact]) -> tuple[SimResult, np.ndarray]:
+        sim = Simulator(paper_table)
+        res = sim.run(PDController(paper_table, PDSettings(), 0.001), ref, duration_s=duration,
+                      disturbances=impacts)  # fmt: skip
+        return res, sim.batch.bind("qvel")[0].copy()
+
+    plain, v_plain = run([])
+    at_end, v_end = run([Impact(link=1, at_s=duration, torque_Nm=5.0, duration_s=0.1)])
+    last, v_last = run([Impact(link=1, at_s=duration - h, torque_Nm=5.0, duration_s=0.1)])
+    for name in ("q_link", "dq_link", "q_motor", "voltage"):
+        np.testing.assert_array_equal(getattr(at_end, name), getattr(plain, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(last, name), getattr(plain, name), err_msg=name)
+    np.testing.assert_array_equal(v_end, v_plain)
+    # one 0.5 ms step of 5 N m on the link (I = 0.083 kg m²) changes q' by about 5 h / I
+    assert abs((v_last - v_plain)[1] - 5.0 * h / 0.083) < 0.1 * 5.0 * h / 0.083
