@@ -5,6 +5,14 @@ Importing the package registers the ``fjr.feeny_moon`` friction engine plugin wi
 friction wherever it is loaded. Public names are imported lazily, and the plugin is loaded
 through ``ctypes``, so that ``import fjr_mj.controllers.hji`` (pure maths) does not pull in the
 ``mujoco`` Python package.
+
+The workflow from Python::
+
+    import fjr_mj
+    outcomes = fjr_mj.run_scenario("examples/step_pd", out_dir="runs/step_pd")
+    p = fjr_mj.preset("paper_sec6")
+    res = fjr_mj.simulate(p, fjr_mj.build_controller("pd", p, 1e-3, {}),
+                          fjr_mj.StepReference((1.57,)), duration_s=5.0)
 """
 
 from __future__ import annotations
@@ -32,6 +40,33 @@ _EXPORTS: dict[str, str] = {
     "preset": "fjr_mj.params",
     "PRESETS": "fjr_mj.params",
     "TOLERANCES": "fjr_mj.params",
+    # the workflow: scenario file -> runs -> results
+    "load_scenario": "fjr_mj.scenario",
+    "parse_scenario": "fjr_mj.scenario",
+    "expand": "fjr_mj.scenario",
+    "run_scenario": "fjr_mj.sweep",
+    "run_all": "fjr_mj.sweep",
+    # one closed loop, or many in lock-step
+    "simulate": "fjr_mj.simulator",
+    "Simulator": "fjr_mj.simulator",
+    "BatchSimulator": "fjr_mj.simulator",
+    "SimResult": "fjr_mj.simulator",
+    "RunStatus": "fjr_mj.simulator",
+    "Impact": "fjr_mj.simulator",
+    "build_controller": "fjr_mj.controllers.registry",
+    "CONTROLLERS": "fjr_mj.controllers.registry",
+    "Measurement": "fjr_mj.controllers.base",
+    "ReferenceSample": "fjr_mj.controllers.base",
+    "StepReference": "fjr_mj.reference",
+    "SmoothStepReference": "fjr_mj.reference",
+    "SineReference": "fjr_mj.reference",
+    "MultisineReference": "fjr_mj.reference",
+    "compute_metrics": "fjr_mj.metrics",
+    # the models
+    "build_model": "fjr_mj.model",
+    "build_spec": "fjr_mj.model",
+    "single_link_xml_path": "fjr_mj.model",
+    "feeny_moon": "fjr_mj.friction",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -574,6 +574,7 @@ class BatchSimulator:
             strict=True,
         )
         zeros_n = np.zeros(n)
+        uk_shape = (nsim, n)
         # dead rows may hold inf (outputs are checked below); MuJoCo's warnings become reasons
         with np.errstate(all="ignore"), quiet_mujoco():
             for k, (t, pk, vk, ql, dql, qm, dqm, uk, u0) in enumerate(rows):
@@ -591,10 +592,12 @@ class BatchSimulator:
                 for ctrl, ids in groups:
                     if ids is None:
                         u = ctrl.batch(meas, ref)
-                        try:
-                            uk[:] = u
-                        except (ValueError, TypeError):
-                            raise _output_error(n, len(uk), u) from None
+                        # exactly (nsim, n): no broadcasting of a wrong-sized output
+                        if getattr(u, "shape", None) != uk_shape:
+                            u = np.asarray(u, dtype=float)
+                            if u.shape != uk_shape:
+                                raise _output_error(n, nsim, u)
+                        uk[:] = u
                     else:
                         sub_m = BatchMeasurement(t, ql[ids], dql[ids], qm[ids], dqm[ids])
                         sub_r = BatchReference(ref.q[ids], ref.derivatives[ids])

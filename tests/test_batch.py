@@ -186,3 +186,23 @@ def test_batched_sweep_equals_each_run_alone_for_every_controller(law, links, se
         alone = run_one(spec)
         assert b.status == alone.status == "completed", (b.reason, alone.reason)
         _assert_same(b.result, alone.result, atol=1e-12)
+
+
+def test_a_bare_function_is_a_controller() -> None:
+    # (measurement, reference) -> volts, no reset or info: a PD written inline
+    p = preset("paper_sec6")
+    res = Simulator(p).run(
+        lambda m, r: 30.0 * (r.q - m.theta) - 10.0 * m.dtheta + 3.0,
+        StepReference((0.5,)),
+        duration_s=0.2,
+    )
+    assert res.status is RunStatus.COMPLETED
+    np.testing.assert_allclose(res.voltage_command[0], 30.0 * 0.5 + 3.0, rtol=1e-15)
+
+
+def test_mismatched_link_counts_are_a_clear_error() -> None:
+    p2 = preset("paper_sec6", 2)
+    with pytest.raises(ParameterError, match="reference: expected 2 commanded link angles"):
+        Simulator(p2).run(lambda m, r: np.zeros(2), StepReference((0.5,)), duration_s=0.1)
+    with pytest.raises(ParameterError, match="controller output: expected 2 voltages"):
+        Simulator(p2).run(lambda m, r: np.zeros(1), StepReference((0.5, 0.1)), duration_s=0.1)

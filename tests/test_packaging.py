@@ -1,4 +1,5 @@
-"""Packaging contract (DESIGN §1): import names, shipped data, no MuJoCo in the control maths."""
+"""Packaging contract: import names, shipped data and plugin, no MuJoCo in the control maths,
+the public API and ``python -m fjr_mj``."""
 
 from __future__ import annotations
 
@@ -82,5 +83,36 @@ def test_wheel_ships_models_scenarios_and_controllers(wheel: zipfile.ZipFile) ->
         assert f"fjr_mj/scenarios/{yml.relative_to(ROOT / 'scenarios').as_posix()}" in names
     for py in (ROOT / "controllers").glob("*.py"):
         assert f"fjr_mj/controllers/{py.name}" in names
+    # the friction plugin is built at install time and ships inside the package
+    assert any(n.startswith("fjr_mj/_feeny_moon") and n.endswith((".so", ".pyd")) for n in names)
     tops = {n.split("/")[0] for n in names}
     assert tops == {"fjr_mj", next(t for t in tops if t.endswith(".dist-info"))}
+
+
+def test_the_workflow_is_exported_from_the_package() -> None:
+    import fjr_mj
+
+    for name in (
+        "load_scenario",
+        "run_scenario",
+        "simulate",
+        "build_controller",
+        "preset",
+        "PRESETS",
+        "build_model",
+        "build_spec",
+        "StepReference",
+        "BatchSimulator",
+    ):
+        assert name in fjr_mj.__all__, name
+        assert getattr(fjr_mj, name) is not None
+    # every exported name resolves (a typo in the lazy table would only fail on use)
+    for name in fjr_mj.__all__:
+        getattr(fjr_mj, name)
+
+
+def test_python_dash_m_runs_the_cli() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "fjr_mj", "--version"], capture_output=True, text=True, cwd="/"
+    )
+    assert out.returncode == 0 and out.stdout.startswith("fjr-mj ")

@@ -1,0 +1,7 @@
+"""``python -m fjr_mj``: the ``fjr-mj`` command line."""
+
+import sys
+
+from fjr_mj.cli import main
+
+sys.exit(main())
