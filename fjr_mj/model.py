@@ -19,7 +19,7 @@ Joint i (1-based) consists of
   the joint's Feeny–Moon parameters as its config: the model carries its own friction.
 
 Links hang along -z at q = 0 and turn about y, gravity -z; rotor and link i+1 are children of
-link i at distance l_i along it, so angles are relative (DESIGN §2).
+link i at distance l_i along it, so angles are relative (docs/design.md §2, §3).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Physical parameters of a flexible-joint robot: canonical names, presets, tolerances.
 
-Canonical names (DESIGN §2) are ``group.field`` with groups ``link``, ``joint``, ``motor``,
+Canonical names (docs/design.md §2) are ``group.field`` with groups ``link``, ``joint``, ``motor``,
 ``friction`` (one entry per joint) and ``world``. In overrides ``link.mass`` addresses every
 link and ``link[2].mass`` link 2 only (1-based). SI units throughout.
 

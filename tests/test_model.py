@@ -158,7 +158,8 @@ def test_spring_rest_length_does_not_come_from_the_spring_reference(
 ) -> None:
     # MuJoCo's default springlength -1 takes the rest length from the joints' spring reference
     # (qpos_spring); the builder's qpos_spring is 0, so that default would go unnoticed above.
-    # With a nonzero springref the rest length must stay 0 (DESIGN §7).
+    # With a nonzero springref the rest length must stay 0 (springlength -1 would take it from
+    # qpos_spring).
     spec = build_spec(paper_table)
     spec.joint("motor1").springref = 0.4
     model = spec.compile()
@@ -174,7 +175,7 @@ def test_damping_terms(paper_table_frictionless: RobotParams) -> None:
     th, q = idx.motor_dof[0], idx.link_dof[0]
     data.qvel[th], data.qvel[q] = 0.9, -0.5
     mujoco.mj_forward(model, data)
-    # Motor: -B θ' - D (θ' - q'); link: -fv q' + D (θ' - q') (DESIGN §2).
+    # Motor: -B θ' - D (θ' - q'); link: -fv q' + D (θ' - q') (docs/design.md §3).
     expected = [-0.4 * 0.9 - 1.2 * 1.4, 1.53 * 0.5 + 1.2 * 1.4]
     np.testing.assert_allclose(data.qfrc_passive[[th, q]], expected, rtol=1e-14, atol=0)
 
