@@ -1030,6 +1030,11 @@ def main_cli(args: Any) -> int:
         log=None if args.quiet else (lambda s: print(s, file=sys.stderr)),
     )
     if not args.quiet:
+        if rep.quick:
+            print(
+                "reproduce --quick: a smoke check of the pipeline on short horizons; these "
+                "verdicts are NOT the paper's (run `fjr-mj reproduce` without --quick)"
+            )
         width = max(len(c.key) for c in rep.claims)
         for c in rep.claims:
             print(f"{c.key.ljust(width)}  {c.verdict:13s}  {c.text or c.reason}")
