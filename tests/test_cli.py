@@ -223,3 +223,31 @@ def test_bench_measure_smoke():
     assert s["ratio_vs_bare_serial"]["bare_serial"] == 1.0
     for k in ("pd", "fl_hinf"):
         assert s["runs_per_s"][k] == 3 / s["seconds"][k]
+
+
+def test_view_opens_the_viewer_on_a_model_or_a_scenario_run(monkeypatch, capsys):
+    # No display here: the viewer's launch is replaced by a recorder of what it was given.
+    import mujoco
+    import mujoco.viewer
+
+    seen = []
+    monkeypatch.setattr(mujoco.viewer, "launch", lambda m, d: seen.append((m, d)))
+    assert main(["view", "models/single_link.xml"]) == 0
+    assert main(["view", "examples/sweep_pd", "--run", "002-pd-90deg-link.mass=x1.5"]) == 0
+    (m1, _), (m2, d2) = seen
+    for m in (m1, m2):  # friction on: the plugin instance with its configuration
+        assert m.nplugin == 1
+        d = mujoco.MjData(m)
+        d.qvel[:] = [0.4, 0.0]
+        mujoco.mj_forward(m, d)
+        assert d.qfrc_passive[0] < -0.05  # -f2(0.4) with fc = 0.1, mu_k 0.6, tanh(20) ≈ 1
+    assert m2.body("link1").mass[0] == 0.7 * 1.5  # the run's own plant (paper_sec6 × 1.5)
+    assert main(["view", "examples/sweep_pd", "--run", "nope"]) == 2
+    assert "no such run" in capsys.readouterr().err
+
+    def no_display(m, d):
+        raise RuntimeError("could not initialize GLFW")
+
+    monkeypatch.setattr(mujoco.viewer, "launch", no_display)
+    assert main(["view", "models/single_link.xml"]) == 1
+    assert "needs a display" in capsys.readouterr().err
