@@ -1,7 +1,13 @@
 """The rerun recording of a scenario run (``DIR/recording.rrd``), with a default blueprint.
 
-Per run, under ``runs/<id>/`` (time line ``time``, seconds of simulated time; angles in degrees
-for reading, the npz files keep SI radians):
+Every run, under ``metrics/`` on the ``run`` time line (sequence: the run's position in the
+sweep): ``metrics/<key>`` one scalar per run and metric of :data:`fjr_mj.metrics.METRIC_KEYS`
+(where defined) plus ``metrics/bounded`` (1/0), and ``metrics/run`` (a text log: the run id,
+its status, and why its series were kept).
+
+The time series of a bounded selection of runs (see :func:`select_series_runs`), under
+``runs/<id>/`` (time line ``time``, seconds of simulated time; angles in degrees for reading,
+the npz files keep SI radians):
 
 - ``angle_deg/q{i}``, ``angle_deg/theta{i}``, ``angle_deg/ref{i}``: link angle q_i, motor
   angle θ_i and reference of joint i (1-based);
@@ -11,18 +17,30 @@ for reading, the npz files keep SI radians):
 - ``error_deg/link{i}``: tracking error q_ref,i - q_i;
 - ``robot/links`` (LineStrips3D: base, joints, tip), ``robot/joints`` (Points3D),
   ``robot/motors`` (a short tick per joint along the motor angle), ``robot/reference`` (the
-  commanded pose, faint): drawn from forward kinematics of the planar chain, downsampled to
-  about 50 Hz.
+  commanded pose, faint): forward kinematics of the planar chain, downsampled to about 50 Hz;
+  static ``robot/axes`` (x, y, z at the base) and ``robot/reach`` (the circle the tip can
+  reach, radius = the sum of the link lengths).
 
-Everything is sent by columns (``send_columns``), never row by row, into a
-``rr.RecordingStream`` of its own (no global state); the blueprint has an overview tab with the
-link angles of every run and one tab per run (angles, voltage, deflection and error, 3-D).
+Series names carry the run id; each run has one colour (:func:`run_color`) for its link
+angles, errors, deflections, applied voltage and 3-D links, in every tab. Each recording has a
+fresh recording id, so two outputs opened in one viewer stay two sources.
+
+The blueprint: an overview tab (link angles of every run with series), a metrics tab (a table
+of every run's metrics on the ``run`` time line), and one tab per run with series (angles,
+voltage, deflection and error, 3-D with a ground grid and a camera that frames the arm's reach).
+
+Everything is sent by columns (``send_columns``) into a ``rr.RecordingStream`` of its own (no
+global state).
 """
 
 from __future__ import annotations
 
+import colorsys
+import heapq
+import json
+import math
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,19 +48,126 @@ import numpy as np
 
 __all__ = [
     "APPLICATION_ID",
+    "MAX_SERIES_RUNS",
+    "NpzRun",
+    "load_run",
     "forward_kinematics",
+    "run_color",
+    "select_series_runs",
     "log_run",
+    "log_metrics",
     "default_blueprint",
     "write_recording",
 ]
 
 APPLICATION_ID = "fjr_mj"
 ROBOT_RATE_HZ = 50.0
-MAX_RUN_TABS = 24
 
-_LINK_COLOR = (230, 120, 30)
+#: Default of ``write_recording(max_series_runs=...)``: how many runs keep their full time
+#: series. Measured on 500 runs of 8 s at 1 kHz with 2 links: each run with series adds about
+#: 2.5 MB and 0.1 s to ``rerun rrd verify`` (which decodes every chunk), the metrics of all 500
+#: runs 0.1 MB. 30 keeps such a recording near 75 MB and 3 s to load whatever the sweep's size,
+#: and 30 runs are about as many as one overview plot can show apart.
+MAX_SERIES_RUNS = 30
+
+#: rerun's default vertical field of view of a 3-D eye (re_view_spatial ``Eye::DEFAULT_FOV_Y``).
+_EYE_FOV_Y_DEG = 55.0
+
 _MOTOR_COLOR = (60, 150, 230)
 _REF_COLOR = (150, 150, 150, 110)
+_COMMAND_COLOR = (170, 170, 170)
+
+# matplotlib's tab10, then golden-angle hues: distinct for the first tens of runs.
+_TAB10 = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+
+# Reasons a run's series are kept, in the round-robin order of select_series_runs.
+_CATEGORIES = ("first", "diverged", "worst IAE", "largest overshoot")
+
+
+# --------------------------------------------------------------------------------------------
+# Runs read back from npz files
+# --------------------------------------------------------------------------------------------
+
+
+class NpzRun:
+    """A run read on demand from an npz of :func:`fjr_mj.sweep.save_npz`.
+
+    Each array attribute (``t``, ``q_link``, ``dq_link``, ``q_motor``, ``dq_motor``,
+    ``voltage``, ``voltage_command``, ``q_ref``) is read from the file when accessed and not
+    kept, so holding many of these costs only their paths; ``meta`` (the JSON) is read once.
+    """
+
+    ARRAYS = (
+        "t",
+        "q_link",
+        "dq_link",
+        "q_motor",
+        "dq_motor",
+        "voltage",
+        "voltage_command",
+        "q_ref",
+    )
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._meta: dict[str, Any] | None = None
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name in NpzRun.ARRAYS:
+            with np.load(self.path, allow_pickle=False) as z:
+                return np.asarray(z[name], dtype=float)
+        raise AttributeError(name)
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """The npz's ``meta`` (params, reference, status, ...)."""
+        if self._meta is None:
+            with np.load(self.path, allow_pickle=False) as z:
+                self._meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+        return self._meta
+
+    @property
+    def id(self) -> str:
+        return str(self.meta.get("id", self.path.stem))
+
+    @property
+    def status(self) -> str:
+        return str(self.meta.get("status", "completed"))
+
+    @property
+    def reason(self) -> str | None:
+        return self.meta.get("reason")
+
+    def __repr__(self) -> str:
+        return f"NpzRun({str(self.path)!r})"
+
+
+def load_run(npz_path: str | Path) -> NpzRun:
+    """The run of an npz written by :func:`fjr_mj.sweep.save_npz`, its arrays read on demand.
+
+    Raises:
+        FileNotFoundError: no such file.
+    """
+    path = Path(npz_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such npz")
+    return NpzRun(path)
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry, colours, selection
+# --------------------------------------------------------------------------------------------
 
 
 def forward_kinematics(q_link: np.ndarray, lengths: Sequence[float]) -> np.ndarray:
@@ -60,6 +185,121 @@ def forward_kinematics(q_link: np.ndarray, lengths: Sequence[float]) -> np.ndarr
     return out
 
 
+def run_color(index: int) -> tuple[int, int, int]:
+    """The colour of the ``index``-th run with series (tab10, then golden-angle hues)."""
+    if index < len(_TAB10):
+        return _TAB10[index]
+    h = (index * 0.618033988749895) % 1.0
+    r, g, b = colorsys.hsv_to_rgb(h, 0.7, 0.85)
+    return (round(255 * r), round(255 * g), round(255 * b))
+
+
+def _shade(color: Sequence[int], link: int, n: int) -> tuple[int, ...]:
+    """Link ``link`` (0-based) of ``n``: the colour itself for link 1, darker for later ones."""
+    f = 1.0 - 0.45 * link / max(n - 1, 1)
+    return tuple(round(c * f) for c in color[:3])
+
+
+def _finite(x: Any) -> float | None:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+class _Selector:
+    """Streaming :func:`select_series_runs`: per reason, the best ``limit`` candidates, and the
+    payloads of the runs still among them (at most ``len(_CATEGORIES) * limit``)."""
+
+    def __init__(self, limit: int | None) -> None:
+        self.limit = limit
+        self.count = 0
+        self.heaps: dict[str, list[tuple[Any, ...]]] = {c: [] for c in _CATEGORIES}
+        self.refs: dict[str, int] = {}
+        self.held: dict[str, Any] = {}
+
+    def offer(self, rid: str, metrics: Mapping[str, Any] | None, diverged: bool, payload: Any):
+        i = self.count
+        self.count += 1
+        m = metrics or {}
+        keys = {
+            "first": 0.0,
+            "diverged": 0.0 if diverged else None,
+            "worst IAE": _finite(m.get("iae_rad_s")),
+            "largest overshoot": _finite(m.get("overshoot_pct")),
+        }
+        for cat, key in keys.items():
+            if key is None:
+                continue
+            item = (key, -i, rid)  # larger is better; ties: the earlier run
+            heap = self.heaps[cat]
+            if self.limit is None or len(heap) < self.limit:
+                heapq.heappush(heap, item)
+            elif self.limit > 0 and item > heap[0]:
+                self._drop(heapq.heapreplace(heap, item)[2])
+            else:
+                continue
+            self.refs[rid] = self.refs.get(rid, 0) + 1
+            self.held[rid] = payload
+
+    def _drop(self, rid: str) -> None:
+        self.refs[rid] -= 1
+        if self.refs[rid] == 0:
+            del self.refs[rid], self.held[rid]
+
+    def chosen(self) -> list[tuple[str, str]]:
+        """``(id, reason)`` in run order: round robin over the reasons, best first in each."""
+        ranked = {c: [it[2] for it in sorted(h, reverse=True)] for c, h in self.heaps.items()}
+        order = {it[2]: -it[1] for h in self.heaps.values() for it in h}
+        if self.limit is None or self.count <= self.limit:  # every run fits
+            return [(rid, "every run") for rid in sorted(order, key=order.__getitem__)]
+        limit = min(self.limit, len(order))
+        picked: dict[str, str] = {}
+        pos = dict.fromkeys(_CATEGORIES, 0)
+        while len(picked) < limit:
+            progressed = False
+            for cat in _CATEGORIES:
+                lst = ranked[cat]
+                while pos[cat] < len(lst) and lst[pos[cat]] in picked:
+                    pos[cat] += 1
+                if pos[cat] < len(lst) and len(picked) < limit:
+                    rank = pos[cat] + 1
+                    picked[lst[pos[cat]]] = cat if cat == "first" else f"{cat} #{rank}"
+                    pos[cat] += 1
+                    progressed = True
+            if not progressed:
+                break
+        return sorted(picked.items(), key=lambda kv: order[kv[0]])
+
+
+def select_series_runs(
+    runs: Iterable[tuple[str, Mapping[str, Any] | None, bool]], max_series_runs: int | None
+) -> list[tuple[str, str]]:
+    """The runs whose full time series a recording keeps, and why.
+
+    Every run when there are at most ``max_series_runs``. Otherwise a round robin, one run at
+    a time, over: the first runs (sweep order: the nominal point and first samples), diverged
+    runs (earliest first), the worst IAE and the largest overshoot (ties: the earlier run),
+    skipping runs already taken, until ``max_series_runs``. Deterministic; one pass.
+
+    Args:
+        runs: ``(id, metrics or None, diverged)`` in sweep order (ids unique).
+        max_series_runs: the bound (None: every run; 0: none).
+
+    Returns:
+        ``(id, reason)`` in sweep order; reason ``every run``, or ``first``, ``diverged #k``,
+        ``worst IAE #k``, ``largest overshoot #k``.
+    """
+    sel = _Selector(max_series_runs)
+    for rid, metrics, diverged in runs:
+        sel.offer(rid, metrics, diverged, None)
+    return sel.chosen()
+
+
+# --------------------------------------------------------------------------------------------
+# Logging
+# --------------------------------------------------------------------------------------------
+
+
 def _lengths(result: Any, n: int) -> list[float]:
     try:
         return [float(link["length"]) for link in result.meta["params"]["link"]][:n]
@@ -67,7 +307,28 @@ def _lengths(result: Any, n: int) -> list[float]:
         return [0.5] * n
 
 
-def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | None = None) -> None:
+def _status(result: Any) -> str:
+    s = getattr(result, "status", None)
+    if s is None:
+        s = (getattr(result, "meta", None) or {}).get("status", "completed")
+    return str(getattr(s, "value", s))
+
+
+def _n_links(result: Any) -> int:
+    try:
+        return len(result.meta["params"]["link"])
+    except (KeyError, TypeError, AttributeError):
+        return int(np.asarray(result.q_link).reshape(np.asarray(result.t).size, -1).shape[1])
+
+
+def log_run(
+    rec: Any,
+    run_id: str,
+    result: Any,
+    *,
+    lengths: Sequence[float] | None = None,
+    color: Sequence[int] | None = None,
+) -> None:
     """Send one run's time series and 3-D drawing to the recording ``rec`` by columns.
 
     Args:
@@ -75,31 +336,38 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
         run_id: the run's id (entity paths ``runs/<run_id>/...``).
         result: a SimResult (or anything with its arrays and ``meta["params"]``).
         lengths: link lengths, m (default: from ``result.meta``).
+        color: the run's colour (default: :func:`run_color` (0)).
     """
     import rerun as rr
 
     t = np.asarray(result.t, dtype=float)
     if t.size == 0:
         return
-    q = np.asarray(result.q_link, dtype=float)
+    q = np.asarray(result.q_link, dtype=float).reshape(t.size, -1)
     n = q.shape[1]
+    theta = np.asarray(result.q_motor, dtype=float).reshape(t.size, n)
+    ref = np.asarray(result.q_ref, dtype=float).reshape(t.size, n)
+    volt = np.asarray(result.voltage, dtype=float).reshape(t.size, n)
+    vcmd = np.asarray(result.voltage_command, dtype=float).reshape(t.size, n)
+    col = tuple(color) if color is not None else run_color(0)
     base = f"runs/{run_id}"
     time = [rr.TimeColumn("time", duration=t)]
     deg = np.degrees
-    series: list[tuple[str, np.ndarray, str]] = []
+    series: list[tuple[str, np.ndarray, str, Sequence[int]]] = []
     for i in range(n):
         k = i + 1
+        c = _shade(col, i, n)
         series += [
-            (f"angle_deg/q{k}", deg(q[:, i]), f"link q{k}"),
-            (f"angle_deg/theta{k}", deg(result.q_motor[:, i]), f"motor θ{k}"),
-            (f"angle_deg/ref{k}", deg(result.q_ref[:, i]), f"reference {k}"),
-            (f"voltage_V/applied{k}", np.asarray(result.voltage[:, i]), f"applied V{k}"),
-            (f"voltage_V/command{k}", np.asarray(result.voltage_command[:, i]), f"command V{k}"),
-            (f"deflection_deg/joint{k}", deg(result.q_motor[:, i] - q[:, i]), f"θ{k} - q{k}"),
-            (f"error_deg/link{k}", deg(result.q_ref[:, i] - q[:, i]), f"q_ref{k} - q{k}"),
+            (f"angle_deg/q{k}", deg(q[:, i]), f"{run_id} q{k}", c),
+            (f"angle_deg/theta{k}", deg(theta[:, i]), f"{run_id} θ{k}", _shade(_MOTOR_COLOR, i, n)),
+            (f"angle_deg/ref{k}", deg(ref[:, i]), f"{run_id} ref{k}", _REF_COLOR[:3]),
+            (f"voltage_V/applied{k}", volt[:, i], f"{run_id} V{k} applied", c),
+            (f"voltage_V/command{k}", vcmd[:, i], f"{run_id} V{k} command", _COMMAND_COLOR),
+            (f"deflection_deg/joint{k}", deg(theta[:, i] - q[:, i]), f"{run_id} θ{k}-q{k}", c),
+            (f"error_deg/link{k}", deg(ref[:, i] - q[:, i]), f"{run_id} e{k}", c),
         ]
-    for path, values, name in series:
-        rec.log(f"{base}/{path}", rr.SeriesLines(names=name), static=True)
+    for path, values, name, c in series:
+        rec.log(f"{base}/{path}", rr.SeriesLines(names=name, colors=[c]), static=True)
         rec.send_columns(
             f"{base}/{path}",
             indexes=time,
@@ -112,10 +380,30 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
     sel = np.arange(0, t.size, stride)
     ts = t[sel]
     ell = list(lengths) if lengths is not None else _lengths(result, n)
+    reach = float(np.sum(ell))
     pts = forward_kinematics(q[sel], ell)  # (M, n+1, 3)
-    ref_pts = forward_kinematics(np.asarray(result.q_ref)[sel], ell)
+    ref_pts = forward_kinematics(ref[sel], ell)
     m = sel.size
     rtime = [rr.TimeColumn("time", duration=ts)]
+
+    rec.log(f"{base}/robot", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    a = 0.25 * reach
+    rec.log(
+        f"{base}/robot/axes",
+        rr.Arrows3D(
+            vectors=[(a, 0, 0), (0, a, 0), (0, 0, a)],
+            colors=[(220, 60, 60), (60, 180, 60), (60, 90, 220)],
+            labels=["x", "y", "z"],
+        ),
+        static=True,
+    )
+    ang = np.linspace(0.0, 2 * np.pi, 73)
+    circle = np.stack([reach * np.sin(ang), np.zeros_like(ang), reach * np.cos(ang)], axis=1)
+    rec.log(
+        f"{base}/robot/reach",
+        rr.LineStrips3D([circle], colors=[(150, 150, 150, 70)], radii=[0.003]),
+        static=True,
+    )
 
     def send(path: str, style: Any, columns: Any) -> None:
         # static style once, then the per-sample geometry in one send_columns call
@@ -124,7 +412,7 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
 
     send(
         "links",
-        rr.LineStrips3D.from_fields(colors=[_LINK_COLOR], radii=[0.012]),
+        rr.LineStrips3D.from_fields(colors=[col], radii=[0.012]),
         rr.LineStrips3D.columns(strips=list(pts)).partition([1] * m),
     )
     send(
@@ -138,12 +426,12 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
         rr.Points3D.columns(positions=pts[:, :n].reshape(-1, 3)).partition([n] * m),
     )
     # Motor ticks: from joint i along the motor's absolute angle φ_{i-1} + θ_i.
-    theta = np.asarray(result.q_motor)[sel]
+    th = theta[sel]
     phi_prev = np.concatenate([np.zeros((m, 1)), np.cumsum(q[sel], axis=1)[:, :-1]], axis=1)
-    ang = phi_prev + theta
+    mot = phi_prev + th
     tick = 0.35 * np.asarray(ell)
     ends = pts[:, :n] + np.stack(
-        [-tick * np.sin(ang), np.zeros_like(ang), -tick * np.cos(ang)], axis=-1
+        [-tick * np.sin(mot), np.zeros_like(mot), -tick * np.cos(mot)], axis=-1
     )
     ticks = np.stack([pts[:, :n], ends], axis=2).reshape(m * n, 2, 3)
     send(
@@ -153,17 +441,141 @@ def log_run(rec: Any, run_id: str, result: Any, *, lengths: Sequence[float] | No
     )
 
 
-def default_blueprint(run_ids: Sequence[str], n_links: int, *, max_tabs: int = MAX_RUN_TABS):
-    """Overview tab (link angles of every run) plus one tab per run (the first ``max_tabs``)."""
+def _metric_keys(rows: Sequence[Mapping[str, Any] | None]) -> list[str]:
+    from fjr_mj.metrics import METRIC_KEYS
+
+    keys = list(METRIC_KEYS)
+    extra = sorted(
+        {k for m in rows if m for k, v in m.items() if k not in keys and _finite(v) is not None}
+    )
+    return keys + extra
+
+
+def log_metrics(
+    rec: Any,
+    ids: Sequence[str],
+    metrics: Sequence[Mapping[str, Any] | None],
+    labels: Sequence[str] | None = None,
+    levels: Sequence[str] | None = None,
+) -> None:
+    """Send every run's metrics on the ``run`` time line (sequence = position in ``ids``).
+
+    ``metrics/<key>`` gets one scalar per run where the value is a finite number (None, a
+    failed run's missing metrics, gives no row); ``metrics/bounded`` 1 or 0; ``metrics/run``
+    a text log of ``labels`` (default: the ids) at ``levels`` (default ``INFO``).
+    """
+    import rerun as rr
+
+    idx = np.arange(len(ids))
+    for key in _metric_keys(metrics):
+        vals = [_finite((m or {}).get(key)) for m in metrics]
+        have = np.array([v is not None for v in vals], dtype=bool)
+        if not have.any():
+            continue
+        rec.log(f"metrics/{key}", rr.SeriesPoints(names=key, marker_sizes=[3.0]), static=True)
+        rec.send_columns(
+            f"metrics/{key}",
+            indexes=[rr.TimeColumn("run", sequence=idx[have])],
+            columns=rr.Scalars.columns(scalars=[v for v in vals if v is not None]),
+        )
+    bounded = [(i, m["bounded"]) for i, m in enumerate(metrics) if m and "bounded" in m]
+    if bounded:
+        rec.log(
+            "metrics/bounded", rr.SeriesPoints(names="bounded", marker_sizes=[3.0]), static=True
+        )
+        rec.send_columns(
+            "metrics/bounded",
+            indexes=[rr.TimeColumn("run", sequence=[i for i, _ in bounded])],
+            columns=rr.Scalars.columns(scalars=[1.0 if b else 0.0 for _, b in bounded]),
+        )
+    if len(ids):
+        rec.send_columns(
+            "metrics/run",
+            indexes=[rr.TimeColumn("run", sequence=idx)],
+            columns=rr.TextLog.columns(
+                text=list(labels if labels is not None else ids),
+                level=list(levels if levels is not None else ["INFO"] * len(ids)),
+            ),
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Blueprint and file
+# --------------------------------------------------------------------------------------------
+
+
+def _eye(reach: float) -> Any:
+    """An orbit eye on the base, far enough that the reach circle fits rerun's default view."""
     import rerun.blueprint as rrb
 
+    # A sphere of radius R fills a cone of half-angle asin(R/d); keep 20 % margin around the
+    # reach so that the arm fits at any angle, hanging or upright.
+    d = 1.2 * reach / math.sin(math.radians(_EYE_FOV_Y_DEG / 2))
+    u = np.array([0.35, -1.0, 0.3])
+    u /= np.linalg.norm(u)
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital,
+        position=tuple(float(x) for x in d * u),
+        look_target=(0.0, 0.0, 0.0),
+        eye_up=(0.0, 0.0, 1.0),
+    )
+
+
+def _ground(reach: float) -> Any:
+    """A grid in the plane z = -1.1 · reach (just below the hanging arm's tip)."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    spacing = 10 ** math.floor(math.log10(max(reach, 1e-6) / 2))
+    return rrb.LineGrid3D(
+        visible=True,
+        spacing=spacing,
+        plane=rr.components.Plane3D((0.0, 0.0, 1.0), -1.1 * reach),
+        color=(128, 128, 128, 90),
+    )
+
+
+def default_blueprint(
+    run_ids: Sequence[str],
+    n_links: int | Sequence[int],
+    *,
+    reach: float | Sequence[float] = 1.0,
+    names: Mapping[str, str] | None = None,
+):
+    """Overview (link angles of every run), metrics table, then one tab per run of ``run_ids``.
+
+    Args:
+        run_ids: the runs with series.
+        n_links: links per run (one number for all).
+        reach: sum of link lengths per run, m (frames the 3-D camera; one number for all).
+        names: tab names (default: the ids).
+    """
+    import rerun.blueprint as rrb
+
+    ids = list(run_ids)
+    ns = [n_links] * len(ids) if isinstance(n_links, int) else list(n_links)
+    reaches = [float(reach)] * len(ids) if isinstance(reach, (int, float)) else list(reach)
     overview = rrb.TimeSeriesView(
         origin="/runs",
-        contents=[f"/runs/{rid}/angle_deg/q{k}" for rid in run_ids for k in range(1, n_links + 1)],
-        name="link angles, all runs (deg)",
+        contents=[
+            f"/runs/{r}/angle_deg/q{k}"
+            for r, n in zip(ids, ns, strict=True)
+            for k in range(1, n + 1)
+        ],
+        name="overview: link angles of every run (deg)",
     )
-    tabs: list[Any] = [overview]
-    for rid in list(run_ids)[:max_tabs]:
+    metrics = rrb.Vertical(
+        rrb.DataframeView(
+            origin="/metrics",
+            name="metrics of every run (rows: the run time line)",
+            query=rrb.archetypes.DataframeQuery(timeline="run"),
+        ),
+        rrb.TextDocumentView(origin="/about", name="about this recording"),
+        row_shares=[3, 1],
+        name="metrics",
+    )
+    tabs: list[Any] = [overview, metrics]
+    for rid, L in zip(ids, reaches, strict=True):
         b = f"/runs/{rid}"
         tabs.append(
             rrb.Grid(
@@ -175,27 +587,51 @@ def default_blueprint(run_ids: Sequence[str], n_links: int, *, max_tabs: int = M
                         origin=f"{b}/deflection_deg", name="spring deflection (deg)"
                     ),
                 ),
-                rrb.Spatial3DView(origin=f"{b}/robot", name="robot"),
-                name=rid,
+                rrb.Spatial3DView(
+                    origin=f"{b}/robot",
+                    name="robot",
+                    eye_controls=_eye(L),
+                    line_grid=_ground(L),
+                ),
+                name=(names or {}).get(rid, rid),
             )
         )
-    return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=False)
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline="time"), collapse_panels=False)
+
+
+def _pairs(runs: Iterable[Any]) -> Iterable[tuple[str, Any]]:
+    for item in runs:
+        if isinstance(item, tuple) and len(item) == 2:
+            yield str(item[0]), item[1]
+        else:  # a run object that knows its id (NpzRun)
+            yield str(item.id), item
 
 
 def write_recording(
     path: str | Path,
-    runs: Sequence[tuple[str, Any]],
+    runs: Iterable[tuple[str, Any]],
     *,
     scenario: str = "scenario",
     recording_id: str | None = None,
+    metrics: Mapping[str, Mapping[str, Any] | None] | None = None,
+    max_series_runs: int | None = MAX_SERIES_RUNS,
 ) -> Path:
-    """Write one ``.rrd`` holding every run, with the default blueprint.
+    """Write one ``.rrd``: every run's metrics, the series of a bounded selection, a blueprint.
+
+    ``runs`` is iterated once. Only the runs still candidates for the selection are held
+    (at most 4 · ``max_series_runs``); their arrays are read when they are logged, at the
+    end, so ``runs`` may yield :class:`NpzRun` objects read on demand.
 
     Args:
         path: output file.
-        runs: ``(run_id, SimResult)`` pairs (runs without a result are skipped).
+        runs: ``(run_id, result)`` pairs in sweep order (result: a SimResult, an
+            :class:`NpzRun`, or None for a failed run: metrics only), or :class:`NpzRun`.
         scenario: the scenario name (the recording's name in the viewer).
-        recording_id: default: a UUID derived from the scenario name and run ids (stable).
+        recording_id: default: a fresh UUID (every recording its own source in the viewer).
+        metrics: run id -> metrics of summary.json. A run without an entry gets
+            :func:`fjr_mj.metrics.compute_metrics` of its arrays (no step target: no overshoot).
+        max_series_runs: how many runs keep their full time series (see
+            :func:`select_series_runs`; None: every run, 0: none).
 
     Returns:
         The path written.
@@ -203,19 +639,83 @@ def write_recording(
     import rerun as rr
 
     path = Path(path)
-    runs = [(rid, res) for rid, res in runs if res is not None]
-    rid = recording_id or str(
-        uuid.uuid5(uuid.NAMESPACE_URL, "fjr_mj/" + scenario + "/" + "/".join(r for r, _ in runs))
+    sel = _Selector(max_series_runs)
+    ids: list[str] = []
+    rows: list[Mapping[str, Any] | None] = []
+    status: list[str] = []
+    for rid, res in _pairs(runs):
+        m = (metrics or {}).get(rid) if metrics is not None and rid in metrics else None
+        if res is None:
+            st = "failed"
+        else:
+            if m is None:
+                m = _computed_metrics(res)
+            st = _status(res)
+            if m is not None and m.get("bounded") is False:
+                st = "diverged" if st == "completed" else st
+            sel.offer(rid, m, st != "completed", res)
+        ids.append(rid)
+        rows.append(m)
+        status.append(st)
+    chosen = sel.chosen()
+    held = sel.held
+    why = dict(chosen)
+
+    rec = rr.RecordingStream(
+        APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()), send_properties=False
     )
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
-    try:
-        rec.send_recording_name(scenario)
-    except AttributeError:  # pragma: no cover - older SDKs
-        pass
-    n = max((np.asarray(res.q_link).shape[1] for _, res in runs), default=1)
-    rec.save(path, default_blueprint=default_blueprint([r for r, _ in runs], n))
-    for run_id, res in runs:
-        log_run(rec, run_id, res)
+    rec.send_recording_name(scenario)
+    series_ids = [rid for rid, _ in chosen]
+    n_links = [_n_links(held[r]) for r in series_ids]
+    reach = [float(np.sum(_lengths(held[r], n))) for r, n in zip(series_ids, n_links, strict=True)]
+    rec.save(path, default_blueprint=default_blueprint(series_ids, n_links, reach=reach))
+    labels = [
+        rid
+        + ("" if st == "completed" else f" ({st})")
+        + (f": series, {why[rid]}" if rid in why else "")
+        for rid, st in zip(ids, status, strict=True)
+    ]
+    levels = [{"completed": "INFO", "diverged": "WARN"}.get(st, "ERROR") for st in status]
+    log_metrics(rec, ids, rows, labels, levels)
+    rec.log("about", rr.TextDocument(_about(scenario, ids, status, chosen, max_series_runs),
+                                     media_type="text/markdown"), static=True)  # fmt: skip
+    for k, (rid, _) in enumerate(chosen):
+        log_run(rec, rid, held[rid], color=run_color(k))
     rec.flush()
     rec.disconnect()
     return path
+
+
+def _computed_metrics(res: Any) -> dict[str, Any] | None:
+    from fjr_mj.metrics import compute_metrics
+
+    try:
+        return compute_metrics(
+            res.t, res.q_link, res.q_motor, res.voltage, res.q_ref,
+            bounded=_status(res) == "completed",
+        )  # fmt: skip
+    except Exception:  # arrays of a foreign shape: the run still gets its series
+        return None
+
+
+def _about(
+    scenario: str,
+    ids: Sequence[str],
+    status: Sequence[str],
+    chosen: Sequence[tuple[str, str]],
+    limit: int | None,
+) -> str:
+    counts = {s: status.count(s) for s in dict.fromkeys(status)}
+    lines = [
+        f"# {scenario}",
+        "",
+        f"{len(ids)} runs ({', '.join(f'{v} {k}' for k, v in counts.items()) or 'none'}).",
+        "Metrics of every run: the **metrics** tab (one row per run, time line `run`).",
+        "",
+        f"Full time series for {len(chosen)} runs (`max_series_runs` = {limit}): every run "
+        "when there are no more than that, else the first runs, diverged runs, the worst IAE "
+        "and the largest overshoot in turn. The npz of every run holds all of its series.",
+        "",
+    ]
+    lines += [f"- `{rid}`: {reason}" for rid, reason in chosen]
+    return "\n".join(lines)
