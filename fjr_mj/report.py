@@ -21,8 +21,12 @@ Which figures a folder gets follows from what its runs are (DESIGN §5 outputs):
 
 Units as in the paper: link angle and error in degrees, voltage in V, time in s. The first
 controller of a scenario is drawn solid, the second dashed (the paper's proposal / comparator
-convention), further ones dash-dotted and dotted. A diverged run is drawn up to where it
-diverged and marked ``(diverged)``; a failed run (no npz) is skipped and listed.
+convention), further ones dash-dotted and dotted. Every link of an n-link run is drawn, one
+axes (or row) per link, with that link's targets in the title. A diverged run is drawn up to
+where it diverged, clipped to the range of the completed runs on the same axes (plus 10 %),
+and marked ``diverged at t = … s``; a failed run (no npz) is skipped and listed.
+
+:func:`figure` returns the matplotlib Figure of one kind, for inspection or further styling.
 
 Analyses used by the figures and by :mod:`fjr_mj.reproduce`: :func:`time_to_fraction`,
 :func:`impact_recovery`, :func:`frequency_response`, :func:`chain_theory`,
@@ -48,7 +52,9 @@ __all__ = [
     "RunSet",
     "load_runs",
     "figure_kinds",
+    "figure",
     "write_report",
+    "diverged_at",
     "time_to_fraction",
     "impact_recovery",
     "frequency_response",
@@ -62,6 +68,11 @@ __all__ = [
     "plot_impacts",
     "plot_sweep",
     "plot_bode",
+    "steps_figure",
+    "voltage_figure",
+    "impacts_figure",
+    "sweep_figure",
+    "bode_figure",
     "PNG_MAGIC",
 ]
 
@@ -128,6 +139,31 @@ class RunData:
         return float(first)
 
     @property
+    def n_links(self) -> int:
+        """Links of the run (from its arrays, else its meta or reference; 1 if unknown)."""
+        if self.arrays is not None and np.asarray(self.arrays["q_link"]).ndim == 2:
+            return int(np.asarray(self.arrays["q_link"]).shape[1])
+        try:
+            return len(self.meta["params"]["link"])  # type: ignore[index]
+        except (KeyError, TypeError):
+            tgt = self.reference.get("target_deg", self.reference.get("offset_deg"))
+            return len(tgt) if isinstance(tgt, list) else 1
+
+    @property
+    def targets_deg(self) -> tuple[float, ...] | None:
+        """The step target of every link, degrees (None for sines and multisines)."""
+        tgt = self.reference.get("target_deg")
+        if tgt is None:
+            return None
+        vals = list(tgt) if isinstance(tgt, list) else [tgt]
+        if vals and isinstance(vals[0], list):
+            vals = list(vals[0])
+        n = self.n_links
+        if len(vals) == 1 and n > 1:
+            vals = vals * n
+        return tuple(float(v) for v in vals)
+
+    @property
     def duration_s(self) -> float:
         """Last logged time, s (0 without data)."""
         return float(self.arrays["t"][-1]) if self.has_data else 0.0  # type: ignore[index]
@@ -179,6 +215,19 @@ class RunSet:
             if t is not None and t not in out:
                 out.append(t)
         return out
+
+    def target_keys(self) -> list[tuple[float, ...]]:
+        """Distinct per-link step targets (deg) in order of first appearance."""
+        out: list[tuple[float, ...]] = []
+        for r in self.runs:
+            t = r.targets_deg
+            if t is not None and t not in out:
+                out.append(t)
+        return out
+
+    def n_links(self) -> int:
+        """The most links of any run (1 for an empty folder)."""
+        return max((r.n_links for r in self.runs), default=1)
 
     def varying_overrides(self) -> list[tuple[str, str]]:
         """(``set``|``scale``, name) of the overrides that differ between runs (the sweep)."""
@@ -505,13 +554,14 @@ def _settings_for_build(run: RunData) -> dict[str, Any]:
     return settings
 
 
-def linear_model_response(run: RunData, frequencies_hz: np.ndarray) -> np.ndarray:
-    """Frequency response of :func:`linear_model` (link 1 → link 1) at ``frequencies_hz``."""
+def linear_model_response(run: RunData, frequencies_hz: np.ndarray, *, link: int = 0) -> np.ndarray:
+    """Frequency response of :func:`linear_model` (link → the same link, 0-based) at
+    ``frequencies_hz``."""
     import control
 
     sys = linear_model(run)
     w = 2 * np.pi * np.asarray(frequencies_hz, dtype=float)
-    resp = control.frequency_response(sys[0, 0], w)
+    resp = control.frequency_response(sys[link, link], w)
     return np.asarray(resp.complex).reshape(-1)
 
 
@@ -554,16 +604,105 @@ def _colors(n: int) -> list[Any]:
     return [cmap(i % 10) for i in range(max(n, 1))]
 
 
+def _deg(v: float) -> str:
+    return f"{v:g}°"
+
+
+def _key_label(key: tuple[float, ...] | None) -> str:
+    """``90°`` for one link, ``30°/10°`` for two; empty without a step target."""
+    return "/".join(_deg(v) for v in key) if key is not None else ""
+
+
+def _link_title(link: int, n: int, runs: Iterable[RunData], prefix: str = "") -> str:
+    """``link 2: targets 10°, 20°`` (``targets 10°, 20°`` for one link): the distinct step
+    targets of that link among ``runs``."""
+    vals: list[float] = []
+    for r in runs:
+        t = r.targets_deg
+        if t is not None and link < len(t) and t[link] not in vals:
+            vals.append(t[link])
+    what = ("target " if len(vals) == 1 else "targets ") + ", ".join(_deg(v) for v in vals)
+    parts = [p for p in (prefix, f"link {link + 1}" if n > 1 else "") if p]
+    head = ", ".join(parts)
+    if not vals:
+        return head
+    return f"{head}: {what}" if head else what
+
+
+def diverged_at(run: RunData) -> float | None:
+    """Last finite sample time of a diverged run, s (None for other runs or without data)."""
+    if run.status != "diverged" or not run.has_data:
+        return None
+    t = run.series("t")
+    return float(t[-1]) if t.size else None
+
+
 def _label(run: RunData, extra: str = "") -> str:
     s = run.controller + (f" {extra}" if extra else "")
-    if run.status != "completed":
+    at = diverged_at(run)
+    if at is not None:
+        s += f" (diverged at t = {at:.3g} s)"
+    elif run.status != "completed":
         s += f" ({run.status})"
     return s
 
 
-def _mark_end(ax: Any, run: RunData, x: np.ndarray, y: np.ndarray, color: Any) -> None:
-    if run.status != "completed" and x.size:
-        ax.plot(x[-1:], y[-1:], "x", color=color, ms=8, mew=2)
+class _Panel:
+    """One axes and its run curves: at :meth:`finish`, the y range of the completed runs (and
+    the references) holds, a diverged run is clipped to it, and every run that stopped early is
+    marked at its end (``x``; diverged runs with ``diverged at t = … s``)."""
+
+    #: Margin around the completed runs' range, a fraction of its span.
+    PAD = 0.1
+
+    def __init__(self, ax: Any) -> None:
+        self.ax = ax
+        self.curves: list[tuple[RunData, np.ndarray, np.ndarray, Any]] = []
+        self.context: list[np.ndarray] = []
+
+    def plot(self, run: RunData, t: np.ndarray, y: np.ndarray, color: Any, *, step: bool = False,
+             **kw: Any) -> None:  # fmt: skip
+        if step:
+            self.ax.step(t, y, where="post", color=color, **kw)
+        else:
+            self.ax.plot(t, y, color=color, **kw)
+        self.curves.append((run, t, y, color))
+
+    def reference(self, t: np.ndarray, y: np.ndarray, color: Any) -> None:
+        self.ax.plot(t, y, color=color, lw=0.8, alpha=0.5, linestyle=(0, (1, 1)))
+        self.context.append(y)
+
+    def limits(self) -> tuple[float, float] | None:
+        """The range of the completed runs and references, padded (None without any)."""
+        ok = [y for r, _, y, _ in self.curves if r.status == "completed" and y.size]
+        ok += [y for y in self.context if y.size]
+        if not ok:
+            return None
+        lo, hi = min(float(np.min(y)) for y in ok), max(float(np.max(y)) for y in ok)
+        span = hi - lo
+        pad = self.PAD * span if span > 0 else max(self.PAD * abs(hi), 1.0)
+        return lo - pad, hi + pad
+
+    def finish(self) -> None:
+        lim = self.limits()
+        stopped = [c for c in self.curves if c[0].status != "completed" and c[2].size]
+        clip = lim is not None and any(
+            float(np.min(y)) < lim[0] or float(np.max(y)) > lim[1] for _, _, y, _ in stopped
+        )
+        if clip:
+            self.ax.set_ylim(*lim)  # type: ignore[misc]
+        for run, t, y, c in stopped:
+            ye = float(np.clip(y[-1], *lim)) if clip else float(y[-1])  # type: ignore[misc]
+            self.ax.plot([t[-1]], [ye], "x", color=c, ms=8, mew=2, clip_on=False)
+            at = diverged_at(run)
+            if at is not None:
+                off = " (off scale)" if clip and ye != float(y[-1]) else ""
+                # inside the axes: below a marker on the top edge, above one elsewhere
+                top = clip and ye >= lim[1]  # type: ignore[index]
+                self.ax.annotate(f"diverged at t = {at:.3g} s{off}", (t[-1], ye),
+                                 xytext=(-6, -6 if top else 6), textcoords="offset points",
+                                 ha="right", va="top" if top else "bottom", fontsize=7,
+                                 color=c)  # fmt: skip
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -581,152 +720,192 @@ def _plotted(runs: Iterable[RunData]) -> list[RunData]:
     return [r for r in runs if r.has_data and r.series("t").size > 0]
 
 
-def plot_steps(
+def _keys_of(runs: Iterable[RunData]) -> list[tuple[float, ...] | None]:
+    out: list[tuple[float, ...] | None] = []
+    for r in runs:
+        if r.targets_deg not in out:
+            out.append(r.targets_deg)
+    return out
+
+
+def steps_figure(
     rs: RunSet,
-    path: str | Path,
     *,
     what: str = "angle",
     controllers: Sequence[str] | None = None,
     targets: Sequence[float] | None = None,
     title: str | None = None,
-) -> Path:
-    """Link angle (deg) or tracking error q_ref − q (deg) against time: one axes, every run
-    (paper Fig. 5, 6). Colour = target, line style = controller (first solid, second dashed)."""
+) -> Any:
+    """Link angle (deg) or tracking error q_ref − q (deg) against time, one axes per link,
+    every run (paper Fig. 5, 6). Colour = target, line style = controller (first solid,
+    second dashed); each axes' title lists that link's targets."""
     plt = _plt()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     tgts = list(targets) if targets is not None else rs.targets()
-    cols = _colors(len(tgts))
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    drawn_ref: set[float] = set()
     runs = [r for r in _plotted(rs.runs) if r.controller in ctrls]
-    for r in runs:
-        if r.target_deg is not None and r.target_deg not in tgts:
-            continue
-        ti = tgts.index(r.target_deg) if r.target_deg in tgts else 0
-        t = r.series("t")
-        q, ref = np.degrees(r.series("q_link")), np.degrees(r.series("q_ref"))
-        y = q if what == "angle" else ref - q
-        c = cols[ti]
-        tg = f"{r.target_deg:g}°" if r.target_deg is not None else ""
-        ax.plot(t, y, linestyle=_style(ctrls, r.controller), color=c, lw=1.4, label=_label(r, tg))
-        _mark_end(ax, r, t, y, c)
-        if what == "angle" and r.target_deg is not None and r.target_deg not in drawn_ref:
-            ax.plot(t, ref, color=c, lw=0.8, alpha=0.5, linestyle=(0, (1, 1)))
-            drawn_ref.add(r.target_deg)
-    if not runs:
-        _no_data(ax)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("link angle (deg)" if what == "angle" else "tracking error (deg)")
-    if what != "angle":
-        ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.grid(True, alpha=0.3)
-    ax.set_title(title or f"{rs.scenario}: {'link angle' if what == 'angle' else 'tracking error'}")
+    runs = [r for r in runs if r.target_deg is None or r.target_deg in tgts]
+    keys = _keys_of(runs)
+    cols = _colors(len(keys))
+    n = rs.n_links()
+    fig, axes = plt.subplots(n, 1, figsize=(8, 4.5 if n == 1 else 2.6 * n + 0.8), sharex=True,
+                             squeeze=False)  # fmt: skip
+    label = "link angle (deg)" if what == "angle" else "tracking error (deg)"
+    for k in range(n):
+        ax = axes[k, 0]
+        panel = _Panel(ax)
+        drawn_ref: set[Any] = set()
+        for r in (r for r in runs if k < r.n_links):
+            key = r.targets_deg
+            c = cols[keys.index(key)]
+            t = r.series("t", k)
+            q, ref = np.degrees(r.series("q_link", k)), np.degrees(r.series("q_ref", k))
+            y = q if what == "angle" else ref - q
+            panel.plot(r, t, y, c, linestyle=_style(ctrls, r.controller), lw=1.4,
+                       label=_label(r, _key_label(key)))  # fmt: skip
+            if what == "angle" and key is not None and key not in drawn_ref:
+                panel.reference(t, ref, c)
+                drawn_ref.add(key)
+        if what != "angle":
+            ax.axhline(0.0, color="0.6", lw=0.6)
+        panel.finish()
+        if not runs:
+            _no_data(ax)
+        ax.set_ylabel(label if n == 1 else f"link {k + 1}\n{label}")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(_link_title(k, n, runs), fontsize=9, loc="left")
+    axes[-1, 0].set_xlabel("time (s)")
     if runs:
-        ax.legend(fontsize=7, ncol=1, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    return _save(fig, Path(path))
+        axes[0, 0].legend(fontsize=7, ncol=1, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig.suptitle(title or f"{rs.scenario}: {'link angle' if what == 'angle' else 'tracking error'}")
+    return fig
 
 
-def plot_voltage(
+def plot_steps(rs: RunSet, path: str | Path, **kw: Any) -> Path:
+    """:func:`steps_figure` written to ``path`` (PNG)."""
+    return _save(steps_figure(rs, **kw), Path(path))
+
+
+def voltage_figure(
     rs: RunSet,
-    path: str | Path,
     *,
     controllers: Sequence[str] | None = None,
     targets: Sequence[float] | None = None,
     overlay: bool = False,
     title: str | None = None,
-) -> Path:
-    """Motor voltage (V) against time (paper Fig. 7): one panel per controller (their ranges
-    differ by orders of magnitude), or with ``overlay`` one axes (the paper's layout)."""
+) -> Any:
+    """Motor voltage (V) against time (paper Fig. 7): one row per controller (their ranges
+    differ by orders of magnitude), or with ``overlay`` one row (the paper's layout); one
+    column per link."""
     plt = _plt()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     tgts = list(targets) if targets is not None else rs.targets()
-    cols, ctrl_cols = _colors(len(tgts)), _colors(len(ctrls))
-    n = 1 if overlay else max(len(ctrls), 1)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n + 1.0), sharex=True, squeeze=False)
+    plotted = [r for r in _plotted(rs.runs) if r.target_deg is None or r.target_deg in tgts]
+    keys = _keys_of(plotted)
+    cols, ctrl_cols = _colors(len(keys)), _colors(len(ctrls))
+    rows, n = (1 if overlay else max(len(ctrls), 1)), rs.n_links()
+    fig, axes = plt.subplots(rows, n, figsize=(8 if n == 1 else 5.5 * n, 2.2 * rows + 1.0),
+                             sharex=True, squeeze=False)  # fmt: skip
+    panels = {(i, k): _Panel(axes[i, k]) for i in range(rows) for k in range(n)}
     for i, name in enumerate(ctrls):
-        ax = axes[0 if overlay else i, 0]
-        runs = [r for r in _plotted(rs.runs) if r.controller == name]
-        runs = [r for r in runs if r.target_deg is None or r.target_deg in tgts]
-        for r in runs:
-            ti = tgts.index(r.target_deg) if r.target_deg in tgts else 0
-            # one target on one axes: colour the controllers apart (else colour = target)
-            c = ctrl_cols[i] if overlay and len(tgts) == 1 else cols[ti]
-            t, v = r.series("t"), r.series("voltage")
-            tg = f"{r.target_deg:g}°" if r.target_deg is not None else ""
-            ax.step(
-                t, v, where="post", color=c, lw=1.0,
-                linestyle=_style(ctrls, name) if overlay else "-", label=_label(r, tg),
-            )  # fmt: skip
-            _mark_end(ax, r, t, v, c)
-        if not runs and not overlay:
-            _no_data(ax, f"{name}: no data")
-        ax.set_ylabel("voltage (V)")
-        ax.grid(True, alpha=0.3)
-        if not overlay:
-            ax.set_title(name, fontsize=9, loc="left")
-        if runs:
-            ax.legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("time (s)")
+        row = 0 if overlay else i
+        runs = [r for r in plotted if r.controller == name]
+        for k in range(n):
+            ax, panel = axes[row, k], panels[(row, k)]
+            for r in (r for r in runs if k < r.n_links):
+                # one target on one axes: colour the controllers apart (else colour = target)
+                c = ctrl_cols[i] if overlay and len(keys) == 1 else cols[keys.index(r.targets_deg)]
+                panel.plot(r, r.series("t", k), r.series("voltage", k), c, step=True, lw=1.0,
+                           linestyle=_style(ctrls, name) if overlay else "-",
+                           label=_label(r, _key_label(r.targets_deg)))  # fmt: skip
+            if not runs and not overlay:
+                _no_data(ax, f"{name}: no data")
+            if runs and k == n - 1:
+                ax.legend(fontsize=7, loc="upper right")
+            if not overlay:
+                ax.set_title(_link_title(k, n, runs, prefix=name), fontsize=9, loc="left")
+            elif i == 0:
+                ax.set_title(_link_title(k, n, plotted), fontsize=9, loc="left")
+    for (_, k), panel in panels.items():
+        panel.finish()
+        panel.ax.grid(True, alpha=0.3)
+        if k == 0:
+            panel.ax.set_ylabel("voltage (V)")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
     fig.suptitle(title or f"{rs.scenario}: motor voltage")
-    return _save(fig, Path(path))
+    return fig
 
 
-def plot_impacts(rs: RunSet, path: str | Path, *, title: str | None = None) -> Path:
-    """Link angle and tracking error (deg) with the impacts shaded, one column per target
-    (paper Fig. 8)."""
+def plot_voltage(rs: RunSet, path: str | Path, **kw: Any) -> Path:
+    """:func:`voltage_figure` written to ``path`` (PNG)."""
+    return _save(voltage_figure(rs, **kw), Path(path))
+
+
+def impacts_figure(rs: RunSet, *, title: str | None = None) -> Any:
+    """Link angle and tracking error (deg) of every link with the impacts shaded, one column
+    per target (paper Fig. 8)."""
     plt = _plt()
-    ctrls, tgts = rs.controllers(), rs.targets() or [None]  # type: ignore[list-item]
+    ctrls, keys = rs.controllers(), rs.target_keys() or [None]  # type: ignore[list-item]
     cols = _colors(len(ctrls))
-    fig, axes = plt.subplots(
-        2, len(tgts), figsize=(4.2 * len(tgts) + 1.5, 6), sharex=True, squeeze=False
-    )
-    for j, tg in enumerate(tgts):
-        runs = [r for r in _plotted(rs.runs) if r.target_deg == tg]
-        for r in runs:
-            c = cols[ctrls.index(r.controller)]
-            t = r.series("t")
-            q, ref = np.degrees(r.series("q_link")), np.degrees(r.series("q_ref"))
-            ls = _style(ctrls, r.controller)
-            axes[0, j].plot(t, q, color=c, linestyle=ls, lw=1.2, label=_label(r))
-            axes[1, j].plot(t, ref - q, color=c, linestyle=ls, lw=1.2)
-            _mark_end(axes[0, j], r, t, q, c)
+    n = rs.n_links()
+    fig, axes = plt.subplots(2 * n, len(keys), figsize=(4.2 * len(keys) + 1.5, 3.0 * n + 3.0),
+                             sharex=True, squeeze=False)  # fmt: skip
+    for j, key in enumerate(keys):
+        runs = [r for r in _plotted(rs.runs) if r.targets_deg == key]
+        for k in range(n):
+            pa, pe = _Panel(axes[2 * k, j]), _Panel(axes[2 * k + 1, j])
+            for r in (r for r in runs if k < r.n_links):
+                c = cols[ctrls.index(r.controller)]
+                t = r.series("t", k)
+                q, ref = np.degrees(r.series("q_link", k)), np.degrees(r.series("q_ref", k))
+                ls = _style(ctrls, r.controller)
+                pa.plot(r, t, q, c, linestyle=ls, lw=1.2, label=_label(r))
+                pe.plot(r, t, ref - q, c, linestyle=ls, lw=1.2)
+            pa.finish()
+            pe.finish()
+            head = f"target {_key_label(key)}" if key is not None else rs.scenario
+            pa.ax.set_title(_link_title(k, n, runs) if n > 1 else head, fontsize=9)
         for d in runs[0].impacts if runs else []:
-            for ax in axes[:, j]:
+            link = int(d.get("link", 1)) - 1
+            for ax in axes[2 * link : 2 * link + 2, j]:
                 ax.axvspan(d["at_s"], d["at_s"] + d["duration_s"], color="red", alpha=0.25)
                 ax.axvline(d["at_s"], color="red", lw=0.6, alpha=0.6)
-            axes[0, j].annotate(
+            axes[2 * link, j].annotate(
                 f"impact {d['torque_Nm']:g} N m, {1e3 * d['duration_s']:g} ms",
                 (d["at_s"], 1.0), xycoords=("data", "axes fraction"), fontsize=7,
                 color="red", va="top", ha="left",
             )  # fmt: skip
         if not runs:
             _no_data(axes[0, j])
-        axes[0, j].set_title(f"target {tg:g}°" if tg is not None else rs.scenario, fontsize=9)
-        axes[1, j].set_xlabel("time (s)")
+        axes[-1, j].set_xlabel("time (s)")
         for ax in axes[:, j]:
             ax.grid(True, alpha=0.3)
-    axes[0, 0].set_ylabel("link angle (deg)")
-    axes[1, 0].set_ylabel("tracking error (deg)")
+    for k in range(n):
+        which = f"link {k + 1} " if n > 1 else "link "
+        axes[2 * k, 0].set_ylabel(f"{which}angle (deg)")
+        axes[2 * k + 1, 0].set_ylabel(f"{which if n > 1 else ''}tracking error (deg)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.suptitle(title or f"{rs.scenario}: impacts")
     fig.tight_layout()
-    return _save(fig, Path(path))
+    return fig
 
 
-def plot_sweep(
-    rs: RunSet,
-    path: str | Path,
-    *,
-    controllers: Sequence[str] | None = None,
-    title: str | None = None,
-) -> Path:
+def plot_impacts(rs: RunSet, path: str | Path, **kw: Any) -> Path:
+    """:func:`impacts_figure` written to ``path`` (PNG)."""
+    return _save(impacts_figure(rs, **kw), Path(path))
+
+
+def sweep_figure(
+    rs: RunSet, *, controllers: Sequence[str] | None = None, title: str | None = None
+) -> Any:
     """Robustness overlays (paper Fig. 10–12): link angle (deg) per sweep point or Monte Carlo
-    sample, one panel per controller (rows) × target (columns)."""
+    sample, one row per controller and link, one column per target."""
     plt = _plt()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
-    tgts = rs.targets() or [None]  # type: ignore[list-item]
+    keys = rs.target_keys() or [None]  # type: ignore[list-item]
+    n = rs.n_links()
     mc = any(r.mc_sample is not None for r in rs.runs)
     labels: list[str] = []
     for r in rs.runs:
@@ -734,99 +913,126 @@ def plot_sweep(
         if lab not in labels:
             labels.append(lab)
     cols = _colors(len(labels))
+    rows = len(ctrls) * n
     fig, axes = plt.subplots(
-        len(ctrls), len(tgts), figsize=(4.0 * len(tgts) + 1.5, 2.3 * len(ctrls) + 0.8),
+        rows, len(keys), figsize=(4.0 * len(keys) + 1.5, 2.3 * rows + 0.8),
         sharex=True, squeeze=False,
     )  # fmt: skip
     for i, name in enumerate(ctrls):
-        for j, tg in enumerate(tgts):
-            ax = axes[i, j]
-            runs = [r for r in _plotted(rs.runs) if r.controller == name and r.target_deg == tg]
-            for r in runs:
-                lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
-                c = cols[labels.index(lab)]
-                t = r.series("t")
-                q = np.degrees(r.series("q_link"))
-                lab_r = None if mc else _label(r, lab).replace(f"{name} ", "", 1)
-                ax.plot(t, q, color=c, lw=0.9 if mc else 1.2, alpha=0.7 if mc else 1.0, label=lab_r)
-                _mark_end(ax, r, t, q, c)
-            if runs:
-                r0 = runs[0]
-                ax.plot(r0.series("t"), np.degrees(r0.series("q_ref")), color="0.3", lw=0.7,
-                        linestyle=(0, (1, 1)))  # fmt: skip
-                if not mc:
-                    ax.legend(fontsize=6, loc="lower right")
-            else:
-                _no_data(ax)
-            ax.grid(True, alpha=0.3)
-            if i == 0:
-                ax.set_title(f"target {tg:g}°" if tg is not None else "", fontsize=9)
-            if j == 0:
-                ax.set_ylabel(f"{name}\nlink angle (deg)", fontsize=8)
+        for j, key in enumerate(keys):
+            runs = [r for r in _plotted(rs.runs) if r.controller == name and r.targets_deg == key]
+            for k in range(n):
+                ax = axes[i * n + k, j]
+                panel = _Panel(ax)
+                for r in (r for r in runs if k < r.n_links):
+                    lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
+                    lab_r = None if mc else _label(r, lab).replace(f"{name} ", "", 1)
+                    panel.plot(r, r.series("t", k), np.degrees(r.series("q_link", k)),
+                               cols[labels.index(lab)], lw=0.9 if mc else 1.2,
+                               alpha=0.7 if mc else 1.0, label=lab_r)  # fmt: skip
+                if runs:
+                    r0 = runs[0]
+                    panel.reference(r0.series("t", k), np.degrees(r0.series("q_ref", k)), "0.3")
+                    if not mc:
+                        ax.legend(fontsize=6, loc="lower right")
+                else:
+                    _no_data(ax)
+                panel.finish()
+                ax.grid(True, alpha=0.3)
+                if n > 1:
+                    ax.set_title(_link_title(k, n, runs), fontsize=8, loc="left")
+                elif i == 0:
+                    ax.set_title(f"target {_key_label(key)}" if key is not None else "", fontsize=9)
+                if j == 0:
+                    which = f"link {k + 1} " if n > 1 else "link "
+                    ax.set_ylabel(f"{name}\n{which}angle (deg)", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     what = "Monte Carlo samples" if mc else ", ".join(k for _, k in rs.varying_overrides())
     fig.suptitle(title or f"{rs.scenario}: {what}")
     fig.tight_layout()
-    return _save(fig, Path(path))
+    return fig
 
 
-def plot_bode(rs: RunSet, path: str | Path, *, title: str | None = None) -> Path:
-    """Bode magnitude (dB) and phase (deg) against Hz (paper Fig. 9): measured q_ref → q_link
-    (markers), theory of the linearized loop (four repeated poles, solid black) and the loop
-    linearised by python-control (dashed), per controller."""
+def plot_sweep(rs: RunSet, path: str | Path, **kw: Any) -> Path:
+    """:func:`sweep_figure` written to ``path`` (PNG)."""
+    return _save(sweep_figure(rs, **kw), Path(path))
+
+
+def bode_figure(rs: RunSet, *, title: str | None = None) -> Any:
+    """Bode magnitude (dB) and phase (deg) against Hz (paper Fig. 9), one column per link:
+    measured q_ref → q_link (markers), theory of the linearized loop (four repeated poles,
+    solid black) and the loop linearised by python-control (dashed), per controller."""
     plt = _plt()
-    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    n = rs.n_links()
+    fig, axes = plt.subplots(2, n, figsize=(8 if n == 1 else 5.5 * n, 6.5), sharex=True,
+                             squeeze=False)  # fmt: skip
     ctrls = rs.controllers()
     cols = _colors(len(ctrls))
-    theory_drawn: list[list[float]] = []
-    any_data = False
     notes: list[str] = []
-    for r in rs.runs:
-        if not r.has_data or r.reference.get("type") not in ("multisine", "sine"):
-            continue
-        fr = frequency_response(r)
-        f, h = fr["frequencies_hz"], fr["response"]
-        c = cols[ctrls.index(r.controller)]
-        fine = np.geomspace(f.min() / 2, f.max() * 2, 300)
-        ok = np.isfinite(h) & (np.abs(h) > 0)
-        good, bad = ok & fr["reliable"], ok & ~fr["reliable"]
-        mag, ph = 20 * np.log10(np.abs(h[ok])), np.degrees(np.unwrap(np.angle(h[ok])))
-        sel_good, sel_bad = good[ok], bad[ok]
-        am.semilogx(f[good], mag[sel_good], "o", color=c, label=f"{_label(r)} measured")
-        ap.semilogx(f[good], ph[sel_good], "o", color=c)
-        if bad.any():
-            am.semilogx(f[bad], mag[sel_bad], "o", mfc="none", color=c,
-                        label=f"{r.controller}: window < 1 period (unreliable)")  # fmt: skip
-            ap.semilogx(f[bad], ph[sel_bad], "o", mfc="none", color=c)
-        any_data = any_data or bool(ok.any())
-        g = chain_gains(r)
-        if g is not None and g not in theory_drawn:
-            th = chain_theory(g, fine)
-            lab = f"theory: {len(g)} repeated poles" if len(theory_drawn) == 0 else "theory"
-            am.semilogx(fine, 20 * np.log10(np.abs(th)), "-", color="k", lw=1.2, label=lab)
-            ap.semilogx(fine, np.degrees(np.unwrap(np.angle(th))), "-", color="k", lw=1.2)
-            theory_drawn.append(g)
-        try:
-            lm = linear_model_response(r, fine)
-            am.semilogx(fine, 20 * np.log10(np.abs(lm)), "--", color=c, lw=1.2,
-                        label=f"{r.controller} linearised loop (python-control)")  # fmt: skip
-            ap.semilogx(fine, np.degrees(np.unwrap(np.angle(lm))), "--", color=c, lw=1.2)
-        except ReportError as e:
-            notes.append(str(e))
-    if not any_data:
-        _no_data(am)
-    am.set_ylabel("magnitude (dB)")
-    ap.set_ylabel("phase (deg)")
-    ap.set_xlabel("frequency (Hz)")
-    for ax in (am, ap):
-        ax.grid(True, which="both", alpha=0.3)
-    if any_data:
-        am.legend(fontsize=7, loc="lower left")
+    for k in range(n):
+        am, ap = axes[0, k], axes[1, k]
+        theory_drawn: list[list[float]] = []
+        any_data = False
+        for r in rs.runs:
+            if not r.has_data or r.reference.get("type") not in ("multisine", "sine"):
+                continue
+            if k >= r.n_links:
+                continue
+            fr = frequency_response(r, link=k)
+            f, h = fr["frequencies_hz"], fr["response"]
+            c = cols[ctrls.index(r.controller)]
+            fine = np.geomspace(f.min() / 2, f.max() * 2, 300)
+            ok = np.isfinite(h) & (np.abs(h) > 0)
+            good, bad = ok & fr["reliable"], ok & ~fr["reliable"]
+            mag, ph = 20 * np.log10(np.abs(h[ok])), np.degrees(np.unwrap(np.angle(h[ok])))
+            sel_good, sel_bad = good[ok], bad[ok]
+            am.semilogx(f[good], mag[sel_good], "o", color=c, label=f"{_label(r)} measured")
+            ap.semilogx(f[good], ph[sel_good], "o", color=c)
+            if bad.any():
+                am.semilogx(f[bad], mag[sel_bad], "o", mfc="none", color=c,
+                            label=f"{r.controller}: window < 1 period (unreliable)")  # fmt: skip
+                ap.semilogx(f[bad], ph[sel_bad], "o", mfc="none", color=c)
+            any_data = any_data or bool(ok.any())
+            g = chain_gains(r)
+            if g is not None and g not in theory_drawn:
+                th = chain_theory(g, fine)
+                lab = f"theory: {len(g)} repeated poles" if len(theory_drawn) == 0 else "theory"
+                am.semilogx(fine, 20 * np.log10(np.abs(th)), "-", color="k", lw=1.2, label=lab)
+                ap.semilogx(fine, np.degrees(np.unwrap(np.angle(th))), "-", color="k", lw=1.2)
+                theory_drawn.append(g)
+            try:
+                lm = linear_model_response(r, fine, link=k)
+                am.semilogx(fine, 20 * np.log10(np.abs(lm)), "--", color=c, lw=1.2,
+                            label=f"{r.controller} linearised loop (python-control)")  # fmt: skip
+                ap.semilogx(fine, np.degrees(np.unwrap(np.angle(lm))), "--", color=c, lw=1.2)
+            except ReportError as e:
+                if str(e) not in notes:
+                    notes.append(str(e))
+        if not any_data:
+            _no_data(am)
+        if n > 1:
+            am.set_title(f"link {k + 1}", fontsize=9, loc="left")
+        ap.set_xlabel("frequency (Hz)")
+        for ax in (am, ap):
+            ax.grid(True, which="both", alpha=0.3)
+        if any_data and k == 0:
+            am.legend(fontsize=7, loc="lower left")
+    axes[0, 0].set_ylabel("magnitude (dB)")
+    axes[1, 0].set_ylabel("phase (deg)")
     if notes:
-        ap.text(0.01, 0.02, "\n".join(notes)[:300], transform=ap.transAxes, fontsize=6, color="0.4")
+        axes[1, 0].text(0.01, 0.02, "\n".join(notes)[:300], transform=axes[1, 0].transAxes,
+                        fontsize=6, color="0.4")  # fmt: skip
     fig.suptitle(title or f"{rs.scenario}: frequency response q_ref → q_link")
-    return _save(fig, Path(path))
+    return fig
+
+
+def plot_bode(rs: RunSet, path: str | Path, **kw: Any) -> Path:
+    """:func:`bode_figure` written to ``path`` (PNG)."""
+    return _save(bode_figure(rs, **kw), Path(path))
+
+
+_KINDS = ("bode", "monte_carlo", "sweep", "impacts", "link_angle", "tracking_error", "voltage")
 
 
 def figure_kinds(rs: RunSet) -> list[str]:
@@ -862,20 +1068,22 @@ def write_report(
     rs = load_runs(run_dir)
     out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
     name = prefix or _safe(rs.scenario)
-    paths = []
-    for kind in figure_kinds(rs):
-        p = out / f"{name}_{kind}.png"
-        if kind == "bode":
-            paths.append(plot_bode(rs, p))
-        elif kind in ("monte_carlo", "sweep"):
-            paths.append(plot_sweep(rs, p))
-        elif kind == "impacts":
-            paths.append(plot_impacts(rs, p))
-        elif kind == "voltage":
-            paths.append(plot_voltage(rs, p))
-        else:
-            paths.append(plot_steps(rs, p, what="angle" if kind == "link_angle" else "error"))
-    return paths
+    return [_save(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
+
+
+def figure(rs: RunSet, kind: str) -> Any:
+    """The matplotlib Figure of one of :func:`figure_kinds` (not saved; close it when done)."""
+    if kind == "bode":
+        return bode_figure(rs)
+    if kind in ("monte_carlo", "sweep"):
+        return sweep_figure(rs)
+    if kind == "impacts":
+        return impacts_figure(rs)
+    if kind == "voltage":
+        return voltage_figure(rs)
+    if kind in ("link_angle", "tracking_error"):
+        return steps_figure(rs, what="angle" if kind == "link_angle" else "error")
+    raise ReportError(f"unknown figure kind {kind!r}; expected one of {_KINDS}")
 
 
 def _safe(s: str) -> str:

@@ -16,6 +16,7 @@ from fjr_mj.report import (
     ReportError,
     RunData,
     chain_theory,
+    figure,
     figure_kinds,
     frequency_response,
     impact_recovery,
@@ -260,3 +261,162 @@ def test_impact_recovery_that_never_ends_or_never_starts():
     rec = impact_recovery(_synthetic(t, bump, np.full_like(t, tgt), step, impacts=imp))
     assert rec["recovered"] and rec["recovery_s"] == 0.0
     np.testing.assert_allclose(rec["peak_deviation_deg"], 0.5, rtol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# n-link runs and a diverged run, from synthetic run folders
+# --------------------------------------------------------------------------------------------
+
+T_END, T_DIV = 1.0, 0.6  # s: completed runs' horizon; the diverged run's last finite sample
+
+
+def _write_folder(root: Path, name: str, runs: list[dict]) -> Path:
+    """A run folder as fjr_mj.sweep writes it: summary.json and <id>.npz (arrays + JSON meta)."""
+    root.mkdir(parents=True)
+    entries = []
+    for r in runs:
+        t = np.arange(0.0, (T_DIV if r["diverged"] else T_END) + 5e-4, 1e-3)
+        tgt = np.radians(r["target_deg"])
+        # first-order step response, time constant tau; the diverged run blows up after 0.3 s
+        q = np.outer(1 - np.exp(-t / r["tau"]), tgt)
+        if r["diverged"]:
+            q = q + np.outer(np.expm1(np.maximum(t - 0.3, 0) * 30.0), [1.0, 0.5])
+        volt = np.clip(np.radians(r["target_deg"]) - q, -1, 1) * 10.0 * r.get("vscale", 1.0)
+        if r["diverged"]:
+            volt = 10.0 * (np.radians(r["target_deg"]) - q)  # unsaturated: huge
+        arrays = {
+            "t": t, "q_link": q, "dq_link": np.gradient(q, t, axis=0), "q_motor": q + 0.01,
+            "dq_motor": np.gradient(q, t, axis=0), "voltage": volt, "voltage_command": volt,
+            "q_ref": np.broadcast_to(tgt, q.shape).copy(),
+        }  # fmt: skip
+        status = "diverged" if r["diverged"] else "completed"
+        meta = {"id": r["id"], "params": {"link": [{"length": 0.5}, {"length": 0.3}]},
+                "disturbances": [], "status": status}  # fmt: skip
+        np.savez(root / f"{r['id']}.npz", **arrays, meta=np.array(json.dumps(meta)))
+        entries.append({
+            "id": r["id"],
+            "controller": {"type": "pd", "kp": 40.0, "kd": 10.0, **r.get("label", {})},
+            "reference": {"type": "step", "target_deg": list(r["target_deg"])},
+            "overrides": {"set": {}, "scale": r.get("scale", {})},
+            "status": "diverged" if r["diverged"] else "completed",
+            "reason": "state out of bounds" if r["diverged"] else None,
+            "metrics": {"bounded": not r["diverged"]},
+        })  # fmt: skip
+    (root / "summary.json").write_text(json.dumps({"scenario": name, "runs": entries}))
+    return root
+
+
+@pytest.fixture(scope="module")
+def two_link_steps(tmp_path_factory) -> Path:
+    soft = {"label": {"label": "soft"}}
+    runs = [
+        {"id": "000-pd-30_10deg", "target_deg": (30.0, 10.0), "tau": 0.1, "diverged": False},
+        {"id": "001-pd-60_20deg", "target_deg": (60.0, 20.0), "tau": 0.1, "diverged": False},
+        {"id": "002-soft-30_10deg", "target_deg": (30.0, 10.0), "tau": 0.2, "diverged": False,
+         **soft},
+        {"id": "003-soft-60_20deg", "target_deg": (60.0, 20.0), "tau": 0.2, "diverged": True,
+         **soft},
+    ]  # fmt: skip
+    return _write_folder(tmp_path_factory.mktemp("nlink") / "two_link", "two_link", runs)
+
+
+def _data_axes(fig) -> list:
+    return [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+
+
+def _diverged_line(ax):
+    (line,) = [ln for ln in ax.lines if "diverged at t = 0.6 s" in str(ln.get_label())]
+    return line
+
+
+def _padded(lo: float, hi: float) -> tuple[float, float]:
+    # The completed runs' range plus 10 % of its span on each side (report._Panel.PAD).
+    return lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo)
+
+
+def test_steps_draw_every_link_and_clip_the_diverged_run(two_link_steps):
+    import matplotlib.pyplot as plt
+
+    rs = load_runs(two_link_steps)
+    assert rs.n_links() == 2
+    assert rs.target_keys() == [(30.0, 10.0), (60.0, 20.0)]
+    fig = figure(rs, "link_angle")
+    axes = _data_axes(fig)
+    assert len(axes) == 2  # one per link
+    assert axes[0].get_title(loc="left") == "link 1: targets 30°, 60°"
+    assert axes[1].get_title(loc="left") == "link 2: targets 10°, 20°"
+    for k, ax in enumerate(axes):
+        # 4 runs + one reference per target + one end marker for the diverged run
+        assert len(ax.lines) == 4 + 2 + 1
+        # The completed runs and references span 0 .. the largest target of the link.
+        top = (60.0, 20.0)[k]
+        np.testing.assert_allclose(ax.get_ylim(), _padded(0.0, top), rtol=0, atol=1e-9)
+        bad = _diverged_line(ax)
+        assert np.max(bad.get_ydata()) > 10 * top  # it would have flattened the others
+        (mark,) = [ln for ln in ax.lines if ln.get_marker() == "x"]
+        assert mark.get_xdata()[0] == pytest.approx(T_DIV, abs=1e-9)
+        assert ax.get_ylim()[0] <= mark.get_ydata()[0] <= ax.get_ylim()[1]
+    texts = [t.get_text() for t in axes[0].texts]
+    assert "diverged at t = 0.6 s (off scale)" in texts
+    labels = [str(ln.get_label()) for ln in axes[0].lines]
+    assert "soft 60°/20° (diverged at t = 0.6 s)" in labels
+    assert "pd 30°/10°" in labels
+    plt.close(fig)
+
+
+def test_tracking_error_and_voltage_per_link(two_link_steps):
+    import matplotlib.pyplot as plt
+
+    rs = load_runs(two_link_steps)
+    fig = figure(rs, "tracking_error")
+    for k, ax in enumerate(_data_axes(fig)):
+        assert len(ax.lines) == 4 + 1 + 1  # runs, the zero line, the diverged run's marker
+        # Completed runs' error target·e^(-t/tau): from the largest target at t = 0 down to
+        # the smallest value at T_END (pd 30°/10°, tau 0.1 s).
+        lo = (30.0, 10.0)[k] * math.exp(-T_END / 0.1)
+        np.testing.assert_allclose(ax.get_ylim(), _padded(lo, (60.0, 20.0)[k]), atol=1e-9)
+    plt.close(fig)
+
+    fig = figure(rs, "voltage")
+    axes = np.array(_data_axes(fig)).reshape(2, 2)  # controllers x links
+    assert [ax.get_title(loc="left") for ax in axes.flat] == [
+        "pd, link 1: targets 30°, 60°",
+        "pd, link 2: targets 10°, 20°",
+        "soft, link 1: targets 30°, 60°",
+        "soft, link 2: targets 10°, 20°",
+    ]
+    for k in range(2):
+        assert len(axes[0, k].lines) == 2  # pd: two completed runs
+        assert len(axes[1, k].lines) == 2 + 1  # soft: one completed, one diverged + marker
+        # soft's completed run: 10 V/rad of error, 10·rad(target)·e^(-t/0.2) (below the 10 V
+        # clip), so from t = 0 to T_END
+        hi = 10.0 * math.radians((30.0, 10.0)[k])
+        lo = hi * math.exp(-T_END / 0.2)
+        np.testing.assert_allclose(axes[1, k].get_ylim(), _padded(lo, hi), atol=1e-9)
+        assert np.max(np.abs(_diverged_line(axes[1, k]).get_ydata())) > 10 * hi
+    plt.close(fig)
+
+
+def test_sweep_of_two_links_with_a_diverged_point(tmp_path):
+    import matplotlib.pyplot as plt
+
+    runs = [
+        {"id": f"00{i}-pd-30_10deg", "target_deg": (30.0, 10.0), "tau": 0.1 * (i + 1),
+         "diverged": i == 2, "scale": {"link.mass": m}}
+        for i, m in enumerate((0.5, 1.0, 1.5))
+    ]  # fmt: skip
+    folder = _write_folder(tmp_path / "sw", "two_link_sweep", runs)
+    rs = load_runs(folder)
+    assert figure_kinds(rs) == ["sweep"]
+    fig = figure(rs, "sweep")
+    axes = _data_axes(fig)
+    assert len(axes) == 2  # one controller x two links, one target
+    assert axes[0].get_title(loc="left") == "link 1: target 30°"
+    assert axes[1].get_title(loc="left") == "link 2: target 10°"
+    for k, ax in enumerate(axes):
+        assert len(ax.lines) == 3 + 1 + 1  # sweep points, reference, marker
+        np.testing.assert_allclose(ax.get_ylim(), _padded(0.0, (30.0, 10.0)[k]), atol=1e-9)
+        assert "link.mass x1.5 (diverged at t = 0.6 s)" in [str(ln.get_label()) for ln in ax.lines]
+    plt.close(fig)
+    for p in write_report(folder, tmp_path / "figs"):
+        _assert_png(p)
