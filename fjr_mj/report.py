@@ -884,9 +884,13 @@ def impacts_figure(rs: RunSet, *, title: str | None = None) -> Any:
         which = f"link {k + 1} " if n > 1 else "link "
         axes[2 * k, 0].set_ylabel(f"{which}angle (deg)")
         axes[2 * k + 1, 0].set_ylabel(f"{which if n > 1 else ''}tracking error (deg)")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    legend: dict[str, Any] = {}  # every run of every column, once
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(lab, h)
+    if legend:
+        fig.legend(list(legend.values()), list(legend), fontsize=7, loc="center left",
+                   bbox_to_anchor=(1.0, 0.5))  # fmt: skip
     fig.suptitle(title or f"{rs.scenario}: impacts")
     fig.tight_layout()
     return fig

@@ -291,7 +291,7 @@ def _write_folder(root: Path, name: str, runs: list[dict]) -> Path:
         }  # fmt: skip
         status = "diverged" if r["diverged"] else "completed"
         meta = {"id": r["id"], "params": {"link": [{"length": 0.5}, {"length": 0.3}]},
-                "disturbances": [], "status": status}  # fmt: skip
+                "disturbances": r.get("impacts", []), "status": status}  # fmt: skip
         np.savez(root / f"{r['id']}.npz", **arrays, meta=np.array(json.dumps(meta)))
         entries.append({
             "id": r["id"],
@@ -420,3 +420,32 @@ def test_sweep_of_two_links_with_a_diverged_point(tmp_path):
     plt.close(fig)
     for p in write_report(folder, tmp_path / "figs"):
         _assert_png(p)
+
+
+def test_impacts_of_two_links(tmp_path):
+    import matplotlib.patches
+    import matplotlib.pyplot as plt
+
+    imp = [{"type": "impact", "link": 2, "at_s": 0.2, "torque_Nm": 1.0, "duration_s": 0.05}]
+    runs = [
+        {"id": "000-pd-30_10deg", "target_deg": (30.0, 10.0), "tau": 0.1, "diverged": False,
+         "impacts": imp},
+        {"id": "001-pd-60_20deg", "target_deg": (60.0, 20.0), "tau": 0.1, "diverged": True,
+         "impacts": imp},
+    ]  # fmt: skip
+    rs = load_runs(_write_folder(tmp_path / "imp", "two_link_impacts", runs))
+    assert figure_kinds(rs) == ["impacts", "voltage"]
+    fig = figure(rs, "impacts")
+    axes = np.array(_data_axes(fig)).reshape(4, 2)  # (angle, error) x 2 links; 2 targets
+    assert axes[0, 0].get_title() == "link 1: target 30°"
+    assert axes[2, 1].get_title() == "link 2: target 20°"
+    for j in range(2):
+        shaded = [any(isinstance(p, matplotlib.patches.Polygon) or
+                      isinstance(p, matplotlib.patches.Rectangle) for p in ax.patches)
+                  for ax in axes[:, j]]  # fmt: skip
+        assert shaded == [False, False, True, True]  # the impact hit link 2 only
+    # target 60°/20° holds only the diverged run: no completed range, drawn as it is, marked
+    assert [ln.get_marker() for ln in axes[0, 1].lines].count("x") == 1
+    (legend,) = fig.legends  # both runs, though each appears in one column only
+    assert [t.get_text() for t in legend.get_texts()] == ["pd", "pd (diverged at t = 0.6 s)"]
+    plt.close(fig)
