@@ -65,9 +65,9 @@ ROBOT_RATE_HZ = 50.0
 
 #: Default of ``write_recording(max_series_runs=...)``: how many runs keep their full time
 #: series. Measured on 500 runs of 8 s at 1 kHz with 2 links: each run with series adds about
-#: 2.5 MB and 0.1 s to ``rerun rrd verify`` (which decodes every chunk), the metrics of all 500
-#: runs 0.1 MB. 30 keeps such a recording near 75 MB and 3 s to load whatever the sweep's size,
-#: and 30 runs are about as many as one overview plot can show apart.
+#: 2.5 MB and 45 ms to ``rerun rrd verify`` (which decodes every chunk); the metrics of all
+#: 500 runs take 0.1 MB. With 30 such a recording stays near 75 MB and 1.3 s to decode, however
+#: large the sweep, and 30 runs are about as many as one overview plot can tell apart.
 MAX_SERIES_RUNS = 30
 
 #: rerun's default vertical field of view of a 3-D eye (re_view_spatial ``Eye::DEFAULT_FOV_Y``).

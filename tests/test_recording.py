@@ -475,8 +475,9 @@ def test_diverged_runs_keep_series(tmp_path):
     assert text[33] == ["r33 (diverged): series, diverged #1"]
 
 
-def test_default_bound():
-    assert MAX_SERIES_RUNS == 30  # README, "Viewing a recording", and the report's evidence
+def test_the_readme_states_the_default_bound():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    assert f"`max_series_runs` runs ({MAX_SERIES_RUNS} by default)" in readme
 
 
 # --------------------------------------------------------------------------------------------
