@@ -618,9 +618,11 @@ def write_recording(
 ) -> Path:
     """Write one ``.rrd``: every run's metrics, the series of a bounded selection, a blueprint.
 
-    ``runs`` is iterated once. Only the runs still candidates for the selection are held
-    (at most 4 · ``max_series_runs``); their arrays are read when they are logged, at the
-    end, so ``runs`` may yield :class:`NpzRun` objects read on demand.
+    ``runs`` is iterated once. With ``metrics``, the selection is made from them first and each
+    selected run is logged as it comes, so no run is held; without, every run's metrics are
+    computed from its arrays and only the runs still candidates are held (at most
+    4 · ``max_series_runs``) and logged at the end. Either way ``runs`` may yield
+    :class:`NpzRun` objects, read on demand.
 
     Args:
         path: output file.
@@ -628,8 +630,9 @@ def write_recording(
             :class:`NpzRun`, or None for a failed run: metrics only), or :class:`NpzRun`.
         scenario: the scenario name (the recording's name in the viewer).
         recording_id: default: a fresh UUID (every recording its own source in the viewer).
-        metrics: run id -> metrics of summary.json. A run without an entry gets
-            :func:`fjr_mj.metrics.compute_metrics` of its arrays (no step target: no overshoot).
+        metrics: run id -> metrics of summary.json, in sweep order (None for a failed run). A
+            run without an entry gets :func:`fjr_mj.metrics.compute_metrics` of its arrays (no
+            step target: no overshoot).
         max_series_runs: how many runs keep their full time series (see
             :func:`select_series_runs`; None: every run, 0: none).
 
@@ -639,36 +642,58 @@ def write_recording(
     import rerun as rr
 
     path = Path(path)
+    rec = rr.RecordingStream(
+        APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()), send_properties=False
+    )
+    rec.send_recording_name(scenario)
+    rec.save(path)  # the blueprint follows, once the runs with series are known
+
+    planned: dict[str, str] | None = None
+    if metrics is not None:
+        planned = dict(
+            select_series_runs(
+                ((rid, m, m.get("bounded") is False) for rid, m in metrics.items() if m),
+                max_series_runs,
+            )
+        )
+    colour = {rid: k for k, rid in enumerate(planned or {})}
     sel = _Selector(max_series_runs)
+    logged: list[tuple[str, int, float]] = []  # (id, links, reach)
+
+    def series(rid: str, res: Any, k: int) -> None:
+        n = _n_links(res)
+        log_run(rec, rid, res, color=run_color(k))
+        logged.append((rid, n, float(np.sum(_lengths(res, n)))))
+
     ids: list[str] = []
     rows: list[Mapping[str, Any] | None] = []
     status: list[str] = []
     for rid, res in _pairs(runs):
-        m = (metrics or {}).get(rid) if metrics is not None and rid in metrics else None
+        m = metrics.get(rid) if metrics is not None else None
         if res is None:
             st = "failed"
         else:
             if m is None:
                 m = _computed_metrics(res)
             st = _status(res)
-            if m is not None and m.get("bounded") is False:
-                st = "diverged" if st == "completed" else st
-            sel.offer(rid, m, st != "completed", res)
+            if st == "completed" and m is not None and m.get("bounded") is False:
+                st = "diverged"
+            if planned is None:
+                sel.offer(rid, m, st != "completed", res)
+            elif rid in planned:
+                series(rid, res, colour[rid])
         ids.append(rid)
         rows.append(m)
         status.append(st)
-    chosen = sel.chosen()
-    held = sel.held
+    if planned is None:
+        chosen = sel.chosen()
+        for k, (rid, _) in enumerate(chosen):
+            series(rid, sel.held[rid], k)
+    else:
+        done = {rid for rid, _, _ in logged}
+        chosen = [(rid, why) for rid, why in planned.items() if rid in done]
     why = dict(chosen)
 
-    rec = rr.RecordingStream(
-        APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()), send_properties=False
-    )
-    rec.send_recording_name(scenario)
-    series_ids = [rid for rid, _ in chosen]
-    n_links = [_n_links(held[r]) for r in series_ids]
-    reach = [float(np.sum(_lengths(held[r], n))) for r, n in zip(series_ids, n_links, strict=True)]
-    rec.save(path, default_blueprint=default_blueprint(series_ids, n_links, reach=reach))
     labels = [
         rid
         + ("" if st == "completed" else f" ({st})")
@@ -679,8 +704,10 @@ def write_recording(
     log_metrics(rec, ids, rows, labels, levels)
     rec.log("about", rr.TextDocument(_about(scenario, ids, status, chosen, max_series_runs),
                                      media_type="text/markdown"), static=True)  # fmt: skip
-    for k, (rid, _) in enumerate(chosen):
-        log_run(rec, rid, held[rid], color=run_color(k))
+    bp = default_blueprint(
+        [r for r, _, _ in logged], [n for _, n, _ in logged], reach=[x for _, _, x in logged]
+    )
+    rec.send_blueprint(bp, make_active=False, make_default=True)
     rec.flush()
     rec.disconnect()
     return path
@@ -714,7 +741,8 @@ def _about(
         "",
         f"Full time series for {len(chosen)} runs (`max_series_runs` = {limit}): every run "
         "when there are no more than that, else the first runs, diverged runs, the worst IAE "
-        "and the largest overshoot in turn. The npz of every run holds all of its series.",
+        "and the largest overshoot in turn. The npz files of `fjr-mj run` hold every run's "
+        "series.",
         "",
     ]
     lines += [f"- `{rid}`: {reason}" for rid, reason in chosen]

@@ -458,11 +458,24 @@ def test_large_sweep_recording_streams_and_bounds_series(tmp_path):
     assert series == ["r00", "r01", "r02", "r58", "r59"]
     assert sorted(set(read)) == series  # the other runs' arrays were never read
     assert rows["/metrics/iae_rad_s"] == n_runs  # but every run's metrics are there
-    # Candidates of two reasons (first, IAE) alive at once, plus the run being offered and the
-    # one before it.
-    assert Synthetic.peak <= 2 * limit + 2
+    # With metrics the selection comes first: no run is held, only the one being logged and
+    # the one before it are alive.
+    assert Synthetic.peak <= 2
     views = _reachable_views(_blueprint(path))
     assert {_origin(v).split("/")[2] for v in views if _origin(v).endswith("/robot")} == set(series)
+
+
+def test_without_metrics_only_candidates_are_held(tmp_path):
+    n_runs, limit = 60, 5
+    Synthetic.live = Synthetic.peak = 0
+    gen = ((f"r{i:02d}", Synthetic(i)) for i in range(n_runs))
+    path = write_recording(tmp_path / "r.rrd", gen, max_series_runs=limit)
+    # metrics computed from the arrays: IAE grows with i (q_ref = 0.1 i, q ramps to it)
+    series = sorted({p.split("/")[2] for p in _rows(path) if p.startswith("/runs/")})
+    assert series == ["r00", "r01", "r02", "r58", "r59"]
+    # Candidates of two reasons (first, IAE; no overshoot without a step target) alive at
+    # once, plus the run being offered and the one before it.
+    assert Synthetic.peak <= 2 * limit + 2
 
 
 def test_diverged_runs_keep_series(tmp_path):
