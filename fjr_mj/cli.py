@@ -77,6 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="override duration_s (quick looks; later impacts are dropped)",
     )
     r.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
+    r.add_argument(
+        "--max-series-runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="runs whose full time series recording.rrd keeps (default 30; every run's metrics "
+        "are kept)",
+    )
     r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
 
     c = sub.add_parser("check", help="validate a scenario and list its runs without running")
@@ -282,6 +290,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.max_series_runs is not None and args.max_series_runs < 0:
+        print(
+            f"error: --max-series-runs: expected a number >= 0, got {args.max_series_runs}",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     if args.duration is not None and not args.duration > 0:
         print(
             f"error: --duration: expected a positive number of seconds, got {args.duration}",
@@ -307,7 +321,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     outcomes = run_all(specs, workers=workers, progress=not args.quiet)
     wall = time.perf_counter() - t0
-    write_outputs(name, outcomes, out, recording=not args.no_recording)
+    write_outputs(
+        name, outcomes, out, recording=not args.no_recording, max_series_runs=args.max_series_runs
+    )
     if not args.quiet:
         print(format_table(outcomes))
     crashed = [o for o in outcomes if o.failed]

@@ -3,7 +3,7 @@ behind them (pure numpy on the ``summary.json`` and ``<id>.npz`` of a run folder
 
     fjr-mj report DIR [--out FIGDIR]
 
-Which figures a folder gets follows from what its runs are (DESIGN §5 outputs):
+Which figures a folder gets follows from what its runs are (the outputs of ``fjr-mj run``):
 
 - a ``multisine`` / ``sine`` reference: a Bode plot (``<name>_bode.png``, magnitude in dB and
   phase in degrees against Hz) of the measured q_ref → q_link response, with the theory of the

@@ -476,9 +476,18 @@ def format_table(outcomes: Sequence[RunOutcome]) -> str:
 
 
 def write_outputs(
-    name: str, outcomes: Sequence[RunOutcome], out_dir: str | Path, *, recording: bool = True
+    name: str,
+    outcomes: Sequence[RunOutcome],
+    out_dir: str | Path,
+    *,
+    recording: bool = True,
+    max_series_runs: int | None = None,
 ) -> Path:
     """Write ``<id>.npz`` per run, ``summary.json`` and (unless disabled) ``recording.rrd``.
+
+    Args:
+        max_series_runs: runs whose full time series the recording keeps (every run's metrics
+            are kept); None: :data:`fjr_mj.recording.MAX_SERIES_RUNS`.
 
     Returns:
         The output folder (created when missing).
@@ -489,9 +498,15 @@ def write_outputs(
         save_npz(o, out)
     write_summary(name, outcomes, out)
     if recording:
-        from fjr_mj.recording import write_recording
+        from fjr_mj.recording import MAX_SERIES_RUNS, write_recording
 
-        write_recording(out / "recording.rrd", [(o.id, o.result) for o in outcomes], scenario=name)
+        write_recording(
+            out / "recording.rrd",
+            [(o.id, o.result) for o in outcomes],
+            scenario=name,
+            metrics={o.id: o.metrics for o in outcomes},
+            max_series_runs=MAX_SERIES_RUNS if max_series_runs is None else max_series_runs,
+        )
     return out
 
 
