@@ -30,23 +30,23 @@ __all__ = [
 
 
 def gravity_torque(params: RobotParams, q: np.ndarray) -> np.ndarray:
-    """g(q) = ∂U/∂q of the chain, N m, shape (n,).
+    """g(q) = ∂U/∂q of the chain, N m, shape (n,) (or (..., n) for q of shape (..., n)).
 
     g_i = Σ_{j≥i} m_j g (Σ_{i≤k<j} l_k sin φ_k + lc_j sin φ_j). For one link: m g lc sin q
     (paper eq. 40).
     """
     q = np.asarray(q, dtype=float)
     n = params.n_links
-    phi = np.cumsum(q)
+    sin_phi = np.sin(np.cumsum(q, axis=-1))
     g = params.world.gravity
-    out = np.zeros(n)
+    out = np.zeros(q.shape)
     for i in range(n):
-        acc = 0.0
+        acc: Any = 0.0
         for j in range(i, n):
-            lever = sum(params.links[k].length * np.sin(phi[k]) for k in range(i, j))
-            lever += params.links[j].com * np.sin(phi[j])
+            lever = sum(params.links[k].length * sin_phi[..., k] for k in range(i, j))
+            lever += params.links[j].com * sin_phi[..., j]
             acc += params.links[j].mass * g * lever
-        out[i] = acc
+        out[..., i] = acc
     return out
 
 
@@ -68,7 +68,10 @@ def gravity_jacobian(params: RobotParams, q: np.ndarray) -> np.ndarray:
 
 
 def spring_deflection_for_torque(params: RobotParams, torque: np.ndarray) -> np.ndarray:
-    """δ with K δ + K3 δ³ = torque per joint (the spring deflection that carries it), rad."""
+    """δ with K δ + K3 δ³ = torque per joint (the spring deflection that carries it), rad.
+
+    ``torque`` is (n,) or (..., n) (the Newton loop runs until every entry has converged).
+    """
     torque = np.asarray(torque, dtype=float)
     k = np.array([j.stiffness for j in params.joints])
     k3 = np.array([j.stiffness_cubic for j in params.joints])

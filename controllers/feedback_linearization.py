@@ -133,7 +133,9 @@ class PaperCoefficients:
 class SingleLinkFJR:
     """Scalar nominal parameters of a single-link FJR and its closed-form linearizations.
 
-    Build with :meth:`from_params`. All state functions take s = (q, q', θ, θ') as floats.
+    Build with :meth:`from_params`. All state functions take s = (q, q', θ, θ') as floats, or as
+    arrays of one shape (m,) (m states at once, elementwise: the controller's batch); stacked
+    results (jets, states) then carry the state index last, (4, m).
     """
 
     inertia: float
@@ -173,8 +175,9 @@ class SingleLinkFJR:
         )
 
     # --- common pieces -------------------------------------------------------------------
-    def f2(self, dtheta: float) -> float:
-        return float(f2_friction(dtheta, *self.friction))
+    def f2(self, dtheta: Any) -> Any:
+        out = f2_friction(dtheta, *self.friction)
+        return out if out.ndim else float(out)
 
     def spring_torque(self, q: float, dq: float, theta: float, dtheta: float) -> float:
         """Uc = K (θ - q) + D (θ' - q'), N m."""
@@ -183,7 +186,7 @@ class SingleLinkFJR:
     def ddq(self, q: float, dq: float, theta: float, dtheta: float) -> float:
         """q'' = (Uc - mgl sin q - fv q') / I, rad/s²."""
         uc = self.spring_torque(q, dq, theta, dtheta)
-        return (uc - self.mgl * math.sin(q) - self.fv * dq) / self.inertia
+        return (uc - self.mgl * np.sin(q) - self.fv * dq) / self.inertia
 
     def ddtheta(self, q: float, dq: float, theta: float, dtheta: float, v: float) -> float:
         """θ'' = (G V - Bm θ' - f2(θ') - Uc) / J, rad/s²."""
@@ -196,7 +199,7 @@ class SingleLinkFJR:
         return (
             self.stiffness * (dtheta - dq)
             - self.damping * q2
-            - self.mgl * math.cos(q) * dq
+            - self.mgl * np.cos(q) * dq
             - self.fv * q2
         ) / self.inertia
 
@@ -209,11 +212,11 @@ class SingleLinkFJR:
 
     def static_theta(self, q: float) -> float:
         """θ that holds the link at rest at q: q + mgl sin q / K."""
-        return q + self.mgl * math.sin(q) / self.stiffness
+        return q + self.mgl * np.sin(q) / self.stiffness
 
     def holding_voltage(self, q: float) -> float:
         """V that holds the arm at rest at q: mgl sin q / G."""
-        return self.mgl * math.sin(q) / self.gain
+        return self.mgl * np.sin(q) / self.gain
 
     # --- 1. exact: the flat output -------------------------------------------------------
     @property
@@ -240,7 +243,7 @@ class SingleLinkFJR:
         a, _ = self.flat_coefficients()
         i, k, d, fv = self.inertia, self.stiffness, self.damping, self.fv
         c1 = 1.0 - a * (d + fv) / i
-        return c1 * k / i - c1 * (d + fv) * d / i**2 - a * (k + self.mgl * math.cos(q)) * d / i**2
+        return c1 * k / i - c1 * (d + fv) * d / i**2 - a * (k + self.mgl * np.cos(q)) * d / i**2
 
     def flat_singular_angles(self) -> tuple[float, ...]:
         """Link angles in [0, π] where β = 0 (D² mgl cos q = D K fv - I K²); empty if none."""
@@ -271,12 +274,12 @@ class SingleLinkFJR:
             )
 
     def flat_jet(self, q: float, dq: float, theta: float, dtheta: float) -> np.ndarray:
-        """[y, y', y'', y'''] of the flat output at state s (none depends on V), shape (4,)."""
+        """[y, y', y'', y'''] of the flat output at state s (none depends on V), (4,) or (4, m)."""
         a, b = self.flat_coefficients()
         i, k, d, fv, mgl = self.inertia, self.stiffness, self.damping, self.fv, self.mgl
         c1 = 1.0 - a * (d + fv) / i
         q2 = self.ddq(q, dq, theta, dtheta)
-        cq, sq = math.cos(q), math.sin(q)
+        cq, sq = np.cos(q), np.sin(q)
         y0 = q + a * dq + b * theta
         y1 = dq + a * q2 + b * dtheta
         y2 = c1 * q2 + (a / i) * (k * (dtheta - dq) - mgl * cq * dq)
@@ -294,7 +297,7 @@ class SingleLinkFJR:
         q2 = self.ddq(q, dq, theta, dtheta)
         th2 = self.ddtheta(q, dq, theta, dtheta, 0.0)
         q3 = self.dddq_without_dtheta2(q, dq, theta, dtheta) + d * th2 / i
-        cq, sq = math.cos(q), math.sin(q)
+        cq, sq = np.cos(q), np.sin(q)
         y4 = (
             c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq * dq * dq - cq * q2)) / i
             + (a / i) * mgl * sq * dq * q2
@@ -306,7 +309,14 @@ class SingleLinkFJR:
 
     # --- 2. the paper's 4-chain ------------------------------------------------------------
     def paper_coefficients(self) -> PaperCoefficients:
-        """Eq. 43 / Table V in the general (fv ≠ 0) form, see the module docstring."""
+        """Eq. 43 / Table V in the general (fv ≠ 0) form, see the module docstring (cached)."""
+        cached = self.__dict__.get("_paper_coefficients")
+        if cached is None:
+            cached = self._compute_paper_coefficients()
+            object.__setattr__(self, "_paper_coefficients", cached)
+        return cached
+
+    def _compute_paper_coefficients(self) -> PaperCoefficients:
         i, j, k, d, fv, bm = (
             self.inertia,
             self.motor_inertia,
@@ -330,7 +340,8 @@ class SingleLinkFJR:
         )
 
     def paper_state(self, q: float, dq: float, theta: float, dtheta: float) -> np.ndarray:
-        """x = [q, q', q'', q''' without the D θ'' term] (the loop-breaking choice), (4,)."""
+        """x = [q, q', q'', q''' without the D θ'' term] (the loop-breaking choice), (4,)
+        or (4, m)."""
         return np.array(
             [
                 q,
@@ -340,11 +351,11 @@ class SingleLinkFJR:
             ]
         )
 
-    def paper_alpha_beta(self, x: np.ndarray, dtheta: float) -> tuple[float, float]:
+    def paper_alpha_beta(self, x: np.ndarray, dtheta: Any) -> tuple[Any, float]:
         """(f_L + f_NL - (K/JI) f2(θ'), g) of eq. 42–45 at the chain state x (disturbance out)."""
         c = self.paper_coefficients()
-        x1, x2, x3, x4 = (float(v) for v in x)
-        s1, c1 = math.sin(x1), math.cos(x1)
+        x1, x2, x3, x4 = (v if np.ndim(v) else float(v) for v in x)
+        s1, c1 = np.sin(x1), np.cos(x1)
         f = (
             -c.a1N * x4
             - c.a2N * x3
@@ -376,7 +387,8 @@ def table_v_coefficients(params: RobotParams) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class ChainJetEvaluation:
-    """What :meth:`ChainJet.evaluate` returns at one state.
+    """What :meth:`ChainJet.evaluate` returns at one state (:meth:`ChainJet.evaluate_batch`:
+    the same with a leading index of the state on every array).
 
     Attributes:
         order: relative degree r per joint (4 for D = 0, 3 for D > 0).
@@ -396,6 +408,11 @@ class ChainJetEvaluation:
 _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
 _D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
 _NODES = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a x = b for stacks a (m, n, n), b (m, n) (one LAPACK solve per row)."""
+    return np.linalg.solve(a, b[..., None])[..., 0]
 
 
 class ChainJet:
@@ -465,55 +482,84 @@ class ChainJet:
         self._mj.mj_fullM(self.model, self.data, self._full)
         return self._full[np.ix_(self._lv, self._lv)].copy()
 
-    def _h(self, jet: list[np.ndarray]) -> float:
-        w = max(
-            (float(np.max(np.abs(x))) ** (1.0 / k) for k, x in enumerate(jet[1:], start=1)),
-            default=0.0,
-        )
+    def _torques(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """:meth:`link_torque` of each row of (m, n) arrays, (m, n) (one mj_inverse per row)."""
+        out = np.empty(q.shape)
+        for i in range(q.shape[0]):
+            out[i] = self.link_torque(q[i], dq[i], ddq[i])
+        return out
+
+    def _h(self, jet: list[np.ndarray]) -> np.ndarray:
+        """Per row the jet's time step, (m,), from the row's largest derivatives."""
+        w = np.zeros(jet[0].shape[0])
+        for k, x in enumerate(jet[1:], start=1):
+            w = np.maximum(w, np.max(np.abs(x), axis=1) ** (1.0 / k))
         return self.step / (1.0 + w)
 
-    def _along(self, jet: list[np.ndarray], h: float) -> np.ndarray:
-        """T at the 5 nodes t = -2h..2h along q(t) = Σ q^(k) t^k / k!, shape (5, n)."""
-        out = np.empty((5, self.n))
+    def _along(self, jet: list[np.ndarray], h: np.ndarray) -> np.ndarray:
+        """T at the 5 nodes t = -2h..2h along q(t) = Σ q^(k) t^k / k!, shape (m, 5, n)."""
+        rows = jet[0].shape[0]
+        out = np.empty((rows, 5, self.n))
         m = len(jet)
         for r, node in enumerate(_NODES):
-            t = node * h
+            t = (node * h)[:, None]
             # q^(i)(t) = Σ_{k≥i} q^(k) t^(k-i)/(k-i)!
             derivs = []
             for i in range(3):
-                acc = np.zeros(self.n)
+                acc = np.zeros((rows, self.n))
                 for k in range(i, m):
                     acc = acc + jet[k] * t ** (k - i) / math.factorial(k - i)
                 derivs.append(acc)
-            out[r] = self.link_torque(*derivs)
+            out[:, r] = self._torques(*derivs)
         return out
 
     def evaluate(
         self, q: np.ndarray, dq: np.ndarray, theta: np.ndarray, dtheta: np.ndarray
     ) -> ChainJetEvaluation:
         """Output jet and q^(r) = α + β V at the state (see :class:`ChainJetEvaluation`)."""
-        q, dq, theta, dtheta = (np.asarray(x, dtype=float) for x in (q, dq, theta, dtheta))
-        m = self.mass_matrix(q)
+        ev = self.evaluate_batch(
+            *(np.asarray(x, dtype=float).reshape(1, self.n) for x in (q, dq, theta, dtheta))
+        )
+        return ChainJetEvaluation(ev.order, ev.jet[0], ev.alpha[0], ev.beta[0], ev.mass_matrix[0])
+
+    def evaluate_batch(
+        self, q: np.ndarray, dq: np.ndarray, theta: np.ndarray, dtheta: np.ndarray
+    ) -> ChainJetEvaluation:
+        """:meth:`evaluate` at m states at once: (m, n) arrays in; every field of the result has
+        a leading m (jet (m, r, n), alpha (m, n), beta and mass_matrix (m, n, n)).
+
+        The MuJoCo calls (mj_inverse, mj_fullM) run row by row; the arithmetic is vectorised,
+        and each row's numbers are those of :meth:`evaluate` on that row alone.
+        """
+        rows, n = q.shape
+        mass = np.empty((rows, n, n))
+        bias = np.empty((rows, n))
+        zero = np.zeros(n)
+        ix = np.ix_(self._lv, self._lv)
+        for i in range(rows):
+            # M(q) from the mj_inverse call of the bias torque (qM depends on q only).
+            bias[i] = self.link_torque(q[i], dq[i], zero)
+            self._mj.mj_fullM(self.model, self.data, self._full)
+            mass[i] = self._full[ix]
         uc = self.k * (theta - q) + self.d * (dtheta - dq)
-        bias = self.link_torque(q, dq, np.zeros(self.n))
-        q2 = np.linalg.solve(m, uc - bias)
+        q2 = _solve(mass, uc - bias)
         f2 = f2_friction(dtheta, *self._fr)
         th2_0 = (-self.bm * dtheta - f2 - uc) / self.j  # θ'' at V = 0
         dth2_dv = self.g / self.j
         jet2 = [q, dq, q2]
         h = self._h(jet2)
-        t1 = _D1 @ self._along(jet2, h) / h  # dT/dt with q''' = 0
+        t1 = _D1 @ self._along(jet2, h) / h[:, None]  # dT/dt with q''' = 0
         if self.order == 3:
-            alpha = np.linalg.solve(m, self.k * (dtheta - dq) + self.d * (th2_0 - q2) - t1)
-            beta = np.linalg.solve(m, np.diag(self.d * dth2_dv))
-            return ChainJetEvaluation(3, np.array(jet2), alpha, beta, m)
-        q3 = np.linalg.solve(m, self.k * (dtheta - dq) - t1)
+            alpha = _solve(mass, self.k * (dtheta - dq) + self.d * (th2_0 - q2) - t1)
+            beta = np.linalg.solve(mass, np.broadcast_to(np.diag(self.d * dth2_dv), mass.shape))
+            return ChainJetEvaluation(3, np.stack(jet2, axis=1), alpha, beta, mass)
+        q3 = _solve(mass, self.k * (dtheta - dq) - t1)
         jet3 = [q, dq, q2, q3]
         h = self._h(jet3)
-        t2 = _D2 @ self._along(jet3, h) / (h * h)  # d²T/dt² with q'''' = 0
-        alpha = np.linalg.solve(m, self.k * (th2_0 - q2) - t2)
-        beta = np.linalg.solve(m, np.diag(self.k * dth2_dv))
-        return ChainJetEvaluation(4, np.array(jet3), alpha, beta, m)
+        t2 = _D2 @ self._along(jet3, h) / (h * h)[:, None]  # d²T/dt² with q'''' = 0
+        alpha = _solve(mass, self.k * (th2_0 - q2) - t2)
+        beta = np.linalg.solve(mass, np.broadcast_to(np.diag(self.k * dth2_dv), mass.shape))
+        return ChainJetEvaluation(4, np.stack(jet3, axis=1), alpha, beta, mass)
 
     def static_theta(self, q: np.ndarray) -> np.ndarray:
         """θ holding the chain at rest at q: q + K⁻¹ T(q, 0, 0)."""

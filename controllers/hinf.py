@@ -42,7 +42,8 @@ law), u = −R⁻¹ Bᵀ V_xᵀ, and the voltage of eq. 45, V = g⁻¹(u + … �
   evaluated at the large errors of a 180° step, command kilovolts (γ = 2, q6 = 0: 4.6 kV).
 
 The law is a polynomial in the error state; its monomial coefficients are precomputed once
-per design (:class:`PolynomialLaw`), so a control step costs a few microseconds.
+per design (:class:`PolynomialLaw`), so a control step costs a few array operations, for one
+simulation or a batch of them.
 
 ``nl_hinf`` — the paper's comparator (§6.1, "NL-H∞ with nonlinear dynamics"): the same Taylor
 series solved on the nonlinear plant itself, state s = [q − q_d, q', θ − θ_d, θ'] (θ_d the
@@ -75,8 +76,13 @@ from typing import Any
 
 import numpy as np
 
-from fjr_mj.controllers.base import Measurement, ReferenceSample
-from fjr_mj.controllers.feedback_linearization import SingleLinkFJR, f2_friction
+from fjr_mj.controllers.base import (
+    BatchControllerBase,
+    BatchMeasurement,
+    BatchReference,
+    RowGroups,
+)
+from fjr_mj.controllers.feedback_linearization import SingleLinkFJR, _solve, f2_friction
 from fjr_mj.controllers.hji import HJISolution, PolynomialGame, solve_hji
 from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.controllers.riccati import gamma_min
@@ -193,11 +199,48 @@ class PolynomialLaw:
 
     Attributes:
         exps: (M, n) exponents; coef: (m, M) coefficients; degree: max total degree.
+
+    Evaluation builds each monomial as a product of a monomial one degree lower and one
+    variable (the parents of the law's monomials are precomputed, level by level), so a call
+    is a few array operations per degree for any number of points.
     """
 
     exps: np.ndarray
     coef: np.ndarray
     degree: int
+
+    def __post_init__(self) -> None:
+        exps = np.asarray(self.exps, dtype=np.int64)
+        n_vars = exps.shape[1]
+        # Closure of the law's monomials under "drop one factor of the last variable present":
+        # index 0 is the constant 1, then level by level (degree 1, 2, ...).
+        by_degree: list[set[tuple[int, ...]]] = [set() for _ in range(self.degree + 1)]
+        for row in exps.tolist():
+            a = list(row)
+            while sum(a) > 0 and tuple(a) not in by_degree[sum(a)]:
+                by_degree[sum(a)].add(tuple(a))
+                a[max(i for i, v in enumerate(a) if v > 0)] -= 1
+        index: dict[tuple[int, ...], int] = {(0,) * n_vars: 0}
+        levels: list[tuple[int, int, np.ndarray, np.ndarray]] = []
+        for d in range(1, self.degree + 1):
+            mons = sorted(by_degree[d])
+            lo = len(index)
+            parents, variables_ = [], []
+            for j, a in enumerate(mons):
+                v = max(i for i, x in enumerate(a) if x > 0)
+                b = list(a)
+                b[v] -= 1
+                parents.append(index[tuple(b)])
+                variables_.append(v)
+                index[a] = lo + j
+            if mons:
+                levels.append((lo, lo + len(mons), np.array(parents), np.array(variables_)))
+        coef = np.zeros((self.coef.shape[0], len(index)))
+        for j, row in enumerate(exps.tolist()):
+            coef[:, index[tuple(row)]] += self.coef[:, j]
+        object.__setattr__(self, "_n_vars", n_vars)
+        object.__setattr__(self, "_levels", tuple(levels))
+        object.__setattr__(self, "_coef_t", np.ascontiguousarray(coef.T))  # (N, m)
 
     @classmethod
     def from_solution(cls, sol: HJISolution, tol: float = 0.0) -> PolynomialLaw:
@@ -209,10 +252,27 @@ class PolynomialLaw:
         return cls(exps, coef, int(exps.sum(axis=1).max()) if len(keys) else 0)
 
     def __call__(self, e: np.ndarray) -> np.ndarray:
+        """u at the point e (n,) -> (m,), or at the points e (N, n) -> (N, m).
+
+        Raises:
+            ParameterError: e with the wrong number of variables.
+        """
         e = np.asarray(e, dtype=float)
-        pows = e[None, :] ** np.arange(self.degree + 1)[:, None]  # (deg+1, n)
-        mono = np.prod(pows[self.exps, np.arange(e.size)[None, :]], axis=1)
-        return self.coef @ mono
+        single = e.ndim == 1
+        pts = e[None, :] if single else e
+        if pts.ndim != 2 or pts.shape[1] != self._n_vars:  # type: ignore[attr-defined]
+            raise ParameterError(
+                f"polynomial law: expected points of {self._n_vars} variables, "  # type: ignore[attr-defined]
+                f"shape (n,) or (N, n), got {e.shape}"
+            )
+        mono = np.empty((pts.shape[0], self._coef_t.shape[0]))  # type: ignore[attr-defined]
+        mono[:, 0] = 1.0
+        for lo, hi, parents, variables_ in self._levels:  # type: ignore[attr-defined]
+            np.multiply(mono[:, parents], pts[:, variables_], out=mono[:, lo:hi])
+        # A stack of one-row products: each point's sum runs in the same order for any N (a
+        # single (N, M) @ (M, m) product does not: BLAS blocks by N).
+        out = (mono[:, None, :] @ self._coef_t)[:, 0]  # type: ignore[attr-defined]
+        return out[0] if single else out
 
 
 @dataclass(frozen=True, eq=False)
@@ -532,7 +592,7 @@ def _check_gamma_length(
 
 
 class _Integrator:
-    """e_I = ∫ e1 dt (rectangle rule at the control rate), clamped to ±limit.
+    """e_I = ∫ e1 dt (rectangle rule at the control rate), clamped to ±limit, per row.
 
     Conditional integration (anti-windup): e1 is integrated only while |e1| < band, so that the
     large errors of a step's transient do not wind the state up.
@@ -540,13 +600,14 @@ class _Integrator:
 
     def __init__(self, n: int, dt: float, limit: float, band: float = math.inf) -> None:
         self.n, self.dt, self.limit, self.band = n, dt, limit, band
-        self.reset()
+        self.reset_batch(1)
 
-    def reset(self) -> None:
-        self.value = np.zeros(self.n)
+    def reset_batch(self, nsim: int) -> None:
+        self.value = np.zeros((nsim, self.n))
         self._t: float | None = None
 
     def update(self, t: float, e1: np.ndarray) -> np.ndarray:
+        """Advance to time t with the rows' errors e1 (nsim, n); the integrals (nsim, n)."""
         if self._t is not None:
             dt = t - self._t if t > self._t else 0.0
             inside = np.abs(e1) < self.band
@@ -555,11 +616,25 @@ class _Integrator:
         return self.value
 
 
+def _link_keys(grid: float) -> Any:
+    """Design keys of set-points q_d (nsim, n): their indices on a grid of ``grid`` rad."""
+
+    def keys(q_d: np.ndarray) -> np.ndarray:
+        return np.rint(q_d / grid)
+
+    return keys
+
+
+def _stacked(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Σ_j rows[:, j] v[j] per row, (m,), summed in the same order for any number of rows."""
+    return (rows[:, None, :] @ v)[:, 0]
+
+
 # ----------------------------------------------------------------------------------------------
 # fl_hinf
 
 
-class FLHinfController:
+class FLHinfController(BatchControllerBase):
     """Feedback linearization + Taylor-series nonlinear H∞ (the paper's proposal).
 
     Args:
@@ -570,6 +645,9 @@ class FLHinfController:
     Raises:
         ParameterError: bad settings (``paper`` with n > 1, a chain coefficient for n > 1, ...).
         InfeasibleError: (when designing) no stabilising solution for the γ given.
+
+    Batch evaluation: the linearization and the integral state are per row; rows are grouped
+    by the design cell of their set-point and each cell's laws run on its rows at once.
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
@@ -866,9 +944,12 @@ class FLHinfController:
         return [design_game(f, g, fields, stack(hrows), r=s.r, gamma=gam, degree=deg, info=info)]
 
     # -- protocol -----------------------------------------------------------------------------
-    def reset(self) -> None:
-        self._fl.reset()
-        self._integ.reset()
+    def _reset_rows(self) -> None:
+        self._fl.reset_batch(self.nsim)
+        self._integ.reset_batch(self.nsim)
+        self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
+        # Per group of rows sharing a design cell: (rows, the designs), refreshed on new cells.
+        self._group_designs: list[tuple[Any, list[GameDesign]]] = []
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -892,42 +973,50 @@ class FLHinfController:
             "designs": [d.to_meta() for ds in list(self._designs.values())[:6] for d in ds],
         }
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         fl = self._fl
-        jet, alpha, beta = fl.linearize(meas)
-        yd = fl.desired_jet(ref, meas.t)  # (r + 1, n)
+        jet, alpha, beta = fl.linearize_batch(meas)  # (m, r, n), (m, n), (m, n, n)
+        yd = fl.desired_jet_batch(ref, meas.t)  # (m, r + 1, n)
         r = self.order
-        err = jet - yd[:r]  # (r, n)
-        e_int = self._integ.update(meas.t, err[0]) if self.integral else None
-        designs = self.design_for(np.asarray(ref.q, dtype=float))
-        if self.n == 1:
-            e = err[:, 0]
-            if self.integral:
-                e = np.append(e, e_int[0])  # type: ignore[index]
-            u = float(designs[0].law(e)[0])
-            v = u + float(yd[r, 0])
-            if self._fL is not None:  # f_L(e) stays in the loop (eq. 46)
-                v += float(self._fL @ e[1:4])
-            return np.array([(v - float(alpha)) / float(beta)])
-        es = []
-        for i in range(self.n):
-            ei = err[:, i]
-            if self.integral:
-                ei = np.append(ei, e_int[i])  # type: ignore[index]
-            es.append(ei)
-        if self.settings.coupled:
-            u = designs[0].law(np.concatenate(es))
+        err = jet - yd[:, :r]  # (m, r, n)
+        if self._groups.update(ref.q):
+            self._group_designs = [
+                (rows, self.design_for(ref.q[row])) for row, rows in self._groups.groups
+            ]
+        # Per link the game's state [e, e', ..., e^(r-1) (, e_I)]: (m, n_state, n).
+        if self.integral:
+            e_int = self._integ.update(meas.t, err[:, 0])
+            states = np.concatenate((err, e_int[:, None, :]), axis=1)
         else:
-            u = np.array([float(designs[i].law(es[i])[0]) for i in range(self.n)])
-        v = u + yd[r]
-        return np.linalg.solve(beta, v - alpha)
+            states = err
+        if len(self._group_designs) == 1:
+            u = self._laws(self._group_designs[0][1], states)
+        else:
+            u = np.empty(self._shape)
+            for rows, designs in self._group_designs:
+                u[rows] = self._laws(designs, states[rows])
+        v = u + yd[:, r]
+        if self.n == 1:
+            if self._fL is not None:  # f_L(e) stays in the loop (eq. 46)
+                v += _stacked(states[:, 1:4, 0], self._fL)[:, None]
+            return (v - alpha) / beta[:, 0]
+        return _solve(beta, v - alpha)
+
+    def _laws(self, designs: list[GameDesign], states: np.ndarray) -> np.ndarray:
+        """u (m, n) of the designs' laws at the game states (m, n_state, n)."""
+        if self.n > 1 and self.settings.coupled:
+            # One game on the stacked states [link 1 | link 2 | ...].
+            return designs[0].law(states.transpose(0, 2, 1).reshape(states.shape[0], -1))
+        if self.n == 1:
+            return designs[0].law(states[:, :, 0])
+        return np.concatenate([d.law(states[:, :, i]) for i, d in enumerate(designs)], axis=1)
 
 
 # ----------------------------------------------------------------------------------------------
 # nl_hinf
 
 
-class NLHinfController:
+class NLHinfController(BatchControllerBase):
     """Taylor-series nonlinear H∞ on the nonlinear single-link plant (the paper's comparator).
 
     Args:
@@ -937,6 +1026,9 @@ class NLHinfController:
 
     Raises:
         ParameterError: n ≠ 1 or bad settings. InfeasibleError: no stabilising design.
+
+    Batch evaluation: per row the error state, integral and the set-point's equilibrium
+    (θ_d, V_hold); rows are grouped by design cell, each cell's law runs on its rows at once.
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
@@ -948,6 +1040,7 @@ class NLHinfController:
         self.settings = s
         self.params = nominal
         self.control_dt = float(control_dt)
+        self.n = 1
         self.model = SingleLinkFJR.from_params(nominal)
         self.uncertain = parse_uncertain(s.uncertain, allowed="plant", setting="nl_hinf.uncertain")
         _check_gamma_length("nl_hinf.gamma", s.gamma, self.uncertain)
@@ -988,8 +1081,12 @@ class NLHinfController:
         info = {"q_d_deg": math.degrees(q_d), "theta_d": th_d, "v_hold": v_hold}
         return design_game(f, [gcol], fields, h, r=s.r, gamma=s.gamma, degree=deg, info=info)
 
-    def reset(self) -> None:
-        self._integ.reset()
+    def _reset_rows(self) -> None:
+        self._integ.reset_batch(self.nsim)
+        self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
+        self._group_designs: list[tuple[Any, GameDesign]] = []
+        self._theta_d = np.zeros(self.nsim)
+        self._v_hold = np.zeros(self.nsim)
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -1004,24 +1101,32 @@ class NLHinfController:
             "designs": [d.to_meta() for d in list(self._designs.values())[:6]],
         }
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         m = self.model
-        q_d = float(ref.q[0])
-        d = self.design_for(q_d)
-        # The design is expanded about the grid point; the equilibrium (θ_d, V_hold) and the
-        # error are the actual set-point's, so the loop settles on q_d itself.
-        th_d = m.static_theta(q_d)
-        e = np.array(
-            [
-                float(meas.q[0]) - q_d,
-                float(meas.dq[0]),
-                float(meas.theta[0]) - th_d,
-                float(meas.dtheta[0]),
+        q_d = ref.q[:, 0]
+        if self._groups.update(ref.q):
+            self._group_designs = [
+                (rows, self.design_for(float(q_d[row]))) for row, rows in self._groups.groups
             ]
-        )
+        if self._groups.q_changed:
+            # The design is expanded about the grid point; the equilibrium (θ_d, V_hold) and
+            # the error are the actual set-point's, so the loop settles on q_d itself.
+            self._theta_d = m.static_theta(q_d)
+            self._v_hold = m.holding_voltage(q_d)
+        e = np.empty((q_d.shape[0], self.n_state))
+        e[:, 0] = meas.q[:, 0] - q_d
+        e[:, 1] = meas.dq[:, 0]
+        e[:, 2] = meas.theta[:, 0] - self._theta_d
+        e[:, 3] = meas.dtheta[:, 0]
         if self.integral:
-            e = np.append(e, self._integ.update(meas.t, e[:1])[0])
-        v = m.holding_voltage(q_d) + float(d.law(e)[0])
+            e[:, 4] = self._integ.update(meas.t, e[:, :1])[:, 0]
+        if len(self._group_designs) == 1:
+            u = self._group_designs[0][1].law(e)[:, 0]
+        else:
+            u = np.empty(q_d.shape[0])
+            for rows, d in self._group_designs:
+                u[rows] = d.law(e[rows])[:, 0]
+        v = self._v_hold + u
         if self.settings.cancel_friction:
-            v += float(f2_friction(float(meas.dtheta[0]), *m.friction)) / m.gain
-        return np.array([v])
+            v += f2_friction(meas.dtheta[:, 0], *m.friction) / m.gain
+        return v[:, None]

@@ -23,7 +23,12 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from fjr_mj.controllers.base import Measurement, ReferenceSample
+from fjr_mj.controllers.base import (
+    BatchControllerBase,
+    BatchMeasurement,
+    BatchReference,
+    RowGroups,
+)
 from fjr_mj.controllers.chain import (
     gravity_jacobian,
     gravity_torque,
@@ -183,8 +188,12 @@ def linearize_at_rest(
     return a, b
 
 
-class LQRController:
-    """LQR about the target equilibrium + holding voltage (see the module docstring)."""
+class LQRController(BatchControllerBase):
+    """LQR about the target equilibrium + holding voltage (see the module docstring).
+
+    Batch evaluation: rows are grouped by their design (set-point); each group's law is one
+    matrix product on its rows.
+    """
 
     def __init__(
         self, nominal: RobotParams, settings: LQRSettings | Mapping[str, Any], control_dt: float
@@ -200,12 +209,17 @@ class LQRController:
         self._mass = _MassMatrix(nominal) if self.n > 1 else None
         self._cache: dict[tuple[float, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last: tuple[float, ...] | None = None
+        self.reset()
+
+    @staticmethod
+    def _key(q_d: np.ndarray) -> tuple[float, ...]:
+        # Set-points equal to 1e-12 rad share a design (the first one seen).
+        return tuple(np.round(q_d, 12).tolist())
 
     def design(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(K_lqr (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached)."""
         q_d = np.asarray(q_d, dtype=float).reshape(self.n)
-        # Set-points equal to 1e-12 rad share a design (the first one seen).
-        key = tuple(np.round(q_d, 12).tolist())
+        key = self._key(q_d)
         hit = self._cache.get(key)
         if hit is not None:
             self._last = key
@@ -225,13 +239,31 @@ class LQRController:
         self._last = key
         return out
 
-    def reset(self) -> None:
-        pass
+    def _reset_rows(self) -> None:
+        self._groups = RowGroups(lambda q: np.round(q, 12))
+        # Per group: (rows, K_lqr transposed (4n, n), θ_d, V_hold), refreshed on a new q_d.
+        self._laws: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
-        k, theta_d, v_hold = self.design(ref.q)
-        x = np.concatenate([meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta])
-        return v_hold - k @ x
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        if self._groups.update(ref.q):
+            self._laws = []
+            for key_row, rows in self._groups.groups:
+                k, theta_d, v_hold = self.design(ref.q[key_row])
+                self._laws.append((rows, k.T.copy(), theta_d, v_hold))
+        x = np.concatenate(
+            (meas.q - ref.q, meas.dq, meas.theta, meas.dtheta), axis=1
+        )  # (nsim, 4n); the θ block gets - θ_d per group below
+        n = self.n
+        if len(self._laws) == 1:
+            _, kt, theta_d, v_hold = self._laws[0]
+            x[:, 2 * n : 3 * n] -= theta_d
+            return v_hold - _rows_times(x, kt)
+        out = np.empty(self._shape)
+        for rows, kt, theta_d, v_hold in self._laws:
+            xr = x[rows]
+            xr[:, 2 * n : 3 * n] -= theta_d
+            out[rows] = v_hold - _rows_times(xr, kt)
+        return out
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -244,3 +276,10 @@ class LQRController:
         if self._last is not None:
             out["gain_at_last_target"] = self._cache[self._last][0].tolist()
         return out
+
+
+def _rows_times(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """x @ m row by row, (rows, k), as a stack of one-row products: each row's sums run in the
+    same order for any number of rows (one (rows, 4n) @ (4n, k) product does not: BLAS blocks
+    by the row count)."""
+    return (x[:, None, :] @ m)[:, 0]

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from fjr_mj.controllers.base import Measurement, ReferenceSample
+from fjr_mj.controllers.base import BatchControllerBase, BatchMeasurement, BatchReference
 from fjr_mj.controllers.chain import gravity_torque, spring_deflection_for_torque
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import RobotParams
@@ -38,48 +38,50 @@ class PDSettings:
             raise ParameterError(f"pd.kd: expected a gain >= 0 in V s/rad, got {self.kd!r}")
 
 
-class PDController:
-    """Motor-side PD + gravity compensation at the reference (see module docstring)."""
+class PDController(BatchControllerBase):
+    """Motor-side PD + gravity compensation at the reference (see module docstring).
+
+    Batch evaluation: θ_d and V_hold are per row (each simulation its own set-point), cached
+    on the bytes of the batch's q_d, so a set-point reference costs four array operations per
+    call.
+    """
 
     def __init__(self, nominal: RobotParams, settings: PDSettings, control_dt: float) -> None:
         self.params = nominal
         self.settings = settings
         self.control_dt = control_dt
+        self.n = nominal.n_links
         self._gain = np.array([m.gain for m in nominal.motors])
         self._kp, self._kd = float(settings.kp), float(settings.kd)  # settings are frozen
-        # (q_d bytes) -> (θ_d, V_hold) as lists of Python floats: a set-point reference repeats
-        # q_d every call, and the gravity torque plus the spring's Newton solve dominate the
-        # call otherwise.
+        self.reset()
+
+    def _reset_rows(self) -> None:
+        # (q_d bytes) -> θ_d, V_hold (nsim, n): a set-point reference repeats q_d every call,
+        # and the gravity torque plus the spring's Newton solve dominate the call otherwise.
         self._cache_key: bytes | None = None
-        self._cache: tuple[list[float], list[float]] = ([], [])
+        self._theta_d = np.zeros(self._shape)
+        self._v_hold = np.zeros(self._shape)
 
-    def reset(self) -> None:
-        pass
+    def setpoint(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(θ_d, V_hold) at the set-points q_d, (m, n) each (rows independent)."""
+        q_d = np.asarray(q_d, dtype=float)
+        if not self.settings.gravity_compensation:
+            return q_d.copy(), np.zeros_like(q_d)
+        tau_g = gravity_torque(self.params, q_d)
+        return q_d + spring_deflection_for_torque(self.params, tau_g), tau_g / self._gain
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         q_d = ref.q
         key = q_d.tobytes()
         if key != self._cache_key:
-            if self.settings.gravity_compensation:
-                tau_g = gravity_torque(self.params, q_d)
-                theta_d = q_d + spring_deflection_for_torque(self.params, tau_g)
-                v_hold = tau_g / self._gain
+            if q_d.shape[0] > 1 and (q_d == q_d[0]).all():
+                theta_d, v_hold = self.setpoint(q_d[:1])  # one set-point for all rows
             else:
-                theta_d, v_hold = np.array(q_d, dtype=float), np.zeros(len(q_d))
-            self._cache = (theta_d.tolist(), v_hold.tolist())
+                theta_d, v_hold = self.setpoint(q_d)
+            self._theta_d, self._v_hold = theta_d, v_hold
             self._cache_key = key
-        theta_d, v_hold = self._cache
-        kp, kd = self._kp, self._kd
-        # Scalar math on Python floats: for the few motors of an arm this is ~2x cheaper than
-        # four numpy operations on tiny arrays, and IEEE-identical to them elementwise.
-        return np.array(
-            [
-                kp * (td - th) - kd * dth + vh
-                for td, th, dth, vh in zip(
-                    theta_d, meas.theta.tolist(), meas.dtheta.tolist(), v_hold, strict=True
-                )
-            ]
-        )
+        # Same operations, in the same order, as the former per-motor scalar law.
+        return self._kp * (self._theta_d - meas.theta) - self._kd * meas.dtheta + self._v_hold
 
     def info(self) -> dict[str, Any]:
         return {"type": "pd", **asdict(self.settings)}
