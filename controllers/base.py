@@ -345,8 +345,7 @@ class ScalarControllerAdapter:
         nsim, n = q.shape
         if len(self.copies) != nsim:
             raise ParameterError(
-                f"controller: got {nsim} simulations, sized for {len(self.copies)} by "
-                "reset_batch"
+                f"controller: got {nsim} simulations, sized for {len(self.copies)} by reset_batch"
             )
         m = BatchMeasurement(
             meas.t, q, np.array(meas.dq, dtype=float), np.array(meas.theta, dtype=float),

@@ -68,7 +68,9 @@ series' constant and linear terms agree with it to ~1e-6.
 
 from __future__ import annotations
 
+import itertools
 import math
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -193,6 +195,23 @@ EVIDENCE: dict[str, Any] = {
 # The polynomial law and the game design (pure maths)
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, rows: int, cols: int) -> np.ndarray:
+    """A (rows, cols) float array kept for reuse by this thread (contents undefined)."""
+    pool = getattr(_SCRATCH, "arrays", None)
+    if pool is None:
+        pool = _SCRATCH.arrays = {}
+    key = (name, rows, cols)
+    buf = pool.get(key)
+    if buf is None:
+        if len(pool) >= 16:
+            pool.clear()
+        buf = pool[key] = np.empty((rows, cols))
+    return buf
+
+
 @dataclass(frozen=True)
 class PolynomialLaw:
     """u(e) = Σ_α c_α e^α per input, precomputed from an HJI solution.
@@ -200,47 +219,69 @@ class PolynomialLaw:
     Attributes:
         exps: (M, n) exponents; coef: (m, M) coefficients; degree: max total degree.
 
-    Evaluation builds each monomial as a product of a monomial one degree lower and one
-    variable (the parents of the law's monomials are precomputed, level by level), so a call
-    is a few array operations per degree for any number of points.
+    Evaluation at N points at once: a monomial e_i0 e_i1 ... (i0 ≤ i1 ≤ ...) is the product
+    e_i0 (e_i1 (...)) in that order for any N. A dense law (at least half of all monomials up
+    to its degree present) runs over the full graded basis: for few points one gather per
+    degree of the monomials' factors, for many points each degree built as e_i times the
+    block of monomials one degree lower whose first variable is ≥ i (contiguous, no
+    gathers); the same products either way (IEEE multiplication commutes). A sparse law
+    gathers the factors of its own monomials. The sum over monomials is a stack of one-row
+    products on a C-ordered array, so a point's u has the same bits for any N.
     """
 
     exps: np.ndarray
     coef: np.ndarray
     degree: int
 
+    #: From this many points on, dense laws build the basis by blocks.
+    BLOCK_MIN_POINTS = 24
+
     def __post_init__(self) -> None:
-        exps = np.asarray(self.exps, dtype=np.int64)
-        n_vars = exps.shape[1]
-        # Closure of the law's monomials under "drop one factor of the last variable present":
-        # index 0 is the constant 1, then level by level (degree 1, 2, ...).
-        by_degree: list[set[tuple[int, ...]]] = [set() for _ in range(self.degree + 1)]
-        for row in exps.tolist():
-            a = list(row)
-            while sum(a) > 0 and tuple(a) not in by_degree[sum(a)]:
-                by_degree[sum(a)].add(tuple(a))
-                a[max(i for i, v in enumerate(a) if v > 0)] -= 1
-        index: dict[tuple[int, ...], int] = {(0,) * n_vars: 0}
-        levels: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-        for d in range(1, self.degree + 1):
-            mons = sorted(by_degree[d])
-            lo = len(index)
-            parents, variables_ = [], []
-            for j, a in enumerate(mons):
-                v = max(i for i, x in enumerate(a) if x > 0)
-                b = list(a)
-                b[v] -= 1
-                parents.append(index[tuple(b)])
-                variables_.append(v)
-                index[a] = lo + j
-            if mons:
-                levels.append((lo, lo + len(mons), np.array(parents), np.array(variables_)))
-        coef = np.zeros((self.coef.shape[0], len(index)))
-        for j, row in enumerate(exps.tolist()):
-            coef[:, index[tuple(row)]] += self.coef[:, j]
+        exps = np.asarray(self.exps, dtype=np.int64).reshape(-1, np.shape(self.exps)[-1])
+        coef = np.asarray(self.coef, dtype=float).reshape(-1, exps.shape[0])
+        n_vars, deg = exps.shape[1], int(self.degree)
+        full = [
+            c
+            for d in range(deg + 1)
+            for c in itertools.combinations_with_replacement(range(n_vars), d)
+        ]
+        dense = len(full) <= 2 * max(exps.shape[0], 1)
+        if dense:
+            position = {_exponent(c, n_vars): j for j, c in enumerate(full)}
+            basis = full
+            coef_b = np.zeros((len(full), coef.shape[0]))
+            for j, a in enumerate(exps.tolist()):
+                coef_b[position[tuple(a)]] += coef[:, j]
+        else:
+            basis = [tuple(i for i in range(n_vars) for _ in range(a[i])) for a in exps.tolist()]
+            coef_b = coef.T.copy()
+        # Gather plan: per monomial its factors as row indices into [1; e] (points as
+        # columns), the largest variable first: a left fold over them is e_i0 (e_i1 (...));
+        # padded in front with the constant 1.
+        width = max(deg, 1)
+        factors = np.zeros((len(basis), width), dtype=np.intp)
+        for j, c in enumerate(basis):
+            if c:
+                factors[j, width - len(c) :] = [i + 1 for i in reversed(c)]
+        # Block plan (dense): rows of the basis in graded combinations_with_replacement order
+        # (row 0 the constant); per degree d ≥ 2 and variable i: (i, first, end, dst) with
+        # rows dst.. = e_i * rows first..end (degree d - 1 monomials starting at variable ≥ i).
+        blocks: list[tuple[int, int, int, int]] = []
+        if dense:
+            start = [0]
+            for d in range(deg + 1):
+                start.append(start[-1] + math.comb(n_vars + d - 1, d))
+            for d in range(2, deg + 1):
+                prev = full[start[d - 1] : start[d]]
+                dst = start[d]
+                for i in range(n_vars):
+                    first = next(k for k, c in enumerate(prev) if c[0] >= i)
+                    blocks.append((i, start[d - 1] + first, start[d], dst))
+                    dst += len(prev) - first
         object.__setattr__(self, "_n_vars", n_vars)
-        object.__setattr__(self, "_levels", tuple(levels))
-        object.__setattr__(self, "_coef_t", np.ascontiguousarray(coef.T))  # (N, m)
+        object.__setattr__(self, "_factors", [np.ascontiguousarray(f) for f in factors.T])
+        object.__setattr__(self, "_blocks", tuple(blocks) if dense else None)
+        object.__setattr__(self, "_coef_b", coef_b)  # (basis size, m)
 
     @classmethod
     def from_solution(cls, sol: HJISolution, tol: float = 0.0) -> PolynomialLaw:
@@ -250,6 +291,33 @@ class PolynomialLaw:
         exps = np.array(keys, dtype=np.int64).reshape(-1, n)
         coef = np.array([[law.get(k, 0.0) for k in keys] for law in laws]).reshape(len(laws), -1)
         return cls(exps, coef, int(exps.sum(axis=1).max()) if len(keys) else 0)
+
+    def _basis(self, e: np.ndarray) -> np.ndarray:
+        """The basis monomials at the points e (N, n): (N, basis size), C order (for many
+        points a thread-local scratch array, valid until the next call)."""
+        n_pts, n_vars = e.shape
+        size = self._coef_b.shape[0]  # type: ignore[attr-defined]
+        blocks = self._blocks  # type: ignore[attr-defined]
+        if blocks is None or n_pts < self.BLOCK_MIN_POINTS:
+            p = np.empty((n_vars + 1, n_pts))
+            p[0] = 1.0
+            p[1:] = e.T
+            f = self._factors  # type: ignore[attr-defined]
+            out = p[f[0]]
+            for fk in f[1:]:
+                out *= p[fk]
+            return np.ascontiguousarray(out.T)
+        # Points as columns, so that every block is a run of contiguous rows. The arrays are
+        # reused: fresh ones this large cost page faults on every call.
+        full = _scratch("law.basis", size, n_pts)
+        full[0] = 1.0
+        full[1 : 1 + n_vars] = e.T
+        et = full[1 : 1 + n_vars]
+        for i, lo, hi, dst in blocks:
+            np.multiply(et[i], full[lo:hi], out=full[dst : dst + hi - lo])
+        out = _scratch("law.points", n_pts, size)
+        out[...] = full.T
+        return out
 
     def __call__(self, e: np.ndarray) -> np.ndarray:
         """u at the point e (n,) -> (m,), or at the points e (N, n) -> (N, m).
@@ -265,14 +333,17 @@ class PolynomialLaw:
                 f"polynomial law: expected points of {self._n_vars} variables, "  # type: ignore[attr-defined]
                 f"shape (n,) or (N, n), got {e.shape}"
             )
-        mono = np.empty((pts.shape[0], self._coef_t.shape[0]))  # type: ignore[attr-defined]
-        mono[:, 0] = 1.0
-        for lo, hi, parents, variables_ in self._levels:  # type: ignore[attr-defined]
-            np.multiply(mono[:, parents], pts[:, variables_], out=mono[:, lo:hi])
-        # A stack of one-row products: each point's sum runs in the same order for any N (a
-        # single (N, M) @ (M, m) product does not: BLAS blocks by N).
-        out = (mono[:, None, :] @ self._coef_t)[:, 0]  # type: ignore[attr-defined]
+        # A stack of one-row products: on a C-ordered array each point's sum runs in the same
+        # order for any N (a single (N, M) @ (M, m) product does not: BLAS blocks by N).
+        out = (self._basis(pts)[:, None, :] @ self._coef_b)[:, 0]  # type: ignore[attr-defined]
         return out[0] if single else out
+
+
+def _exponent(factors: tuple[int, ...], n_vars: int) -> tuple[int, ...]:
+    a = [0] * n_vars
+    for i in factors:
+        a[i] += 1
+    return tuple(a)
 
 
 @dataclass(frozen=True, eq=False)
