@@ -195,12 +195,12 @@ class SingleLinkFJR:
 
     def dddq_without_dtheta2(self, q: float, dq: float, theta: float, dtheta: float) -> float:
         """q''' with the D θ'' term dropped: (K(θ'-q') - D q'' - mgl cos q q' - fv q'')/I."""
-        q2 = self.ddq(q, dq, theta, dtheta)
+        return self._jerk0(dq, dtheta, self.ddq(q, dq, theta, dtheta), np.cos(q))
+
+    def _jerk0(self, dq: Any, dtheta: Any, q2: Any, cq: Any) -> Any:
+        """:meth:`dddq_without_dtheta2` from q'' and cos q."""
         return (
-            self.stiffness * (dtheta - dq)
-            - self.damping * q2
-            - self.mgl * np.cos(q) * dq
-            - self.fv * q2
+            self.stiffness * (dtheta - dq) - self.damping * q2 - self.mgl * cq * dq - self.fv * q2
         ) / self.inertia
 
     def dddq(self, q: float, dq: float, theta: float, dtheta: float, v: float) -> float:
@@ -275,37 +275,50 @@ class SingleLinkFJR:
 
     def flat_jet(self, q: float, dq: float, theta: float, dtheta: float) -> np.ndarray:
         """[y, y', y'', y'''] of the flat output at state s (none depends on V), (4,) or (4, m)."""
-        a, b = self.flat_coefficients()
-        i, k, d, fv, mgl = self.inertia, self.stiffness, self.damping, self.fv, self.mgl
-        c1 = 1.0 - a * (d + fv) / i
-        q2 = self.ddq(q, dq, theta, dtheta)
-        cq, sq = np.cos(q), np.sin(q)
-        y0 = q + a * dq + b * theta
-        y1 = dq + a * q2 + b * dtheta
-        y2 = c1 * q2 + (a / i) * (k * (dtheta - dq) - mgl * cq * dq)
-        q3_0 = self.dddq_without_dtheta2(q, dq, theta, dtheta)
-        y3 = c1 * q3_0 + (a / i) * (-k * q2 - mgl * (cq * q2 - sq * dq * dq))
-        return np.array([y0, y1, y2, y3])
+        return self.flat_linearization(q, dq, theta, dtheta)[0]
 
     def flat_alpha_beta(
         self, q: float, dq: float, theta: float, dtheta: float
     ) -> tuple[float, float]:
         """(α, β) of y'''' = α(s) + β(s) V."""
-        a, _ = self.flat_coefficients()
+        _, alpha, beta = self.flat_linearization(q, dq, theta, dtheta)
+        return alpha, beta
+
+    def flat_linearization(self, q: Any, dq: Any, theta: Any, dtheta: Any) -> tuple[Any, Any, Any]:
+        """(:meth:`flat_jet`, α, β) at state s in one pass (shared terms computed once)."""
+        a, b = self.flat_coefficients()
         i, k, d, fv, mgl = self.inertia, self.stiffness, self.damping, self.fv, self.mgl
         c1 = 1.0 - a * (d + fv) / i
-        q2 = self.ddq(q, dq, theta, dtheta)
-        th2 = self.ddtheta(q, dq, theta, dtheta, 0.0)
-        q3 = self.dddq_without_dtheta2(q, dq, theta, dtheta) + d * th2 / i
+        ai = a / i
         cq, sq = np.cos(q), np.sin(q)
-        y4 = (
-            c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq * dq * dq - cq * q2)) / i
-            + (a / i) * mgl * sq * dq * q2
-            - (a / i) * (k + mgl * cq) * q3
-            + (a / i) * mgl * (cq * dq**3 + 2.0 * sq * dq * q2)
+        uc = self.spring_torque(q, dq, theta, dtheta)
+        q2 = (uc - mgl * sq - fv * dq) / i  # ddq
+        k_w = k * (dtheta - dq)
+        mgl_cq = mgl * cq
+        mgl_cq_dq = mgl_cq * dq
+        q3_0 = (k_w - d * q2 - mgl_cq_dq - fv * q2) / i  # dddq_without_dtheta2
+        cq_q2 = cq * q2
+        sq_dq2 = sq * dq * dq
+        jet = np.array(
+            [
+                q + a * dq + b * theta,
+                dq + a * q2 + b * dtheta,
+                c1 * q2 + ai * (k_w - mgl_cq_dq),
+                c1 * q3_0 + ai * (-k * q2 - mgl * (cq_q2 - sq_dq2)),
+            ]
         )
-        beta = self.flat_kappa(q) * self.gain / self.motor_inertia
-        return y4, beta
+        th2 = (0.0 - self.bm * dtheta - self.f2(dtheta) - uc) / self.motor_inertia  # at V = 0
+        q3 = q3_0 + d * th2 / i
+        k_mgl_cq = k + mgl_cq
+        alpha = (
+            c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq_dq2 - cq_q2)) / i
+            + ai * mgl * sq * dq * q2
+            - ai * k_mgl_cq * q3
+            + ai * mgl * (cq * dq**3 + 2.0 * sq * dq * q2)
+        )
+        # κ(q) G / J (flat_kappa with the cos q above).
+        kappa = c1 * k / i - c1 * (d + fv) * d / i**2 - a * k_mgl_cq * d / i**2
+        return jet, alpha, kappa * self.gain / self.motor_inertia
 
     # --- 2. the paper's 4-chain ------------------------------------------------------------
     def paper_coefficients(self) -> PaperCoefficients:
@@ -342,14 +355,8 @@ class SingleLinkFJR:
     def paper_state(self, q: float, dq: float, theta: float, dtheta: float) -> np.ndarray:
         """x = [q, q', q'', q''' without the D θ'' term] (the loop-breaking choice), (4,)
         or (4, m)."""
-        return np.array(
-            [
-                q,
-                dq,
-                self.ddq(q, dq, theta, dtheta),
-                self.dddq_without_dtheta2(q, dq, theta, dtheta),
-            ]
-        )
+        q2 = self.ddq(q, dq, theta, dtheta)
+        return np.array([q, dq, q2, self._jerk0(dq, dtheta, q2, np.cos(q))])
 
     def paper_alpha_beta(self, x: np.ndarray, dtheta: Any) -> tuple[Any, float]:
         """(f_L + f_NL - (K/JI) f2(θ'), g) of eq. 42–45 at the chain state x (disturbance out)."""

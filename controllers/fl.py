@@ -283,8 +283,7 @@ class FLController(BatchControllerBase):
                 x[3] += p.damping * p.ddtheta(*s, self._v_held[:, 0]) / p.inertia
             f, g = p.paper_alpha_beta(x, s[3])
             return x.T[:, :, None], f[:, None], np.full((x.shape[1], 1, 1), g)
-        jet = p.flat_jet(*s)
-        alpha, beta = p.flat_alpha_beta(*s)
+        jet, alpha, beta = p.flat_linearization(*s)
         return jet.T[:, :, None], alpha[:, None], beta[:, None, None]
 
     def _integral_term(self, meas: BatchMeasurement, ref: BatchReference, e: np.ndarray) -> Any:
@@ -381,8 +380,12 @@ class FLController(BatchControllerBase):
 
 
 def _gain_row(k: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """Σ_i k_i e[:, i] for gains k (r,) and error jets e (m, r, n), (m, n)."""
-    return k @ e
+    """Σ_i k_i e[:, i] for gains k (r,) and error jets e (m, r, n), (m, n).
+
+    A stack of (r,) @ (r, n) products on a C-ordered array: each row's sum runs in the same
+    order for any m (the kernel of a stacked product depends on the layout).
+    """
+    return k @ np.ascontiguousarray(e)
 
 
 def _one_measurement(meas: Measurement) -> BatchMeasurement:

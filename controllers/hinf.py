@@ -682,7 +682,10 @@ class _Integrator:
         if self._t is not None:
             dt = t - self._t if t > self._t else 0.0
             inside = np.abs(e1) < self.band
-            self.value = np.clip(self.value + dt * e1 * inside, -self.limit, self.limit)
+            # np.clip's values, without its Python-level overhead.
+            self.value = np.minimum(
+                np.maximum(self.value + dt * e1 * inside, -self.limit), self.limit
+            )
         self._t = t
         return self.value
 
@@ -697,8 +700,9 @@ def _link_keys(grid: float) -> Any:
 
 
 def _stacked(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Σ_j rows[:, j] v[j] per row, (m,), summed in the same order for any number of rows."""
-    return (rows[:, None, :] @ v)[:, 0]
+    """Σ_j rows[:, j] v[j] per row, (m,), summed in the same order for any number of rows
+    (a stack of one-row products on a C-ordered array)."""
+    return (np.ascontiguousarray(rows)[:, None, :] @ v)[:, 0]
 
 
 # ----------------------------------------------------------------------------------------------
