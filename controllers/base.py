@@ -223,13 +223,22 @@ class BatchControllerBase:
                 "reset() before a single run"
             )
         f = _as_float
-        d = f(ref.derivatives)
-        out = self.batch(
-            BatchMeasurement(meas.t, f(meas.q)[None], f(meas.dq)[None], f(meas.theta)[None],
-                             f(meas.dtheta)[None]),
-            BatchReference(f(ref.q)[None], d.reshape((1,) + d.shape)),
-        )  # fmt: skip
-        return out[0]
+        q, dq, th, dth = f(meas.q), f(meas.dq), f(meas.theta), f(meas.dtheta)
+        rq, d = f(ref.q), f(ref.derivatives)
+        one = BatchMeasurement(meas.t, q[None], dq[None], th[None], dth[None])
+        one_ref = BatchReference(rq[None], d.reshape((1,) + d.shape))
+        n = self.n
+        shapes = (q.shape, dq.shape, th.shape, dth.shape, rq.shape)
+        if shapes != ((n,),) * 5 or d.ndim != 2 or d.shape[1] != n:
+            names = ("q", "dq", "theta", "dtheta", "ref.q")
+            bad = [f"{k} {v}" for k, v in zip(names, shapes, strict=True) if v != (n,)]
+            if d.ndim != 2 or d.shape[1] != n:
+                bad.append(f"ref.derivatives {d.shape}")
+            raise ParameterError(
+                f"controller: expected arrays of shape (n,) = ({n},) (derivatives (k, n)) for "
+                f"{n} joint(s), got {', '.join(bad)}"
+            )
+        return self._batch(one, one_ref)[0]
 
     def _shape_error(self, meas: BatchMeasurement, ref: BatchReference) -> None:
         nsim, n = self._shape
@@ -306,8 +315,11 @@ class RowGroups:
         return True
 
 
+_F64 = np.dtype(np.float64)
+
+
 def _as_float(x: Any) -> np.ndarray:
-    return x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=float)
+    return x if type(x) is np.ndarray and x.dtype is _F64 else np.asarray(x, dtype=float)
 
 
 class ScalarControllerAdapter:

@@ -361,7 +361,7 @@ class SingleLinkFJR:
     def paper_alpha_beta(self, x: np.ndarray, dtheta: Any) -> tuple[Any, float]:
         """(f_L + f_NL - (K/JI) f2(θ'), g) of eq. 42–45 at the chain state x (disturbance out)."""
         c = self.paper_coefficients()
-        x1, x2, x3, x4 = (v if np.ndim(v) else float(v) for v in x)
+        x1, x2, x3, x4 = x
         s1, c1 = np.sin(x1), np.cos(x1)
         f = (
             -c.a1N * x4

@@ -250,6 +250,9 @@ def test_wrong_shapes_and_sizes_raise_parameter_errors() -> None:
         ctrl(meas, ReferenceSample(np.zeros(2), np.zeros((0, 2))))
     ctrl.reset()
     assert ctrl(meas, ReferenceSample(np.zeros(2), np.zeros((0, 2)))).shape == (2,)
+    short = Measurement(0.0, np.zeros(1), np.zeros(2), np.zeros(2), np.zeros(2))
+    with pytest.raises(ParameterError, match=r"\(n,\) = \(2,\).*got q \(1,\)"):
+        ctrl(short, ReferenceSample(np.zeros(2), np.zeros((0, 2))))
     with pytest.raises(ParameterError, match="number of simulations"):
         ctrl.reset_batch(0)
 
