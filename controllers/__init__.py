@@ -10,10 +10,14 @@ import importlib
 from typing import Any
 
 _EXPORTS: dict[str, str] = {
-    # controller protocol
+    # controller protocol (scalar and batch)
     "Controller": "base",
     "Measurement": "base",
     "ReferenceSample": "base",
+    "BatchController": "base",
+    "BatchMeasurement": "base",
+    "BatchReference": "base",
+    "as_batch_controller": "base",
     # registry of control laws by YAML type
     "CONTROLLERS": "registry",
     "ControllerType": "registry",

@@ -385,10 +385,13 @@ class ScalarControllerAdapter:
 def as_batch_controller(controller: Any) -> Any:
     """A controller with ``reset_batch`` / ``batch`` / ``info``.
 
-    Returns ``controller`` itself when it has ``batch`` (every controller of this package);
-    otherwise a :class:`ScalarControllerAdapter` that keeps one deep copy of it per simulation
-    and loops over the rows (correct for any scalar controller, but a Python call per
-    simulation and step).
+    Returns ``controller`` itself when it has ``batch`` and ``reset_batch`` (every controller
+    of this package); otherwise a :class:`ScalarControllerAdapter` that keeps one deep copy of
+    it per simulation and loops over the rows (correct for any scalar controller, but a Python
+    call per simulation and step).
+
+    Raises:
+        ParameterError: ``controller`` is not callable.
     """
     if callable(getattr(controller, "batch", None)) and callable(
         getattr(controller, "reset_batch", None)

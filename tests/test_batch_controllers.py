@@ -78,7 +78,7 @@ def _steps(n: int, k_derivs: int, seed: int = 0) -> list[tuple[Any, ...]]:
     States near the set-points (a few degrees to ~10 deg off, so that the integral states'
     bands are entered and left), motor angles a spring deflection of order g/K ahead, rates of
     order 1 rad/s, each a random walk; from step 25 row 4 switches to 120 deg and row 3 drifts
-    by 0.1 deg per step (across design cells).
+    by 0.1 deg per step (across design cells). Step 10 comes twice.
     """
     rng = np.random.default_rng(seed)
     scale = np.linspace(1.0, 0.5, n)
@@ -99,6 +99,7 @@ def _steps(n: int, k_derivs: int, seed: int = 0) -> list[tuple[Any, ...]]:
         th = th + DT * dth + rng.normal(0.0, 0.003, (NSIM, n))
         dth = dth + rng.normal(0.0, 0.02, (NSIM, n))
         out.append((k * DT, q.copy(), dq.copy(), th.copy(), dth.copy(), q_d, derivs))
+    out.insert(11, out[10])  # one step repeated: the same time and values twice in a row
     return out
 
 
