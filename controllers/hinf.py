@@ -106,6 +106,7 @@ from fjr_mj.params import RobotParams
 __all__ = [
     "EVIDENCE",
     "PolynomialLaw",
+    "RowLaws",
     "GameDesign",
     "design_game",
     "chain_drift",
@@ -337,6 +338,62 @@ class PolynomialLaw:
         # order for any N (a single (N, M) @ (M, m) product does not: BLAS blocks by N).
         out = (self._basis(pts)[:, None, :] @ self._coef_b)[:, 0]  # type: ignore[attr-defined]
         return out[0] if single else out
+
+    def shares_basis(self, other: PolynomialLaw) -> bool:
+        """Whether both laws run over the same (full, dense) monomial basis, so that one
+        basis evaluation serves both (see :class:`RowLaws`)."""
+        return (
+            self._blocks is not None  # type: ignore[attr-defined]
+            and other._blocks is not None  # type: ignore[attr-defined]
+            and self._coef_b.shape == other._coef_b.shape  # type: ignore[attr-defined]
+            and self._n_vars == other._n_vars  # type: ignore[attr-defined]
+        )
+
+
+class RowLaws:
+    """One polynomial law per row of a batch, from the laws of groups of rows.
+
+    Args:
+        groups: ``(rows, law)`` pairs covering the nsim rows (``rows`` an index array or
+            ``slice(None)``).
+        nsim: the number of rows.
+
+    Called with the rows' points (nsim, n) it returns u (nsim, m): one law alone is applied
+    to all rows; several laws over one dense basis share one basis evaluation and a per-row
+    coefficient stack (one product for the whole batch, however many groups); otherwise each
+    group's law runs on its rows. Row i's u has the same bits either way.
+    """
+
+    #: Largest per-row coefficient stack (floats) built; beyond it the groups are looped.
+    MAX_STACK = 1 << 21
+
+    def __init__(self, groups: Sequence[tuple[Any, PolynomialLaw]], nsim: int) -> None:
+        self.groups = list(groups)
+        self._coef: np.ndarray | None = None
+        first = self.groups[0][1]
+        if len(self.groups) > 1 and all(first.shares_basis(law) for _, law in self.groups):
+            shape = (nsim,) + first._coef_b.shape  # type: ignore[attr-defined]
+            if math.prod(shape) <= self.MAX_STACK:
+                coef = np.empty(shape)
+                for rows, law in self.groups:
+                    coef[rows] = law._coef_b  # type: ignore[attr-defined]
+                self._coef = coef
+
+    def __call__(self, e: np.ndarray) -> np.ndarray:
+        if len(self.groups) == 1:
+            return self.groups[0][1](e)
+        if self._coef is not None:
+            law = self.groups[0][1]
+            e = np.asarray(e, dtype=float)
+            return (law._basis(e)[:, None, :] @ self._coef)[:, 0]  # type: ignore[attr-defined]
+        out: np.ndarray | None = None
+        for rows, law in self.groups:
+            u = law(e[rows])
+            if out is None:
+                out = np.empty((e.shape[0], u.shape[1]))
+            out[rows] = u
+        assert out is not None
+        return out
 
 
 def _exponent(factors: tuple[int, ...], n_vars: int) -> tuple[int, ...]:
@@ -722,7 +779,8 @@ class FLHinfController(BatchControllerBase):
         InfeasibleError: (when designing) no stabilising solution for the γ given.
 
     Batch evaluation: the linearization and the integral state are per row; rows are grouped
-    by the design cell of their set-point and each cell's laws run on its rows at once.
+    by the design cell of their set-point, and the cells' laws run on all rows at once
+    (:class:`RowLaws`).
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
@@ -1023,8 +1081,8 @@ class FLHinfController(BatchControllerBase):
         self._fl.reset_batch(self.nsim)
         self._integ.reset_batch(self.nsim)
         self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
-        # Per group of rows sharing a design cell: (rows, the designs), refreshed on new cells.
-        self._group_designs: list[tuple[Any, list[GameDesign]]] = []
+        # Per law (one per link, or the coupled one) the rows' laws, refreshed on new cells.
+        self._row_laws: list[RowLaws] = []
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -1055,8 +1113,10 @@ class FLHinfController(BatchControllerBase):
         r = self.order
         err = jet - yd[:, :r]  # (m, r, n)
         if self._groups.update(ref.q):
-            self._group_designs = [
-                (rows, self.design_for(ref.q[row])) for row, rows in self._groups.groups
+            groups = [(rows, self.design_for(ref.q[row])) for row, rows in self._groups.groups]
+            self._row_laws = [
+                RowLaws([(rows, designs[j].law) for rows, designs in groups], self.nsim)
+                for j in range(len(groups[0][1]))
             ]
         # Per link the game's state [e, e', ..., e^(r-1) (, e_I)]: (m, n_state, n).
         if self.integral:
@@ -1064,27 +1124,20 @@ class FLHinfController(BatchControllerBase):
             states = np.concatenate((err, e_int[:, None, :]), axis=1)
         else:
             states = err
-        if len(self._group_designs) == 1:
-            u = self._laws(self._group_designs[0][1], states)
+        laws = self._row_laws
+        if self.n > 1 and self.settings.coupled:
+            # One game on the stacked states [link 1 | link 2 | ...].
+            u = laws[0](states.transpose(0, 2, 1).reshape(states.shape[0], -1))
+        elif self.n == 1:
+            u = laws[0](states[:, :, 0])
         else:
-            u = np.empty(self._shape)
-            for rows, designs in self._group_designs:
-                u[rows] = self._laws(designs, states[rows])
+            u = np.concatenate([law(states[:, :, i]) for i, law in enumerate(laws)], axis=1)
         v = u + yd[:, r]
         if self.n == 1:
             if self._fL is not None:  # f_L(e) stays in the loop (eq. 46)
                 v += _stacked(states[:, 1:4, 0], self._fL)[:, None]
             return (v - alpha) / beta[:, 0]
         return _solve(beta, v - alpha)
-
-    def _laws(self, designs: list[GameDesign], states: np.ndarray) -> np.ndarray:
-        """u (m, n) of the designs' laws at the game states (m, n_state, n)."""
-        if self.n > 1 and self.settings.coupled:
-            # One game on the stacked states [link 1 | link 2 | ...].
-            return designs[0].law(states.transpose(0, 2, 1).reshape(states.shape[0], -1))
-        if self.n == 1:
-            return designs[0].law(states[:, :, 0])
-        return np.concatenate([d.law(states[:, :, i]) for i, d in enumerate(designs)], axis=1)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1103,7 +1156,8 @@ class NLHinfController(BatchControllerBase):
         ParameterError: n ≠ 1 or bad settings. InfeasibleError: no stabilising design.
 
     Batch evaluation: per row the error state, integral and the set-point's equilibrium
-    (θ_d, V_hold); rows are grouped by design cell, each cell's law runs on its rows at once.
+    (θ_d, V_hold); rows are grouped by design cell, the cells' laws run on all rows at once
+    (:class:`RowLaws`).
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
@@ -1159,7 +1213,7 @@ class NLHinfController(BatchControllerBase):
     def _reset_rows(self) -> None:
         self._integ.reset_batch(self.nsim)
         self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
-        self._group_designs: list[tuple[Any, GameDesign]] = []
+        self._row_laws: RowLaws | None = None
         self._theta_d = np.zeros(self.nsim)
         self._v_hold = np.zeros(self.nsim)
 
@@ -1180,9 +1234,10 @@ class NLHinfController(BatchControllerBase):
         m = self.model
         q_d = ref.q[:, 0]
         if self._groups.update(ref.q):
-            self._group_designs = [
-                (rows, self.design_for(float(q_d[row]))) for row, rows in self._groups.groups
-            ]
+            self._row_laws = RowLaws(
+                [(rows, self.design_for(float(q_d[row])).law) for row, rows in self._groups.groups],
+                self.nsim,
+            )
         if self._groups.q_changed:
             # The design is expanded about the grid point; the equilibrium (θ_d, V_hold) and
             # the error are the actual set-point's, so the loop settles on q_d itself.
@@ -1195,13 +1250,8 @@ class NLHinfController(BatchControllerBase):
         e[:, 3] = meas.dtheta[:, 0]
         if self.integral:
             e[:, 4] = self._integ.update(meas.t, e[:, :1])[:, 0]
-        if len(self._group_designs) == 1:
-            u = self._group_designs[0][1].law(e)[:, 0]
-        else:
-            u = np.empty(q_d.shape[0])
-            for rows, d in self._group_designs:
-                u[rows] = d.law(e[rows])[:, 0]
-        v = self._v_hold + u
+        assert self._row_laws is not None
+        v = self._v_hold + self._row_laws(e)[:, 0]
         if self.settings.cancel_friction:
             v += f2_friction(meas.dtheta[:, 0], *m.friction) / m.gain
         return v[:, None]

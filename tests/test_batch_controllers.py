@@ -366,3 +366,24 @@ def test_polynomial_law_has_the_same_bits_for_any_number_of_points() -> None:
         e = pts[7]
         mono = np.prod(e[None, :] ** law.exps, axis=1)
         np.testing.assert_allclose(one[7], law.coef @ mono, rtol=1e-13, atol=1e-13)
+
+
+def test_row_laws_give_each_row_its_groups_law(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Per-row coefficient stack and the loop over groups agree with each law on its rows."""
+    from fjr_mj.controllers.hinf import RowLaws
+
+    ctrl = build_controller("nl_hinf", preset("paper_sec6"), DT, {})
+    laws = [ctrl.design_for(math.radians(a)).law for a in (30.0, 60.0, 61.0)]
+    rng = np.random.default_rng(2)
+    pts = rng.normal(0.0, 0.2, (40, laws[0].exps.shape[1]))
+    which = rng.integers(0, 3, 40)
+    groups = [(np.flatnonzero(which == j), law) for j, law in enumerate(laws)]
+    want = np.array([laws[j](p) for j, p in zip(which, pts, strict=True)])
+    stacked = RowLaws(groups, 40)
+    assert stacked._coef is not None
+    np.testing.assert_array_equal(stacked(pts), want)
+    monkeypatch.setattr(RowLaws, "MAX_STACK", 0)
+    looped = RowLaws(groups, 40)
+    assert looped._coef is None
+    np.testing.assert_array_equal(looped(pts), want)
+    np.testing.assert_array_equal(RowLaws([(slice(None), laws[1])], 40)(pts), laws[1](pts))
