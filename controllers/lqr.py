@@ -191,8 +191,8 @@ def linearize_at_rest(
 class LQRController(BatchControllerBase):
     """LQR about the target equilibrium + holding voltage (see the module docstring).
 
-    Batch evaluation: rows are grouped by their design (set-point); each group's law is one
-    matrix product on its rows.
+    Batch evaluation: rows are grouped by their design (set-point), and the law is one stacked
+    product on all rows (per-row gains when the set-points differ).
     """
 
     def __init__(
@@ -241,29 +241,29 @@ class LQRController(BatchControllerBase):
 
     def _reset_rows(self) -> None:
         self._groups = RowGroups(lambda q: np.round(q, 12))
-        # Per group: (rows, K_lqr transposed (4n, n), θ_d, V_hold), refreshed on a new q_d.
-        self._laws: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
+        # The rows' law, refreshed when a set-point changes: K_lqr transposed (4n, n), θ_d and
+        # V_hold (n,) of one design for all rows, or stacked per row (nsim, ...) for several.
+        self._law: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         if self._groups.update(ref.q):
-            self._laws = []
-            for key_row, rows in self._groups.groups:
-                k, theta_d, v_hold = self.design(ref.q[key_row])
-                self._laws.append((rows, k.T.copy(), theta_d, v_hold))
-        x = np.concatenate(
-            (meas.q - ref.q, meas.dq, meas.theta, meas.dtheta), axis=1
-        )  # (nsim, 4n); the θ block gets - θ_d per group below
-        n = self.n
-        if len(self._laws) == 1:
-            _, kt, theta_d, v_hold = self._laws[0]
-            x[:, 2 * n : 3 * n] -= theta_d
-            return v_hold - _rows_times(x, kt)
-        out = np.empty(self._shape)
-        for rows, kt, theta_d, v_hold in self._laws:
-            xr = x[rows]
-            xr[:, 2 * n : 3 * n] -= theta_d
-            out[rows] = v_hold - _rows_times(xr, kt)
-        return out
+            designs = [(rows, self.design(ref.q[row])) for row, rows in self._groups.groups]
+            if len(designs) == 1:
+                k, theta_d, v_hold = designs[0][1]
+                self._law = (k.T.copy(), theta_d, v_hold)
+            else:
+                n = self.n
+                kt = np.empty((self.nsim, 4 * n, n))
+                theta_d, v_hold = np.empty(self._shape), np.empty(self._shape)
+                for rows, (k, th, vh) in designs:
+                    kt[rows], theta_d[rows], v_hold[rows] = k.T, th, vh
+                self._law = (kt, theta_d, v_hold)
+        assert self._law is not None
+        kt, theta_d, v_hold = self._law
+        x = np.concatenate((meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta), axis=1)
+        # A stack of one-row products (per-row gains or one broadcast): each row's sums run in
+        # the same order for any number of rows, unlike one (nsim, 4n) @ (4n, n) BLAS product.
+        return v_hold - (x[:, None, :] @ kt)[:, 0]
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -276,10 +276,3 @@ class LQRController(BatchControllerBase):
         if self._last is not None:
             out["gain_at_last_target"] = self._cache[self._last][0].tolist()
         return out
-
-
-def _rows_times(x: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """x @ m row by row, (rows, k), as a stack of one-row products: each row's sums run in the
-    same order for any number of rows (one (rows, 4n) @ (4n, k) product does not: BLAS blocks
-    by the row count)."""
-    return (x[:, None, :] @ m)[:, 0]
