@@ -42,7 +42,8 @@ law), u = −R⁻¹ Bᵀ V_xᵀ, and the voltage of eq. 45, V = g⁻¹(u + … �
   evaluated at the large errors of a 180° step, command kilovolts (γ = 2, q6 = 0: 4.6 kV).
 
 The law is a polynomial in the error state; its monomial coefficients are precomputed once
-per design (:class:`PolynomialLaw`), so a control step costs a few microseconds.
+per design (:class:`PolynomialLaw`), so a control step costs a few array operations, for one
+simulation or a batch of them.
 
 ``nl_hinf`` — the paper's comparator (§6.1, "NL-H∞ with nonlinear dynamics"): the same Taylor
 series solved on the nonlinear plant itself, state s = [q − q_d, q', θ − θ_d, θ'] (θ_d the
@@ -67,7 +68,9 @@ series' constant and linear terms agree with it to ~1e-6.
 
 from __future__ import annotations
 
+import itertools
 import math
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -75,8 +78,13 @@ from typing import Any
 
 import numpy as np
 
-from fjr_mj.controllers.base import Measurement, ReferenceSample
-from fjr_mj.controllers.feedback_linearization import SingleLinkFJR, f2_friction
+from fjr_mj.controllers.base import (
+    BatchControllerBase,
+    BatchMeasurement,
+    BatchReference,
+    RowGroups,
+)
+from fjr_mj.controllers.feedback_linearization import SingleLinkFJR, _solve, f2_friction
 from fjr_mj.controllers.hji import HJISolution, PolynomialGame, solve_hji
 from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.controllers.riccati import gamma_min
@@ -98,6 +106,7 @@ from fjr_mj.params import RobotParams
 __all__ = [
     "EVIDENCE",
     "PolynomialLaw",
+    "RowLaws",
     "GameDesign",
     "design_game",
     "chain_drift",
@@ -187,17 +196,93 @@ EVIDENCE: dict[str, Any] = {
 # The polynomial law and the game design (pure maths)
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, rows: int, cols: int) -> np.ndarray:
+    """A (rows, cols) float array kept for reuse by this thread (contents undefined)."""
+    pool = getattr(_SCRATCH, "arrays", None)
+    if pool is None:
+        pool = _SCRATCH.arrays = {}
+    key = (name, rows, cols)
+    buf = pool.get(key)
+    if buf is None:
+        if len(pool) >= 16:
+            pool.clear()
+        buf = pool[key] = np.empty((rows, cols))
+    return buf
+
+
 @dataclass(frozen=True)
 class PolynomialLaw:
     """u(e) = Σ_α c_α e^α per input, precomputed from an HJI solution.
 
     Attributes:
         exps: (M, n) exponents; coef: (m, M) coefficients; degree: max total degree.
+
+    Evaluation at N points at once: a monomial e_i0 e_i1 ... (i0 ≤ i1 ≤ ...) is the product
+    e_i0 (e_i1 (...)) in that order for any N. A dense law (at least half of all monomials up
+    to its degree present) runs over the full graded basis: for few points one gather per
+    degree of the monomials' factors, for many points each degree built as e_i times the
+    block of monomials one degree lower whose first variable is ≥ i (contiguous, no
+    gathers); the same products either way (IEEE multiplication commutes). A sparse law
+    gathers the factors of its own monomials. The sum over monomials is a stack of one-row
+    products on a C-ordered array, so a point's u has the same bits for any N.
     """
 
     exps: np.ndarray
     coef: np.ndarray
     degree: int
+
+    #: From this many points on, dense laws build the basis by blocks.
+    BLOCK_MIN_POINTS = 24
+
+    def __post_init__(self) -> None:
+        exps = np.asarray(self.exps, dtype=np.int64).reshape(-1, np.shape(self.exps)[-1])
+        coef = np.asarray(self.coef, dtype=float).reshape(-1, exps.shape[0])
+        n_vars, deg = exps.shape[1], int(self.degree)
+        full = [
+            c
+            for d in range(deg + 1)
+            for c in itertools.combinations_with_replacement(range(n_vars), d)
+        ]
+        dense = len(full) <= 2 * max(exps.shape[0], 1)
+        if dense:
+            position = {_exponent(c, n_vars): j for j, c in enumerate(full)}
+            basis = full
+            coef_b = np.zeros((len(full), coef.shape[0]))
+            for j, a in enumerate(exps.tolist()):
+                coef_b[position[tuple(a)]] += coef[:, j]
+        else:
+            basis = [tuple(i for i in range(n_vars) for _ in range(a[i])) for a in exps.tolist()]
+            coef_b = coef.T.copy()
+        # Gather plan: per monomial its factors as row indices into [1; e] (points as
+        # columns), the largest variable first: a left fold over them is e_i0 (e_i1 (...));
+        # padded in front with the constant 1.
+        width = max(deg, 1)
+        factors = np.zeros((len(basis), width), dtype=np.intp)
+        for j, c in enumerate(basis):
+            if c:
+                factors[j, width - len(c) :] = [i + 1 for i in reversed(c)]
+        # Block plan (dense): rows of the basis in graded combinations_with_replacement order
+        # (row 0 the constant); per degree d ≥ 2 and variable i: (i, first, end, dst) with
+        # rows dst.. = e_i * rows first..end (degree d - 1 monomials starting at variable ≥ i).
+        blocks: list[tuple[int, int, int, int]] = []
+        if dense:
+            start = [0]
+            for d in range(deg + 1):
+                start.append(start[-1] + math.comb(n_vars + d - 1, d))
+            for d in range(2, deg + 1):
+                prev = full[start[d - 1] : start[d]]
+                dst = start[d]
+                for i in range(n_vars):
+                    first = next(k for k, c in enumerate(prev) if c[0] >= i)
+                    blocks.append((i, start[d - 1] + first, start[d], dst))
+                    dst += len(prev) - first
+        object.__setattr__(self, "_n_vars", n_vars)
+        object.__setattr__(self, "_factors", [np.ascontiguousarray(f) for f in factors.T])
+        object.__setattr__(self, "_blocks", tuple(blocks) if dense else None)
+        object.__setattr__(self, "_coef_b", coef_b)  # (basis size, m)
 
     @classmethod
     def from_solution(cls, sol: HJISolution, tol: float = 0.0) -> PolynomialLaw:
@@ -208,11 +293,114 @@ class PolynomialLaw:
         coef = np.array([[law.get(k, 0.0) for k in keys] for law in laws]).reshape(len(laws), -1)
         return cls(exps, coef, int(exps.sum(axis=1).max()) if len(keys) else 0)
 
+    def _basis(self, e: np.ndarray) -> np.ndarray:
+        """The basis monomials at the points e (N, n): (N, basis size), C order (for many
+        points a thread-local scratch array, valid until the next call)."""
+        n_pts, n_vars = e.shape
+        size = self._coef_b.shape[0]  # type: ignore[attr-defined]
+        blocks = self._blocks  # type: ignore[attr-defined]
+        if blocks is None or n_pts < self.BLOCK_MIN_POINTS:
+            p = np.empty((n_vars + 1, n_pts))
+            p[0] = 1.0
+            p[1:] = e.T
+            f = self._factors  # type: ignore[attr-defined]
+            out = p[f[0]]
+            for fk in f[1:]:
+                out *= p[fk]
+            return np.ascontiguousarray(out.T)
+        # Points as columns, so that every block is a run of contiguous rows. The arrays are
+        # reused: fresh ones this large cost page faults on every call.
+        full = _scratch("law.basis", size, n_pts)
+        full[0] = 1.0
+        full[1 : 1 + n_vars] = e.T
+        et = full[1 : 1 + n_vars]
+        for i, lo, hi, dst in blocks:
+            np.multiply(et[i], full[lo:hi], out=full[dst : dst + hi - lo])
+        out = _scratch("law.points", n_pts, size)
+        out[...] = full.T
+        return out
+
     def __call__(self, e: np.ndarray) -> np.ndarray:
+        """u at the point e (n,) -> (m,), or at the points e (N, n) -> (N, m).
+
+        Raises:
+            ParameterError: e with the wrong number of variables.
+        """
         e = np.asarray(e, dtype=float)
-        pows = e[None, :] ** np.arange(self.degree + 1)[:, None]  # (deg+1, n)
-        mono = np.prod(pows[self.exps, np.arange(e.size)[None, :]], axis=1)
-        return self.coef @ mono
+        single = e.ndim == 1
+        pts = e[None, :] if single else e
+        if pts.ndim != 2 or pts.shape[1] != self._n_vars:  # type: ignore[attr-defined]
+            raise ParameterError(
+                f"polynomial law: expected points of {self._n_vars} variables, "  # type: ignore[attr-defined]
+                f"shape (n,) or (N, n), got {e.shape}"
+            )
+        # A stack of one-row products: on a C-ordered array each point's sum runs in the same
+        # order for any N (a single (N, M) @ (M, m) product does not: BLAS blocks by N).
+        out = (self._basis(pts)[:, None, :] @ self._coef_b)[:, 0]  # type: ignore[attr-defined]
+        return out[0] if single else out
+
+    def shares_basis(self, other: PolynomialLaw) -> bool:
+        """Whether both laws run over the same (full, dense) monomial basis, so that one
+        basis evaluation serves both (see :class:`RowLaws`)."""
+        return (
+            self._blocks is not None  # type: ignore[attr-defined]
+            and other._blocks is not None  # type: ignore[attr-defined]
+            and self._coef_b.shape == other._coef_b.shape  # type: ignore[attr-defined]
+            and self._n_vars == other._n_vars  # type: ignore[attr-defined]
+        )
+
+
+class RowLaws:
+    """One polynomial law per row of a batch, from the laws of groups of rows.
+
+    Args:
+        groups: ``(rows, law)`` pairs covering the nsim rows (``rows`` an index array or
+            ``slice(None)``).
+        nsim: the number of rows.
+
+    Called with the rows' points (nsim, n) it returns u (nsim, m): one law alone is applied
+    to all rows; several laws over one dense basis share one basis evaluation and a per-row
+    coefficient stack (one product for the whole batch, however many groups); otherwise each
+    group's law runs on its rows. Row i's u has the same bits either way.
+    """
+
+    #: Largest per-row coefficient stack (floats) built; beyond it the groups are looped.
+    MAX_STACK = 1 << 21
+
+    def __init__(self, groups: Sequence[tuple[Any, PolynomialLaw]], nsim: int) -> None:
+        self.groups = list(groups)
+        self._coef: np.ndarray | None = None
+        first = self.groups[0][1]
+        if len(self.groups) > 1 and all(first.shares_basis(law) for _, law in self.groups):
+            shape = (nsim,) + first._coef_b.shape  # type: ignore[attr-defined]
+            if math.prod(shape) <= self.MAX_STACK:
+                coef = np.empty(shape)
+                for rows, law in self.groups:
+                    coef[rows] = law._coef_b  # type: ignore[attr-defined]
+                self._coef = coef
+
+    def __call__(self, e: np.ndarray) -> np.ndarray:
+        if len(self.groups) == 1:
+            return self.groups[0][1](e)
+        if self._coef is not None:
+            law = self.groups[0][1]
+            e = np.asarray(e, dtype=float)
+            return (law._basis(e)[:, None, :] @ self._coef)[:, 0]  # type: ignore[attr-defined]
+        out: np.ndarray | None = None
+        for rows, law in self.groups:
+            u = law(e[rows])
+            if out is None:
+                out = np.empty((e.shape[0], u.shape[1]))
+            out[rows] = u
+        assert out is not None
+        return out
+
+
+def _exponent(factors: tuple[int, ...], n_vars: int) -> tuple[int, ...]:
+    a = [0] * n_vars
+    for i in factors:
+        a[i] += 1
+    return tuple(a)
 
 
 @dataclass(frozen=True, eq=False)
@@ -532,7 +720,7 @@ def _check_gamma_length(
 
 
 class _Integrator:
-    """e_I = ∫ e1 dt (rectangle rule at the control rate), clamped to ±limit.
+    """e_I = ∫ e1 dt (rectangle rule at the control rate), clamped to ±limit, per row.
 
     Conditional integration (anti-windup): e1 is integrated only while |e1| < band, so that the
     large errors of a step's transient do not wind the state up.
@@ -540,26 +728,45 @@ class _Integrator:
 
     def __init__(self, n: int, dt: float, limit: float, band: float = math.inf) -> None:
         self.n, self.dt, self.limit, self.band = n, dt, limit, band
-        self.reset()
+        self.reset_batch(1)
 
-    def reset(self) -> None:
-        self.value = np.zeros(self.n)
+    def reset_batch(self, nsim: int) -> None:
+        self.value = np.zeros((nsim, self.n))
         self._t: float | None = None
 
     def update(self, t: float, e1: np.ndarray) -> np.ndarray:
+        """Advance to time t with the rows' errors e1 (nsim, n); the integrals (nsim, n)."""
         if self._t is not None:
             dt = t - self._t if t > self._t else 0.0
             inside = np.abs(e1) < self.band
-            self.value = np.clip(self.value + dt * e1 * inside, -self.limit, self.limit)
+            # np.clip's values, without its Python-level overhead.
+            self.value = np.minimum(
+                np.maximum(self.value + dt * e1 * inside, -self.limit), self.limit
+            )
         self._t = t
         return self.value
+
+
+def _link_keys(grid: float) -> Any:
+    """Design keys of set-points q_d (nsim, n): their indices on a grid of ``grid`` rad."""
+
+    def keys(q_d: np.ndarray) -> np.ndarray:
+        return np.rint(q_d / grid)
+
+    return keys
+
+
+def _stacked(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Σ_j rows[:, j] v[j] per row, (m,), summed in the same order for any number of rows
+    (a stack of one-row products on a C-ordered array)."""
+    return (np.ascontiguousarray(rows)[:, None, :] @ v)[:, 0]
 
 
 # ----------------------------------------------------------------------------------------------
 # fl_hinf
 
 
-class FLHinfController:
+class FLHinfController(BatchControllerBase):
     """Feedback linearization + Taylor-series nonlinear H∞ (the paper's proposal).
 
     Args:
@@ -570,6 +777,10 @@ class FLHinfController:
     Raises:
         ParameterError: bad settings (``paper`` with n > 1, a chain coefficient for n > 1, ...).
         InfeasibleError: (when designing) no stabilising solution for the γ given.
+
+    Batch evaluation: the linearization and the integral state are per row; rows are grouped
+    by the design cell of their set-point, and the cells' laws run on all rows at once
+    (:class:`RowLaws`).
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
@@ -866,9 +1077,12 @@ class FLHinfController:
         return [design_game(f, g, fields, stack(hrows), r=s.r, gamma=gam, degree=deg, info=info)]
 
     # -- protocol -----------------------------------------------------------------------------
-    def reset(self) -> None:
-        self._fl.reset()
-        self._integ.reset()
+    def _reset_rows(self) -> None:
+        self._fl.reset_batch(self.nsim)
+        self._integ.reset_batch(self.nsim)
+        self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
+        # Per law (one per link, or the coupled one) the rows' laws, refreshed on new cells.
+        self._row_laws: list[RowLaws] = []
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -892,42 +1106,45 @@ class FLHinfController:
             "designs": [d.to_meta() for ds in list(self._designs.values())[:6] for d in ds],
         }
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         fl = self._fl
-        jet, alpha, beta = fl.linearize(meas)
-        yd = fl.desired_jet(ref, meas.t)  # (r + 1, n)
+        jet, alpha, beta = fl.linearize_batch(meas)  # (m, r, n), (m, n), (m, n, n)
+        yd = fl.desired_jet_batch(ref, meas.t)  # (m, r + 1, n)
         r = self.order
-        err = jet - yd[:r]  # (r, n)
-        e_int = self._integ.update(meas.t, err[0]) if self.integral else None
-        designs = self.design_for(np.asarray(ref.q, dtype=float))
-        if self.n == 1:
-            e = err[:, 0]
-            if self.integral:
-                e = np.append(e, e_int[0])  # type: ignore[index]
-            u = float(designs[0].law(e)[0])
-            v = u + float(yd[r, 0])
-            if self._fL is not None:  # f_L(e) stays in the loop (eq. 46)
-                v += float(self._fL @ e[1:4])
-            return np.array([(v - float(alpha)) / float(beta)])
-        es = []
-        for i in range(self.n):
-            ei = err[:, i]
-            if self.integral:
-                ei = np.append(ei, e_int[i])  # type: ignore[index]
-            es.append(ei)
-        if self.settings.coupled:
-            u = designs[0].law(np.concatenate(es))
+        err = jet - yd[:, :r]  # (m, r, n)
+        if self._groups.update(ref.q):
+            groups = [(rows, self.design_for(ref.q[row])) for row, rows in self._groups.groups]
+            self._row_laws = [
+                RowLaws([(rows, designs[j].law) for rows, designs in groups], self.nsim)
+                for j in range(len(groups[0][1]))
+            ]
+        # Per link the game's state [e, e', ..., e^(r-1) (, e_I)]: (m, n_state, n).
+        if self.integral:
+            e_int = self._integ.update(meas.t, err[:, 0])
+            states = np.concatenate((err, e_int[:, None, :]), axis=1)
         else:
-            u = np.array([float(designs[i].law(es[i])[0]) for i in range(self.n)])
-        v = u + yd[r]
-        return np.linalg.solve(beta, v - alpha)
+            states = err
+        laws = self._row_laws
+        if self.n > 1 and self.settings.coupled:
+            # One game on the stacked states [link 1 | link 2 | ...].
+            u = laws[0](states.transpose(0, 2, 1).reshape(states.shape[0], -1))
+        elif self.n == 1:
+            u = laws[0](states[:, :, 0])
+        else:
+            u = np.concatenate([law(states[:, :, i]) for i, law in enumerate(laws)], axis=1)
+        v = u + yd[:, r]
+        if self.n == 1:
+            if self._fL is not None:  # f_L(e) stays in the loop (eq. 46)
+                v += _stacked(states[:, 1:4, 0], self._fL)[:, None]
+            return (v - alpha) / beta[:, 0]
+        return _solve(beta, v - alpha)
 
 
 # ----------------------------------------------------------------------------------------------
 # nl_hinf
 
 
-class NLHinfController:
+class NLHinfController(BatchControllerBase):
     """Taylor-series nonlinear H∞ on the nonlinear single-link plant (the paper's comparator).
 
     Args:
@@ -937,6 +1154,10 @@ class NLHinfController:
 
     Raises:
         ParameterError: n ≠ 1 or bad settings. InfeasibleError: no stabilising design.
+
+    Batch evaluation: per row the error state, integral and the set-point's equilibrium
+    (θ_d, V_hold); rows are grouped by design cell, the cells' laws run on all rows at once
+    (:class:`RowLaws`).
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
@@ -948,6 +1169,7 @@ class NLHinfController:
         self.settings = s
         self.params = nominal
         self.control_dt = float(control_dt)
+        self.n = 1
         self.model = SingleLinkFJR.from_params(nominal)
         self.uncertain = parse_uncertain(s.uncertain, allowed="plant", setting="nl_hinf.uncertain")
         _check_gamma_length("nl_hinf.gamma", s.gamma, self.uncertain)
@@ -988,8 +1210,12 @@ class NLHinfController:
         info = {"q_d_deg": math.degrees(q_d), "theta_d": th_d, "v_hold": v_hold}
         return design_game(f, [gcol], fields, h, r=s.r, gamma=s.gamma, degree=deg, info=info)
 
-    def reset(self) -> None:
-        self._integ.reset()
+    def _reset_rows(self) -> None:
+        self._integ.reset_batch(self.nsim)
+        self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
+        self._row_laws: RowLaws | None = None
+        self._theta_d = np.zeros(self.nsim)
+        self._v_hold = np.zeros(self.nsim)
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -1004,24 +1230,28 @@ class NLHinfController:
             "designs": [d.to_meta() for d in list(self._designs.values())[:6]],
         }
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         m = self.model
-        q_d = float(ref.q[0])
-        d = self.design_for(q_d)
-        # The design is expanded about the grid point; the equilibrium (θ_d, V_hold) and the
-        # error are the actual set-point's, so the loop settles on q_d itself.
-        th_d = m.static_theta(q_d)
-        e = np.array(
-            [
-                float(meas.q[0]) - q_d,
-                float(meas.dq[0]),
-                float(meas.theta[0]) - th_d,
-                float(meas.dtheta[0]),
-            ]
-        )
+        q_d = ref.q[:, 0]
+        if self._groups.update(ref.q):
+            self._row_laws = RowLaws(
+                [(rows, self.design_for(float(q_d[row])).law) for row, rows in self._groups.groups],
+                self.nsim,
+            )
+        if self._groups.q_changed:
+            # The design is expanded about the grid point; the equilibrium (θ_d, V_hold) and
+            # the error are the actual set-point's, so the loop settles on q_d itself.
+            self._theta_d = m.static_theta(q_d)
+            self._v_hold = m.holding_voltage(q_d)
+        e = np.empty((q_d.shape[0], self.n_state))
+        e[:, 0] = meas.q[:, 0] - q_d
+        e[:, 1] = meas.dq[:, 0]
+        e[:, 2] = meas.theta[:, 0] - self._theta_d
+        e[:, 3] = meas.dtheta[:, 0]
         if self.integral:
-            e = np.append(e, self._integ.update(meas.t, e[:1])[0])
-        v = m.holding_voltage(q_d) + float(d.law(e)[0])
+            e[:, 4] = self._integ.update(meas.t, e[:, :1])[:, 0]
+        assert self._row_laws is not None
+        v = self._v_hold + self._row_laws(e)[:, 0]
         if self.settings.cancel_friction:
-            v += float(f2_friction(float(meas.dtheta[0]), *m.friction)) / m.gain
-        return np.array([v])
+            v += f2_friction(meas.dtheta[:, 0], *m.friction) / m.gain
+        return v[:, None]

@@ -23,7 +23,12 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from fjr_mj.controllers.base import Measurement, ReferenceSample
+from fjr_mj.controllers.base import (
+    BatchControllerBase,
+    BatchMeasurement,
+    BatchReference,
+    RowGroups,
+)
 from fjr_mj.controllers.chain import (
     gravity_jacobian,
     gravity_torque,
@@ -183,8 +188,12 @@ def linearize_at_rest(
     return a, b
 
 
-class LQRController:
-    """LQR about the target equilibrium + holding voltage (see the module docstring)."""
+class LQRController(BatchControllerBase):
+    """LQR about the target equilibrium + holding voltage (see the module docstring).
+
+    Batch evaluation: rows are grouped by their design (set-point), and the law is one stacked
+    product on all rows (per-row gains when the set-points differ).
+    """
 
     def __init__(
         self, nominal: RobotParams, settings: LQRSettings | Mapping[str, Any], control_dt: float
@@ -200,12 +209,17 @@ class LQRController:
         self._mass = _MassMatrix(nominal) if self.n > 1 else None
         self._cache: dict[tuple[float, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last: tuple[float, ...] | None = None
+        self.reset()
+
+    @staticmethod
+    def _key(q_d: np.ndarray) -> tuple[float, ...]:
+        # Set-points equal to 1e-12 rad share a design (the first one seen).
+        return tuple(np.round(q_d, 12).tolist())
 
     def design(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(K_lqr (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached)."""
         q_d = np.asarray(q_d, dtype=float).reshape(self.n)
-        # Set-points equal to 1e-12 rad share a design (the first one seen).
-        key = tuple(np.round(q_d, 12).tolist())
+        key = self._key(q_d)
         hit = self._cache.get(key)
         if hit is not None:
             self._last = key
@@ -225,13 +239,31 @@ class LQRController:
         self._last = key
         return out
 
-    def reset(self) -> None:
-        pass
+    def _reset_rows(self) -> None:
+        self._groups = RowGroups(lambda q: np.round(q, 12))
+        # The rows' law, refreshed when a set-point changes: K_lqr transposed (4n, n), θ_d and
+        # V_hold (n,) of one design for all rows, or stacked per row (nsim, ...) for several.
+        self._law: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def __call__(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
-        k, theta_d, v_hold = self.design(ref.q)
-        x = np.concatenate([meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta])
-        return v_hold - k @ x
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        if self._groups.update(ref.q):
+            designs = [(rows, self.design(ref.q[row])) for row, rows in self._groups.groups]
+            if len(designs) == 1:
+                k, theta_d, v_hold = designs[0][1]
+                self._law = (k.T.copy(), theta_d, v_hold)
+            else:
+                n = self.n
+                kt = np.empty((self.nsim, 4 * n, n))
+                theta_d, v_hold = np.empty(self._shape), np.empty(self._shape)
+                for rows, (k, th, vh) in designs:
+                    kt[rows], theta_d[rows], v_hold[rows] = k.T, th, vh
+                self._law = (kt, theta_d, v_hold)
+        assert self._law is not None
+        kt, theta_d, v_hold = self._law
+        x = np.concatenate((meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta), axis=1)
+        # A stack of one-row products (per-row gains or one broadcast): each row's sums run in
+        # the same order for any number of rows, unlike one (nsim, 4n) @ (4n, n) BLAS product.
+        return v_hold - (x[:, None, :] @ kt)[:, 0]
 
     def info(self) -> dict[str, Any]:
         s = self.settings
