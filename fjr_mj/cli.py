@@ -326,7 +326,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _settings_text(cls: type) -> str:
     """``kp=20.0, kd=5.0, ...``: the defaults as they would be written in YAML (JSON flow)."""
-    from fjr_mj.scenario import _jsonable
+    from fjr_mj.scenario import jsonable as _jsonable
 
     parts = []
     for f in dataclasses.fields(cls):
@@ -344,7 +344,7 @@ def _settings_text(cls: type) -> str:
 def _scenario_description(name: str) -> str:
     import yaml
 
-    from fjr_mj.scenario import _locate
+    from fjr_mj.scenario import locate_scenario as _locate
 
     try:
         data = yaml.safe_load(_locate(name)[0].read_text(encoding="utf-8"))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 __all__ = ["FjrError", "ScenarioError", "ParameterError", "InfeasibleError"]
 
 
@@ -14,7 +17,20 @@ class ParameterError(FjrError):
 
 
 class ScenarioError(FjrError):
-    """A scenario file is malformed; the message names the file, key path and expectation."""
+    """A scenario file is malformed; the message names the file, key path and expectation.
+
+    Attributes:
+        problems: the problems as data (:class:`fjr_mj.scenario.Problem`: ``path``, a tuple of
+            keys and indices, ``message``, ``line``, ``column``); empty where not collected.
+        source: the file (or ``<scenario>``), None where not known.
+    """
+
+    def __init__(
+        self, message: str, *, problems: Sequence[Any] = (), source: str | None = None
+    ) -> None:
+        super().__init__(message)
+        self.problems = tuple(problems)
+        self.source = source
 
 
 class InfeasibleError(FjrError):

@@ -121,6 +121,10 @@ class Impact:
         _finite_number("impact.torque_Nm", self.torque_Nm)
         _finite_number("impact.duration_s", self.duration_s, positive=True)
 
+    def to_meta(self) -> dict[str, Any]:
+        """JSON-ready: ``{"type": "impact", "link", "at_s", "torque_Nm", "duration_s"}``."""
+        return {"type": "impact", **asdict(self)}
+
 
 @dataclass(frozen=True)
 class SimResult:

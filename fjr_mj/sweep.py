@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.metrics import compute_metrics
-from fjr_mj.scenario import RunSpec, _jsonable
+from fjr_mj.scenario import RunSpec
+from fjr_mj.scenario import jsonable as _jsonable
 
 __all__ = [
     "RunOutcome",

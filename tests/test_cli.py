@@ -94,12 +94,12 @@ def test_duration_override(tmp_path):
     [
         (
             TINY.replace("kp: 40", "kp: forty"),
-            "controllers[0].kp: expected a valid number, got 'forty'",
+            "4:16: controllers[0].kp: expected a valid number, got 'forty'",
         ),
-        (TINY + "colour: red\n", "colour: unknown key"),
+        (TINY + "colour: red\n", "7:1: colour: unknown key"),
         (
             TINY.replace("target_deg: [[30, 10], 20]", "target_deg: [[30]]"),
-            "reference.target_deg[0]: expected a list of 2 numbers",
+            "5:38: reference.target_deg[0]: expected a list of 2 numbers",
         ),
     ],
 )
@@ -108,7 +108,7 @@ def test_bad_file_exits_2_without_traceback(tmp_path, capsys, text, expected):
     scn.write_text(text)
     assert main(["run", str(scn), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: {scn}: {expected}")
+    assert err.startswith(f"error: {scn}:{expected}")
     assert "Traceback" not in err
     assert not (tmp_path / "o").exists()
 

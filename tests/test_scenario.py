@@ -46,145 +46,152 @@ def _error(tmp_path: Path, text: str) -> tuple[str, str]:
     return str(info.value), str(path)
 
 
-# (case id, YAML text, the message after "<file>: " -- pinned verbatim or by its start)
+# (case id, YAML text, the message after "<file>:": line:col, key path, what was expected --
+# pinned verbatim or by its start)
 BAD = [
     (
         "unknown top-level key",
         BASE + "colour: red\n",
-        "colour: unknown key; valid keys: name, description, model, overrides, controllers,",
+        "6:1: colour: unknown key; valid keys: name, description, model, overrides, controllers,",
     ),
     (
         "unknown controller type",
         BASE.replace("type: pd", "type: pid"),
-        "controllers[0].type: unknown controller type 'pid'; valid types: pd",
+        "3:6: controllers[0].type: unknown controller type 'pid'; valid types: pd",
     ),
     (
         "unknown controller setting",
         BASE.replace("kd: 5", "kd: 5, ki: 1"),
-        "controllers[0].ki: unknown setting of controller 'pd'; valid settings: kp, kd, "
+        "3:31: controllers[0].ki: unknown setting of controller 'pd'; valid settings: kp, kd, "
         "gravity_compensation",
     ),
     (
         "string for a number",
         BASE.replace("kp: 20", "kp: twenty"),
-        "controllers[0].kp: expected a valid number, got 'twenty'",
+        "3:16: controllers[0].kp: expected a valid number, got 'twenty'",
     ),
     (
         "bool for a number",
         BASE.replace("kp: 20", "kp: true"),
-        "controllers[0].kp: expected a valid number, got True",
+        "3:16: controllers[0].kp: expected a valid number, got True",
     ),
     (
         "bad setting value",
         BASE.replace("kp: 20", "kp: -20"),
-        "controllers[0].kp: expected a positive gain in V/rad, got -20.0",
+        "3:16: controllers[0].kp: expected a positive gain in V/rad, got -20.0",
     ),
     (
         "negative duration",
         BASE.replace("duration_s: 1", "duration_s: -1"),
-        "duration_s: expected a value greater than 0, got -1",
+        "5:1: duration_s: expected a value greater than 0, got -1",
     ),
     (
         "control_dt not a multiple",
         BASE + "timestep_s: 0.0004\ncontrol_dt_s: 0.001\n",
-        "control_dt_s: expected a whole multiple of timestep_s = 0.0004 s, got 0.001 s (ratio 2.5)",
+        "7:1: control_dt_s: expected a whole multiple of timestep_s = 0.0004 s, got 0.001 s "
+        "(ratio 2.5)",
     ),
     (
         "unknown parameter name",
         BASE + "overrides: {link.weight: 1}\n",
-        "overrides[\"link.weight\"]: unknown field 'weight' of 'link'; valid fields: mass, com, "
-        "length, inertia, viscous",
+        "6:13: overrides[\"link.weight\"]: unknown field 'weight' of 'link'; valid fields: mass, "
+        "com, length, inertia, viscous",
     ),
     (
         "index out of range",
         BASE + 'overrides: {"link[3].mass": 1}\n',
-        'overrides["link[3].mass"]: index 3 out of range; links are numbered 1..2',
+        '6:13: overrides["link[3].mass"]: index 3 out of range; links are numbered 1..2',
     ),
     (
         "I < m lc² from an override",
         BASE + "overrides: {link.inertia: 0.01}\n",
-        'overrides["link.inertia"]: link[1].inertia: I = 0.01 kg m² is below m·lc² = '
+        '6:13: overrides["link.inertia"]: link[1].inertia: I = 0.01 kg m² is below m·lc² = '
         "0.0529375 kg m²",
     ),
     (
         "I < m lc² from a sweep point",
         BASE + "sweep: {set: {link.mass: [0.7, 2.0]}}\n",
-        "sweep point {link.mass=2}: gives invalid plant parameters: link[1].inertia: "
+        "6:1: sweep: point {link.mass=2} gives invalid plant parameters: link[1].inertia: "
         "I = 0.083 kg m² is below m·lc² = 0.15125 kg m²",
     ),
     (
         "impact link out of range",
         BASE + "disturbances: [{type: impact, link: 3, at_s: 0.5, torque_Nm: 1}]\n",
-        "disturbances[0].link: expected a link number from 1 to 2 (model.links = 2), got 3",
+        "6:31: disturbances[0].link: expected a link number from 1 to 2 (model.links = 2), got 3",
     ),
     (
         "impact beyond duration",
         BASE + "disturbances: [{type: impact, link: 1, at_s: 2.0, torque_Nm: 1}]\n",
-        "disturbances[0].at_s: expected a time within the run, 0 <= at_s < duration_s = 1 s, got 2",
+        "6:40: disturbances[0].at_s: expected a time within the run, 0 <= at_s < duration_s = "
+        "1 s, got 2",
     ),
     (
         "unknown preset",
         BASE.replace("paper_sec6", "paper_sec7"),
-        "model.preset: expected one of paper_table, paper_sec6, got 'paper_sec7'",
+        "1:19: model.preset: expected one of paper_table, paper_sec6, got 'paper_sec7'",
     ),
     (
         "links = 9",
         BASE.replace("links: 2", "links: 9"),
-        "model.links: expected a value less than or equal to 7, got 9",
+        "1:9: model.links: expected a value less than or equal to 7, got 9",
     ),
     (
         "wrong target shape",
         BASE.replace("target_deg: 90", "target_deg: [[90, 0, 0]]"),
-        "reference.target_deg[0]: expected a list of 2 numbers (one angle per link, "
-        "model.links = 2), got [90, 0, 0]",
+        "4:38: reference.target_deg[0]: expected a list of 2 numbers (one angle per link, "
+        "model.links = 2), got [90.0, 0.0, 0.0]",
     ),
     (
         "unknown reference type",
         BASE.replace("type: step", "type: ramp"),
-        "reference.type: unknown type 'ramp'; expected one of 'step', 'smooth_step', 'sine', "
+        "4:13: reference.type: unknown type 'ramp'; expected one of 'step', 'smooth_step', 'sine', "
         "'multisine'",
     ),
     (
         "missing controllers",
         "model: {links: 1}\nreference: {type: step, target_deg: 90}\n",
-        "controllers: required key is missing",
+        "1:1: controllers: required key is missing",
     ),
     (
         "initial angles shape",
         BASE + "initial: {q_link_deg: [1, 2, 3]}\n",
-        "initial.q_link_deg: expected a number or a list of 2 numbers (one per link), "
-        "got [1, 2, 3]",
+        "6:11: initial.q_link_deg: expected a number or a list of 2 numbers (one per link), "
+        "got [1.0, 2.0, 3.0]",
     ),
     (
         "indexed tolerance",
         BASE + 'monte_carlo: {samples: 2, tolerances: {"link[1].mass": 0.1}}\n',
-        'monte_carlo.tolerances["link[1].mass"]: expected an unindexed name',
+        '6:40: monte_carlo.tolerances["link[1].mass"]: expected an unindexed name',
     ),
     (
         "unknown integrator",
         BASE + "integrator: RK45\n",
-        "integrator: expected one of Euler, RK4, implicit, implicitfast, got 'RK45'",
+        "6:1: integrator: expected one of RK4, Euler, implicit, implicitfast, got 'RK45'",
     ),
     (
         "empty controller list",
         BASE.replace("controllers:\n  - {type: pd, kp: 20, kd: 5}", "controllers: []"),
-        "controllers: expected at least 1 entry, got 0",
+        "2:1: controllers: expected at least 1 entry, got 0",
     ),
     (
         "null for a required parameter",
         BASE + "overrides: {world.gravity: null}\n",
-        'overrides["world.gravity"]: expected a number, got None (null only for optional '
+        '6:13: overrides["world.gravity"]: expected a number, got None (null only for optional '
         "parameters such as motor.voltage_limit)",
     ),
-    ("negative seed", BASE + "seed: -1\n", "seed: expected a value greater than or equal to 0"),
-    ("top level not a mapping", "- 1\n- 2\n", "(top level): expected a mapping of scenario keys"),
+    (
+        "negative seed",
+        BASE + "seed: -1\n",
+        "6:1: seed: expected a value greater than or equal to 0",
+    ),
+    ("top level not a mapping", "- 1\n- 2\n", "1:1: expected a mapping of scenario keys"),
 ]
 
 
 @pytest.mark.parametrize("text, expected", [(t, e) for _, t, e in BAD], ids=[i for i, _, _ in BAD])
 def test_bad_input_names_file_key_and_expectation(tmp_path, text, expected):
     msg, path = _error(tmp_path, text)
-    assert msg.startswith(f"{path}: {expected}"), msg
+    assert msg.startswith(f"{path}:{expected}"), msg
 
 
 def test_malformed_yaml_names_file_and_line(tmp_path):
@@ -197,15 +204,15 @@ def test_malformed_yaml_names_file_and_line(tmp_path):
 
 def test_duplicate_key_is_an_error(tmp_path):
     msg, path = _error(tmp_path, BASE + "duration_s: 2\n")
-    assert msg == f"{path}:6:1: invalid YAML: duplicate key 'duration_s'"
+    assert msg == f"{path}:6:1: duration_s: duplicate key (first at line 5)"
 
 
 def test_all_problems_reported_together(tmp_path):
     msg, path = _error(tmp_path, BASE.replace("duration_s: 1", "duration_s: -1") + "colour: 1\n")
     lines = msg.splitlines()
     assert lines[0] == f"{path}: 2 problems:"
-    assert lines[1] == "  duration_s: expected a value greater than 0, got -1"
-    assert lines[2].startswith("  colour: unknown key; valid keys:")
+    assert lines[1] == f"  {path}:5:1: duration_s: expected a value greater than 0, got -1"
+    assert lines[2].startswith(f"  {path}:6:1: colour: unknown key; valid keys:")
 
 
 def test_messages_are_not_a_raw_validation_dump(tmp_path):

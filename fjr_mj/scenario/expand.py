@@ -1,0 +1,233 @@
+"""Expansion: one :class:`RunSpec` per controller × target × sweep point × Monte Carlo sample."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fjr_mj.errors import ParameterError
+from fjr_mj.params import RobotParams
+from fjr_mj.scenario.problems import Problems
+from fjr_mj.scenario.schema import Scenario
+from fjr_mj.simulator import Impact
+
+__all__ = ["RunSpec", "expand", "jsonable"]
+
+Pairs = tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a scenario: everything needed to simulate it, resolved and picklable.
+
+    Attributes:
+        id: filename-safe, unique within the scenario, stable (e.g. ``000-pd-90deg``).
+        index: position in the expansion.
+        scenario: scenario name.
+        n_links, preset: the model.
+        nominal: the controller's parameters: the preset with ``overrides``.
+        plant: the simulated parameters: nominal, then the sweep point's ``set`` assigned, then
+            its ``scale`` and the Monte Carlo factors multiplied.
+        applied_set, applied_scale: what was assigned (overrides and sweep ``set``) and the
+            combined scale factors, by parameter name (for the run's metadata).
+        mc_sample: Monte Carlo sample number (None without Monte Carlo).
+        mc_scale: the sample's per-joint scale factors (indexed names).
+        controller_type, controller_label: the law and its display name.
+        controller_settings: the law's settings dataclass.
+        reference: the reference (a frozen dataclass of :mod:`fjr_mj.reference`).
+        initial_q_rad: link angles at t = 0, rad.
+        disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses.
+        duration_s, timestep_s, control_dt_s, integrator: timing.
+        seed: the scenario's seed.
+    """
+
+    id: str
+    index: int
+    scenario: str
+    n_links: int
+    preset: str
+    nominal: RobotParams
+    plant: RobotParams
+    applied_set: Pairs
+    applied_scale: Pairs
+    mc_sample: int | None
+    mc_scale: Pairs
+    controller_type: str
+    controller_label: str
+    controller_settings: Any
+    reference: Any
+    initial_q_rad: tuple[float, ...]
+    disturbances: tuple[Impact, ...]
+    duration_s: float
+    timestep_s: float
+    control_dt_s: float
+    integrator: str
+    seed: int
+
+    def nominal_params(self) -> RobotParams:
+        """What the controller is designed with (:attr:`nominal`)."""
+        return self.nominal
+
+    def plant_params(self) -> RobotParams:
+        """The simulated plant (:attr:`plant`)."""
+        return self.plant
+
+    def controller_meta(self) -> dict[str, Any]:
+        """``{"type": ..., **settings}`` (JSON-ready), plus ``label`` where it differs."""
+        out: dict[str, Any] = {"type": self.controller_type}
+        out.update(jsonable(_fields(self.controller_settings)))
+        if self.controller_label != self.controller_type:
+            out["label"] = self.controller_label
+        return out
+
+    def applied(self) -> dict[str, Any]:
+        """What was done to the preset for this run's plant: ``{"set": {...}, "scale": {...}}``."""
+        return {"set": dict(self.applied_set), "scale": dict(self.applied_scale)}
+
+    @property
+    def step_target_rad(self) -> tuple[float, ...] | None:
+        """Final angle of a step-like reference (for rise/settling/overshoot), else None."""
+        return getattr(self.reference, "final_rad", None)
+
+
+def _fields(settings: Any) -> dict[str, Any]:
+    if dataclasses.is_dataclass(settings) and not isinstance(settings, type):
+        return {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)}
+    return dict(settings)
+
+
+def jsonable(x: Any) -> Any:
+    """A JSON-ready copy: tuples and arrays to lists, numpy scalars to Python, dataclasses and
+    enums to their fields and values, non-finite floats to None, complex to real (or
+    ``{"re", "im"}``), anything else to its string."""
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return jsonable(x.item())
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return jsonable(_fields(x))
+    if hasattr(x, "value") and hasattr(type(x), "__members__"):  # enums
+        return jsonable(x.value)
+    if isinstance(x, complex):
+        return jsonable(x.real) if x.imag == 0 else {"re": x.real, "im": x.imag}
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    return str(x)
+
+
+def _fmt(x: Any) -> str:
+    return "none" if x is None else f"{x:.6g}"
+
+
+def _safe(s: str) -> str:
+    s = re.sub(r"\[(\d+)\]", r"\1", s)  # link[2].mass -> link2.mass
+    return re.sub(r"[^A-Za-z0-9._=+-]", "_", s)
+
+
+def _point_text(point: tuple[tuple[str, str, Any], ...]) -> list[str]:
+    return [f"{nm}={'x' if kind == 'scale' else ''}{_fmt(v)}" for kind, nm, v in point]
+
+
+def expand(scenario: Scenario) -> list[RunSpec]:
+    """All runs: controllers × references × sweep grid × Monte Carlo samples, in that order.
+
+    Every distinct plant is built here, once, so that an inconsistent sweep point or sample
+    (e.g. I < m lc²) is reported before anything runs.
+
+    Raises:
+        ScenarioError: a sweep point or Monte Carlo sample gives invalid parameters.
+    """
+    res = scenario.resolved()
+    grid = [
+        tuple((kind, name, v) for (kind, name, _), v in zip(res.sweep_axes, combo, strict=True))
+        for combo in itertools.product(*(vals for _, _, vals in res.sweep_axes))
+    ]
+    mc = scenario.monte_carlo
+    samples: list[tuple[int | None, Pairs]] = [(None, ())]
+    if mc is not None:
+        samples = []
+        for k in range(mc.samples):
+            rng = np.random.default_rng(np.random.SeedSequence(res.mc_seed, spawn_key=(k,)))
+            factors = res.nominal.sample_tolerances(rng, res.mc_tolerances)
+            samples.append((k, tuple(factors.items())))
+
+    problems = Problems(scenario.source, scenario.positions)
+    overrides = tuple(scenario.overrides.items())
+    plants: dict[tuple[int, int], tuple[RobotParams, Pairs, Pairs]] = {}
+    for g, point in enumerate(grid):
+        sweep_set = tuple((nm, v) for kind, nm, v in point if kind == "set")
+        sweep_scale = tuple((nm, v) for kind, nm, v in point if kind == "scale")
+        for s, (k, mc_scale) in enumerate(samples):
+            try:
+                p = res.nominal
+                if sweep_set:
+                    p = p.with_values(dict(sweep_set))
+                if sweep_scale:
+                    p = p.scaled(dict(sweep_scale))
+                if mc_scale:
+                    p = p.scaled(dict(mc_scale))
+            except ParameterError as e:
+                what = [f"point {{{', '.join(_point_text(point))}}}"] if point else []
+                what += [f"Monte Carlo sample {k}"] if k is not None else []
+                key = "sweep" if point else "monte_carlo"
+                problems.add((key,), f"{', '.join(what)} gives invalid plant parameters: {e}")
+                continue
+            scale = dict(sweep_scale)
+            for name, f in mc_scale:
+                scale[name] = scale.get(name, 1.0) * f
+            plants[g, s] = (p, overrides + sweep_set, tuple(scale.items()))
+    problems.raise_if_any()
+
+    total = len(res.controllers) * len(res.references) * len(grid) * len(samples)
+    width = max(3, len(str(total - 1)))
+    mc_width = max(3, len(str(mc.samples - 1))) if mc is not None else 0
+    specs: list[RunSpec] = []
+    for ctrl in res.controllers:
+        for ref in res.references:
+            for g, point in enumerate(grid):
+                for s, (k, mc_scale) in enumerate(samples):
+                    idx = len(specs)
+                    parts = [f"{idx:0{width}d}", ctrl.label, ref.label, *_point_text(point)]
+                    if k is not None:
+                        parts.append(f"mc{k:0{mc_width}d}")
+                    plant, applied_set, applied_scale = plants[g, s]
+                    specs.append(
+                        RunSpec(
+                            id=_safe("-".join(parts)),
+                            index=idx,
+                            scenario=res.name,
+                            n_links=scenario.n_links,
+                            preset=scenario.model.preset,
+                            nominal=res.nominal,
+                            plant=plant,
+                            applied_set=applied_set,
+                            applied_scale=applied_scale,
+                            mc_sample=k,
+                            mc_scale=mc_scale,
+                            controller_type=ctrl.type,
+                            controller_label=ctrl.label,
+                            controller_settings=ctrl.settings,
+                            reference=ref,
+                            initial_q_rad=res.initial_q_rad,
+                            disturbances=res.disturbances,
+                            duration_s=scenario.duration_s,
+                            timestep_s=scenario.timestep_s,
+                            control_dt_s=scenario.control_dt_s,
+                            integrator=scenario.integrator,
+                            seed=scenario.seed,
+                        )
+                    )
+    return specs

@@ -1,0 +1,411 @@
+"""The scenario schema: pydantic models of the YAML keys, with their defaults and bounds.
+
+Validation is pydantic's, strict (a string is never a number, a number never a bool) and
+finite; its errors keep their key path as data (:func:`add_validation_errors`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import typing
+from collections.abc import Mapping
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    WrapValidator,
+    create_model,
+    field_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from fjr_mj.errors import ParameterError
+from fjr_mj.model import INTEGRATORS
+from fjr_mj.params import PRESETS
+from fjr_mj.scenario.problems import KeyPath, Problems, show
+from fjr_mj.simulator import steps_per_control
+
+__all__ = [
+    "MAX_PHYSICS_STEPS",
+    "MAX_CONTROL_SAMPLES",
+    "MAX_RUNS",
+    "Scenario",
+    "ModelSpec",
+    "StepSpec",
+    "SmoothStepSpec",
+    "SineSpec",
+    "MultisineSpec",
+    "InitialSpec",
+    "ImpactSpec",
+    "SweepSpec",
+    "MonteCarloSpec",
+    "settings_model",
+    "add_validation_errors",
+]
+
+#: Physics steps per run (duration_s / timestep_s) at most: 1e7 is 5000 s at 0.5 ms.
+MAX_PHYSICS_STEPS = 10_000_000
+#: Logged control samples per run (duration_s / control_dt_s) at most: 1e6 is 1000 s at 1 ms,
+#: about 64 MB of arrays for one link.
+MAX_CONTROL_SAMPLES = 1_000_000
+#: Runs per scenario (controllers × targets × sweep points × Monte Carlo samples) at most.
+MAX_RUNS = 100_000
+
+
+def _expect(expected: str) -> WrapValidator:
+    """Replace whatever pydantic says about a value with ``expected`` (the key path stays)."""
+
+    def wrap(value: Any, handler: Any) -> Any:
+        try:
+            return handler(value)
+        except ValidationError:
+            raise PydanticCustomError("expected", expected) from None
+
+    return WrapValidator(wrap)
+
+
+#: A number, or a list of numbers (one per link).
+PerLink = Annotated[
+    float | list[float], _expect("expected a number or a list of numbers (one per link)")
+]
+#: ``target_deg``: a number, a list of numbers, or a list mixing numbers and lists of numbers.
+Targets = Annotated[
+    float | list[float | list[float]],
+    _expect("expected a number, or a list of numbers and lists of numbers (one angle per link)"),
+]
+Label = Annotated[
+    str,
+    Field(pattern=r"^[A-Za-z0-9_.+]+$"),
+    _expect("expected a name of letters, digits, '_', '.', '+'"),
+]
+Tolerance = Annotated[float, Field(ge=0, lt=1), _expect("expected a relative tolerance in [0, 1)")]
+
+
+class _Base(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+class ModelSpec(_Base):
+    """``model``: the number of links and the parameter preset."""
+
+    links: int = Field(1, ge=1, le=7)
+    preset: str = "paper_sec6"
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        if v not in PRESETS:
+            raise ValueError(f"expected one of {', '.join(PRESETS)}")
+        return v
+
+
+class StepSpec(_Base):
+    """``reference: {type: step, target_deg}``: constant targets from t = 0."""
+
+    type: Literal["step"]
+    target_deg: Targets
+
+
+class SmoothStepSpec(_Base):
+    """``reference: {type: smooth_step, target_deg, ramp_s, start_s}``: degree-9 ramps."""
+
+    type: Literal["smooth_step"]
+    target_deg: Targets
+    ramp_s: float = Field(2.0, gt=0)
+    start_s: float = Field(0.0, ge=0)
+
+
+class SineSpec(_Base):
+    """``reference: {type: sine, offset_deg, amplitude_deg, frequency_hz, phase_deg}``."""
+
+    type: Literal["sine"]
+    offset_deg: PerLink = 0.0
+    amplitude_deg: PerLink
+    frequency_hz: float = Field(gt=0)
+    phase_deg: float = 0.0
+
+
+class MultisineSpec(_Base):
+    """``reference: {type: multisine, offset_deg, amplitude_deg, frequencies_hz, phases_deg}``."""
+
+    type: Literal["multisine"]
+    offset_deg: PerLink = 0.0
+    amplitude_deg: Annotated[
+        float | list[float],
+        _expect("expected a number or a list of numbers (one per frequency)"),
+    ]
+    frequencies_hz: list[Annotated[float, Field(gt=0)]] = Field(min_length=1)
+    phases_deg: list[float] | None = None
+
+
+ReferenceSpec = Annotated[
+    StepSpec | SmoothStepSpec | SineSpec | MultisineSpec, Field(discriminator="type")
+]
+REFERENCE_MODELS: dict[str, type[BaseModel]] = {
+    "step": StepSpec,
+    "smooth_step": SmoothStepSpec,
+    "sine": SineSpec,
+    "multisine": MultisineSpec,
+}
+
+
+class InitialSpec(_Base):
+    """``initial``: link angles at t = 0 (a number for every link, or one per link)."""
+
+    q_link_deg: PerLink = 0.0
+
+
+class ImpactSpec(_Base):
+    """``disturbances[i]``: a torque pulse on a link."""
+
+    type: Literal["impact"] = "impact"
+    link: int = Field(1, ge=1)
+    at_s: float = Field(ge=0)
+    torque_Nm: float
+    duration_s: float = Field(0.05, gt=0)
+
+
+class SweepSpec(_Base):
+    """``sweep``: ``scale`` multiplies, ``set`` assigns; their keys span a grid."""
+
+    scale: dict[str, list[float]] = Field(default_factory=dict)
+    set_: dict[str, list[float | None]] = Field(default_factory=dict, alias="set")
+
+
+class MonteCarloSpec(_Base):
+    """``monte_carlo``: samples uniform within each parameter's relative tolerance."""
+
+    samples: int = Field(ge=1)
+    seed: int | None = Field(None, ge=0)
+    tolerances: dict[str, Tolerance] | None = None
+
+
+class Scenario(_Base):
+    """A validated scenario file (see :mod:`fjr_mj.scenario`). Build with ``load_scenario``."""
+
+    name: str | None = None
+    description: str = ""
+    model: ModelSpec = ModelSpec()
+    overrides: dict[str, float | None] = Field(default_factory=dict)
+    controllers: list[dict[str, Any]] = Field(min_length=1)
+    reference: ReferenceSpec
+    initial: InitialSpec = InitialSpec()
+    disturbances: list[ImpactSpec] = Field(default_factory=list)
+    duration_s: float = Field(10.0, gt=0)
+    timestep_s: float = Field(0.0005, gt=0)
+    control_dt_s: float = Field(0.001, gt=0)
+    integrator: str = "RK4"
+    sweep: SweepSpec | None = None
+    monte_carlo: MonteCarloSpec | None = None
+    seed: int = Field(0, ge=0)
+
+    _source: str = PrivateAttr(default="<scenario>")
+    _positions: dict[KeyPath, tuple[int, int]] = PrivateAttr(default_factory=dict)
+    _resolved: Any = PrivateAttr(default=None)
+
+    @field_validator("timestep_s")
+    @classmethod
+    def _physics_steps(cls, v: float, info: ValidationInfo) -> float:
+        d = info.data.get("duration_s")
+        if d is not None and d / v > MAX_PHYSICS_STEPS:
+            raise ValueError(
+                f"expected at most {MAX_PHYSICS_STEPS} physics steps per run, got "
+                f"duration_s / timestep_s = {d:g} s / {v:g} s = {d / v:.3g} steps"
+            )
+        return v
+
+    @field_validator("control_dt_s")
+    @classmethod
+    def _control_period(cls, v: float, info: ValidationInfo) -> float:
+        ts, d = info.data.get("timestep_s"), info.data.get("duration_s")
+        if ts is not None:
+            try:
+                steps_per_control(ts, v)
+            except ParameterError:
+                raise ValueError(
+                    f"expected a whole multiple of timestep_s = {ts:g} s, got {v:g} s "
+                    f"(ratio {v / ts:.6g})"
+                ) from None
+        if d is not None and v > d:
+            raise ValueError(f"expected at most duration_s = {d:g} s, got {v:g}")
+        if d is not None and d / v > MAX_CONTROL_SAMPLES:
+            raise ValueError(
+                f"expected at most {MAX_CONTROL_SAMPLES} control samples per run, got "
+                f"duration_s / control_dt_s = {d:g} s / {v:g} s = {d / v:.3g} samples"
+            )
+        return v
+
+    @field_validator("integrator")
+    @classmethod
+    def _known_integrator(cls, v: str) -> str:
+        if v not in INTEGRATORS:
+            raise ValueError(f"expected one of {', '.join(INTEGRATORS)}")
+        return v
+
+    @property
+    def source(self) -> str:
+        """The file this scenario came from (or ``<scenario>``)."""
+        return self._source
+
+    @property
+    def positions(self) -> dict[KeyPath, tuple[int, int]]:
+        """1-based (line, column) of the file's keys and list items, by key path."""
+        return self._positions
+
+    @property
+    def n_links(self) -> int:
+        return self.model.links
+
+    def with_source(
+        self, source: str, positions: Mapping[KeyPath, tuple[int, int]] | None = None
+    ) -> Scenario:
+        """A copy that knows where it came from (for messages), resolved.
+
+        Raises:
+            ScenarioError: as :func:`fjr_mj.scenario.load_scenario`.
+        """
+        scn = self.model_copy()
+        scn._source = source
+        scn._positions = dict(positions or {})
+        scn._resolved = None
+        scn.resolved()
+        return scn
+
+    def resolved(self) -> Any:
+        """The resolved scenario (:class:`fjr_mj.scenario.resolve.Resolved`)."""
+        if self._resolved is None:
+            from fjr_mj.scenario.resolve import resolve
+
+            self._resolved = resolve(self)
+        return self._resolved
+
+    def nominal_params(self) -> Any:
+        """The controller's model: the preset with ``overrides`` (never sweep or Monte Carlo)."""
+        return self.resolved().nominal
+
+    def references(self) -> list[Any]:
+        """One reference per target of ``reference``."""
+        return list(self.resolved().references)
+
+
+_SECTION_MODELS: dict[str, type[BaseModel]] = {
+    "": Scenario,
+    "model": ModelSpec,
+    "initial": InitialSpec,
+    "disturbances": ImpactSpec,
+    "sweep": SweepSpec,
+    "monte_carlo": MonteCarloSpec,
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Controller settings: a pydantic model per settings dataclass
+# --------------------------------------------------------------------------------------------
+
+
+@functools.cache
+def settings_model(settings_cls: type) -> type[BaseModel]:
+    """A strict pydantic model of a controller's settings dataclass (its fields and types).
+
+    Values are checked against the dataclass's annotations; its ``__post_init__`` checks run
+    when the dataclass is built from the validated values.
+    """
+    try:
+        hints = typing.get_type_hints(settings_cls)
+    except Exception:  # unresolvable annotations: accept any value, the dataclass checks it
+        hints = {}
+    fields: dict[str, Any] = {
+        f.name: (hints.get(f.name, Any), None) for f in dataclasses.fields(settings_cls)
+    }
+    return create_model(  # type: ignore[call-overload,no-any-return]
+        f"{settings_cls.__name__}Schema",
+        __config__=ConfigDict(extra="forbid", strict=True, allow_inf_nan=False),
+        **fields,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# pydantic errors -> problems
+# --------------------------------------------------------------------------------------------
+
+
+def _model_at(loc: KeyPath, data: Any) -> type[BaseModel] | None:
+    keys = [p for p in loc if isinstance(p, str)]
+    if keys and keys[0] == "reference":
+        ref = data.get("reference") if isinstance(data, Mapping) else None
+        tag = ref.get("type") if isinstance(ref, Mapping) else None
+        return REFERENCE_MODELS.get(tag) if isinstance(tag, str) else None
+    return _SECTION_MODELS.get(".".join(keys))
+
+
+def _count(n: int, one: str, many: str) -> str:
+    return f"{n} {one if n == 1 else many}"
+
+
+def add_validation_errors(
+    e: ValidationError,
+    problems: Problems,
+    *,
+    data: Any = None,
+    prefix: KeyPath = (),
+    valid_keys: list[str] | None = None,
+    unknown_key: str = "unknown key",
+    valid_label: str = "valid keys",
+    skip: frozenset[KeyPath] = frozenset(),
+) -> None:
+    """Add pydantic's errors to ``problems``, at their key paths (``prefix`` + loc).
+
+    An unknown key is told the valid ones: ``valid_keys``, else the schema model's keys at that
+    path. ``skip`` holds paths already reported.
+    """
+    for err in e.errors():
+        loc = tuple(err["loc"])
+        # Drop the discriminator tag pydantic inserts: ('reference', 'step', 'target_deg').
+        if len(loc) >= 2 and loc[0] == "reference" and loc[1] in REFERENCE_MODELS:
+            loc = (loc[0],) + loc[2:]
+        path = prefix + loc
+        if path in skip:
+            continue
+        kind, got, ctx = err["type"], err.get("input"), err.get("ctx") or {}
+        if kind == "extra_forbidden":
+            names = valid_keys
+            if names is None:
+                model = _model_at(loc[:-1], data)
+                names = [f.alias or n for n, f in model.model_fields.items()] if model else []
+            valid = f"; {valid_label}: {', '.join(names)}" if names else ""
+            problems.add(path, f"{unknown_key}{valid}")
+            continue
+        if kind == "missing":
+            problems.add(path, "required key is missing")
+            continue
+        if kind == "union_tag_invalid":
+            problems.add(
+                path + ("type",),
+                f"unknown type {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}",
+            )
+            continue
+        if kind == "union_tag_not_found":
+            tags = ", ".join(map(repr, REFERENCE_MODELS))
+            problems.add(path + ("type",), f"required key is missing; expected one of {tags}")
+            continue
+        if kind == "too_short":
+            need = ctx.get("min_length", 1)
+            have = len(got) if hasattr(got, "__len__") else got
+            problems.add(path, f"expected at least {_count(need, 'entry', 'entries')}, got {have}")
+            continue
+        if kind == "value_error" and "error" in ctx:
+            msg = str(ctx["error"])
+        else:
+            msg = err["msg"]
+            if msg.startswith("Input should be greater") or msg.startswith("Input should be less"):
+                msg = "expected a value " + msg.removeprefix("Input should be ")
+            msg = msg.replace("Input should be", "expected")
+        if msg.startswith("expected") and " got " not in msg:
+            msg = f"{msg}, got {show(got)}"
+        problems.add(path, msg)
