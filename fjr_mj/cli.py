@@ -290,7 +290,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     scn, specs = _load(args.scenario, args.duration)
     name = scn.resolved().name
-    out = Path(args.out)
+    from fjr_mj.scenario import validate_out_path
+
+    out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

@@ -113,6 +113,99 @@ def test_bad_file_exits_2_without_traceback(tmp_path, capsys, text, expected):
     assert not (tmp_path / "o").exists()
 
 
+ONE_LINK = TINY.replace("links: 2", "links: 1").replace("[[30, 10], 20]", "30")
+# (id, file bytes, what the message says after "error: <file>:")
+BAD_INPUT = [
+    ("not UTF-8", TINY.encode() + b"description: caf\xe9\n", "7:17: not UTF-8 text (byte 0xe9)"),
+    ("binary", b"\x7fELF\x02\x01\x00\x00", "1:7: a binary file (NUL byte), not YAML text"),
+    (
+        "alias bomb",
+        (
+            "a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n"
+            + "".join(
+                f"{y}: &{y} [{', '.join(['*' + x] * 10)}]\n"
+                for x, y in zip("abcde", "bcdef", strict=True)
+            )
+            + TINY
+        ).encode(),
+        "5:36: e[7]: more than 100000 values",
+    ),
+    (
+        "NaN gain",
+        TINY.replace("kd: 10", "kd: .nan").encode(),
+        "4:24: controllers[0].kd: expected a finite",
+    ),
+    (
+        "too many steps",
+        TINY.replace("duration_s: 0.3", "duration_s: 6e3\ncontrol_dt_s: 0.01").encode(),
+        "6:1: duration_s: expected at most 10000000 physics steps per run, got duration_s / "
+        "timestep_s = 6000 s / 0.0005 s = 1.2e+07 steps",
+    ),
+    (
+        "infeasible gamma",
+        ONE_LINK.replace("{type: pd, kp: 40, kd: 10}", "{type: fl_hinf, gamma: 0.05}").encode(),
+        "4:21: controllers[0].gamma: no feasible design at the set-point 30 deg",
+    ),
+    (
+        "too many samples",
+        (TINY + "monte_carlo: {samples: 100000000}\n").encode(),
+        "7:15: monte_carlo.samples: expected at most 20000 runs per scenario",
+    ),
+    (
+        "ambiguous targets",
+        TINY.replace("[[30, 10], 20]", "[30, 10]").encode(),
+        "5:25: reference.target_deg: a list of numbers is ambiguous on a 2-link model; write "
+        "[[30, 10]] for one run",
+    ),
+]
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+@pytest.mark.parametrize(
+    "raw, expected", [(r, e) for _, r, e in BAD_INPUT], ids=[i for i, *_ in BAD_INPUT]
+)
+def test_bad_input_exits_2_before_running_and_writes_nothing(
+    tmp_path, capsys, monkeypatch, command, raw, expected
+):
+    import fjr_mj.sweep
+
+    def no_run(*a, **k):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(fjr_mj.sweep, "run_all", no_run)
+    scn = tmp_path / "bad.yaml"
+    scn.write_bytes(raw)
+    out = tmp_path / "o"
+    out.mkdir()
+    args = ["run", str(scn), "--out", str(out)] if command == "run" else ["check", str(scn)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {scn}:{expected}"), err
+    assert "Traceback" not in err
+    assert list(out.iterdir()) == []
+
+
+def test_odd_paths_exit_2_and_write_nothing(tmp_path, capsys):
+    scn = tmp_path / "tiny.yaml"
+    scn.write_text(TINY)
+    for args, expected in [
+        (["check", ""], "error: scenario: expected a path, got an empty one ('')"),
+        (["run", str(tmp_path), "--out", str(tmp_path / "o")], f"error: {tmp_path}: is a folder"),
+        (["run", str(scn), "--out", ""], "error: --out: expected a path, got an empty one ('')"),
+        (["run", str(scn), "--out", str(scn)], f"error: --out {scn}: exists and is not a folder"),
+        (
+            ["run", str(scn), "--out", str(scn / "o")],
+            f"error: --out {scn / 'o'}: {scn} is a file, so the folder cannot be created there",
+        ),
+    ]:
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert err.startswith(expected), err
+        assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.yaml"]
+    assert scn.read_text() == TINY
+
+
 def test_missing_file_and_bad_usage_exit_2(tmp_path, capsys):
     assert main(["run", str(tmp_path / "none.yaml"), "--out", str(tmp_path)]) == 2
     assert "no such scenario file" in capsys.readouterr().err

@@ -16,10 +16,15 @@ from fjr_mj.params import TOLERANCES, preset
 from fjr_mj.reference import SmoothStepReference, StepReference
 from fjr_mj.scenario import (
     INTEGRATORS,
+    MAX_CONTROL_SAMPLES,
+    MAX_FILE_BYTES,
+    MAX_PHYSICS_STEPS,
+    MAX_RUNS,
     builtin_scenarios,
     expand,
     load_scenario,
     parse_scenario,
+    validate_out_path,
     with_duration,
 )
 from fjr_mj.sweep import run_one
@@ -31,6 +36,9 @@ controllers:
 reference: {type: step, target_deg: 90}
 duration_s: 1
 """
+
+
+ONE_LINK = BASE.replace("links: 2", "links: 1")
 
 
 def _write(tmp_path: Path, text: str, name: str = "scn.yaml") -> Path:
@@ -185,6 +193,144 @@ BAD = [
         "6:1: seed: expected a value greater than or equal to 0",
     ),
     ("top level not a mapping", "- 1\n- 2\n", "1:1: expected a mapping of scenario keys"),
+    # Non-finite numbers anywhere, controller gains and nested lists included.
+    (
+        "NaN gain",
+        BASE.replace("kp: 20", "kp: .nan"),
+        "3:16: controllers[0].kp: expected a finite number, got .nan",
+    ),
+    (
+        "infinity inside a setting's list",
+        BASE.replace("{type: pd, kp: 20, kd: 5}", "{type: lqr, q: [100, 1, -.inf, 1]}"),
+        "3:29: controllers[0].q[2]: expected a finite number, got -.inf",
+    ),
+    (
+        "infinite duration",
+        BASE.replace("duration_s: 1", "duration_s: .inf"),
+        "5:1: duration_s: expected a finite number, got .inf",
+    ),
+    (
+        "integer beyond the float range",
+        BASE.replace("kp: 20", "kp: 1" + "0" * 400),
+        "3:16: controllers[0].kp: expected a number within the float range (|x| < 1.8e308)",
+    ),
+    (
+        "timestep not a fraction of the default control period",
+        BASE + "timestep_s: 0.0004\n",
+        "6:1: timestep_s: expected a whole fraction of control_dt_s = 0.001 s, got 0.0004 s "
+        "(ratio 2.5)",
+    ),
+    (
+        "control period longer than the run",
+        BASE.replace("duration_s: 1", "duration_s: 0.1") + "control_dt_s: 0.5\n",
+        "6:1: control_dt_s: expected control_dt_s <= duration_s, got 0.5 s > 0.1 s",
+    ),
+    # Bounds on the work a scenario asks for.
+    (
+        "too many physics steps",
+        BASE.replace("duration_s: 1", "duration_s: 10\ntimestep_s: 1e-9\ncontrol_dt_s: 1e-3"),
+        "6:1: timestep_s: expected at most 10000000 physics steps per run, got duration_s / "
+        "timestep_s = 10 s / 1e-09 s = 1e+10 steps",
+    ),
+    (
+        "too many control samples",
+        BASE.replace("duration_s: 1", "duration_s: 2000\ntimestep_s: 1e-3\ncontrol_dt_s: 1e-3"),
+        "7:1: control_dt_s: expected at most 1000000 control samples per run, got duration_s / "
+        "control_dt_s = 2000 s / 0.001 s = 2e+06 samples",
+    ),
+    (
+        "too many runs",
+        BASE + "monte_carlo: {samples: 1000000000000}\n",
+        "6:15: monte_carlo.samples: expected at most 20000 runs per scenario, got 1 controller(s) "
+        "x 1 target(s) x 1 sweep point(s) x 1000000000000 sample(s) = 1000000000000 runs",
+    ),
+    (
+        "too many runs from a sweep grid",
+        BASE + "sweep: {scale: {link.mass: [" + ", ".join(["1"] * 200) + "], "
+        "link.com: [" + ", ".join(["1"] * 200) + "]}}\n",
+        "6:1: sweep: expected at most 20000 runs per scenario, got 1 controller(s) x 1 target(s) "
+        "x 40000 sweep point(s) x 1 sample(s) = 40000 runs",
+    ),
+    # No silent misreading of per-link targets.
+    (
+        "ambiguous target list",
+        BASE.replace("target_deg: 90", "target_deg: [90, 45]"),
+        "4:25: reference.target_deg: a list of numbers is ambiguous on a 2-link model; write "
+        "[[90, 45]] for one run with one angle per link, or [[90, 90], [45, 45]] for 2 runs with "
+        "every link at the same angle",
+    ),
+    (
+        "ambiguous target list of another length",
+        BASE.replace("target_deg: 90", "target_deg: [90, 45, 30]"),
+        "4:25: reference.target_deg: a list of numbers is ambiguous on a 2-link model; write one "
+        "inner list of 2 angles per run (one angle per link), or [[90, 90], [45, 45], [30, 30]] "
+        "for 3 runs with every link at the same angle",
+    ),
+    (
+        "empty target list",
+        BASE.replace("target_deg: 90", "target_deg: []"),
+        "4:25: reference.target_deg: expected at least one target, got []",
+    ),
+    # Designs that cannot be made are found when the scenario is checked.
+    (
+        "H-infinity gamma infeasible",
+        ONE_LINK.replace("{type: pd, kp: 20, kd: 5}", "{type: fl_hinf, gamma: 0.05}"),
+        "3:21: controllers[0].gamma: no feasible design at the set-point 90 deg: gamma=0.05 for "
+        "fields ['a1N',",
+    ),
+    (
+        "H-infinity outer loop infeasible",
+        ONE_LINK.replace(
+            "{type: pd, kp: 20, kd: 5}", "{type: fl, outer: {type: hinf, gamma: 0.01}}"
+        ),
+        "3:16: controllers[0].outer: no feasible design: outer (hinf, gamma=0.01): no stabilising "
+        "H-infinity Riccati solution for gamma=0.01",
+    ),
+    # YAML that cannot mean a scenario.
+    (
+        "bracketed key in a flow mapping",
+        BASE + "overrides: {link[2].mass: 0.2}\n",
+        "6:17: invalid YAML: while parsing a flow mapping, expected ',' or '}', but got '['; in a "
+        'flow mapping {...} quote a key with brackets, {"link[2].mass": ...}, or write the '
+        "mapping in block style, one 'link[2].mass: ...' per line",
+    ),
+    (
+        "complex key",
+        BASE + "overrides:\n  ? [link.mass, link.com]\n  : 1\n",
+        "7:5: overrides: a list or mapping used as a key (a complex key); keys are names such as "
+        "kp or link[2].mass",
+    ),
+    ("a key that is not a name", BASE + "1: 2\n", '6:1: ["1"]: expected a name as key, got 1'),
+    (
+        "two documents",
+        BASE + "---\n" + BASE,
+        "6:1: expected one YAML document, found a second one",
+    ),
+    (
+        "YAML 1.1 directive",
+        "%YAML 1.1\n---\n" + BASE,
+        "2:1: a %YAML directive other than 1.2; scenario files are YAML 1.2",
+    ),
+    (
+        "a YAML 1.1 boolean is a string in YAML 1.2",
+        BASE.replace("kd: 5", "kd: 5, gravity_compensation: yes"),
+        "3:31: controllers[0].gravity_compensation: expected a valid boolean, got 'yes'",
+    ),
+    (
+        "alias bomb",
+        "a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n"
+        + "".join(
+            f"{b}: &{b} [{', '.join(['*' + a] * 10)}]\n"
+            for a, b in zip("abcde", "bcdef", strict=True)
+        )
+        + BASE,
+        "5:36: e[7]: more than 100000 values (aliases expanded); too large",
+    ),
+    (
+        "nested too deeply",
+        BASE + "description: " + "[" * 40 + "]" * 40 + "\n",
+        "6:45: description" + "[0]" * 31 + ": nested deeper than 32 levels",
+    ),
 ]
 
 
@@ -403,3 +549,222 @@ def test_integrators_match_the_model_builder():
     from fjr_mj.model import INTEGRATORS as MODEL_INTEGRATORS
 
     assert set(INTEGRATORS) == set(MODEL_INTEGRATORS)
+
+
+# ---------------------------------------------------------------------------- reading YAML
+
+
+def test_numbers_read_as_yaml_1_2(tmp_path):
+    # PyYAML (YAML 1.1) read 5e-4, 1e-3 and 1e7 as strings; YAML 1.2 reads them as numbers.
+    text = (
+        "model: {links: 1}\n"
+        "controllers:\n  - {type: pd, kp: 1e7, kd: 5}\n  - {type: fl_hinf, r: 1e-3}\n"
+        "reference: {type: step, target_deg: 9e1}\n"
+        "duration_s: 1\ntimestep_s: 5e-4\ncontrol_dt_s: 1e-3\n"
+    )
+    scn = load_scenario(_write(tmp_path, text))
+    assert scn.timestep_s == 5e-4 and scn.control_dt_s == 1e-3
+    specs = expand(scn)
+    assert specs[0].controller_settings.kp == 1e7
+    assert specs[1].controller_settings.r == 1e-3
+    assert specs[0].reference == StepReference((np.pi / 2,))
+
+
+def test_problems_carry_key_path_and_position_as_data(tmp_path):
+    text = BASE.replace("kp: 20", "kp: -20") + "disturbances: [{link: 3, at_s: 0, torque_Nm: 1}]\n"
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    e = info.value
+    assert e.source == str(path)
+    assert [(p.path, p.line, p.column) for p in e.problems] == [
+        (("controllers", 0, "kp"), 3, 16),
+        (("disturbances", 0, "link"), 6, 17),
+    ]
+    assert e.problems[0].message == "expected a positive gain in V/rad, got -20.0"
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    ['{"link[2].mass": 0.2}', "{'link[2].mass': 0.2}", "\n  link[2].mass: 0.2"],
+    ids=["double-quoted", "single-quoted", "block style"],
+)
+def test_bracketed_keys_as_the_flow_key_message_says(tmp_path, overrides):
+    s = expand(load_scenario(_write(tmp_path, BASE + f"overrides: {overrides}\n")))[0]
+    assert [x.mass for x in s.plant.links] == [0.7, 0.2]
+
+
+def test_ambiguity_rule_both_spellings(tmp_path):
+    one = expand(load_scenario(_write(tmp_path, BASE.replace("90", "[[90, 45]]"))))
+    assert [s.reference for s in one] == [StepReference((np.pi / 2, np.pi / 4))]
+    two = expand(load_scenario(_write(tmp_path, BASE.replace("90", "[[90, 90], [45, 45]]"))))
+    assert [s.reference.final_rad for s in two] == [(np.pi / 2,) * 2, (np.pi / 4,) * 2]
+    # One link: a list of numbers is one run per number (nothing to confuse it with).
+    text = ONE_LINK.replace("target_deg: 90", "target_deg: [90, 45]")
+    assert [s.id for s in expand(load_scenario(_write(tmp_path, text)))] == [
+        "000-pd-90deg",
+        "001-pd-45deg",
+    ]
+
+
+def test_run_bounds_are_inclusive(tmp_path):
+    # Exactly MAX_PHYSICS_STEPS steps and MAX_CONTROL_SAMPLES samples: accepted.
+    at = "duration_s: 1000\ntimestep_s: 1e-4\ncontrol_dt_s: 1e-3\n"
+    scn = load_scenario(_write(tmp_path, BASE.replace("duration_s: 1\n", at)))
+    assert scn.duration_s / scn.timestep_s == pytest.approx(MAX_PHYSICS_STEPS)
+    assert scn.duration_s / scn.control_dt_s == pytest.approx(MAX_CONTROL_SAMPLES)
+    # Exactly MAX_RUNS runs (5 targets x 4 samples... checked before any sample is drawn).
+    runs = BASE + f"monte_carlo: {{samples: {MAX_RUNS}}}\n"
+    assert load_scenario(_write(tmp_path, runs)).resolved().n_runs == MAX_RUNS
+    with pytest.raises(ScenarioError, match=f"at most {MAX_RUNS} runs"):
+        load_scenario(_write(tmp_path, runs.replace(str(MAX_RUNS), str(MAX_RUNS + 1))))
+
+
+def test_infeasible_design_is_found_at_check_time_not_in_a_run(tmp_path, monkeypatch):
+    from fjr_mj.simulator import BatchSimulator
+
+    def no_run(*a, **k):
+        raise AssertionError("simulated")
+
+    monkeypatch.setattr(BatchSimulator, "run", no_run)
+    text = ONE_LINK.replace("{type: pd, kp: 20, kd: 5}", "{type: nl_hinf, gamma: 0.05}")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    (p,) = info.value.problems
+    assert p.path == ("controllers", 0, "gamma")
+    assert p.message.startswith("no feasible design at the set-point 90 deg: gamma=0.05")
+    # A feasible gamma passes.
+    load_scenario(_write(tmp_path, text.replace("0.05", "20")))
+
+
+def test_non_finite_numbers_from_python_data():
+    data = {
+        "controllers": [{"type": "pd", "kp": float("nan")}],
+        "reference": {"type": "step", "target_deg": [float("inf")]},
+    }
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, source="<test>")
+    assert str(info.value) == (
+        "<test>: 2 problems:\n"
+        "  <test>: controllers[0].kp: expected a finite number, got .nan\n"
+        "  <test>: reference.target_deg[0]: expected a finite number, got .inf"
+    )
+
+
+@pytest.mark.parametrize(
+    "raw, expected",
+    [
+        (
+            BASE.encode() + "description: caf\xe9\n".encode("latin-1"),
+            ":6:17: not UTF-8 text (byte 0xe9)",
+        ),
+        (BASE.encode() + b"\x00\x01\x02", ":6:1: a binary file (NUL byte), not YAML text"),
+        (("\ufeff" + BASE).encode("utf-16"), ": UTF-16 text; save the file as UTF-8"),
+        (
+            BASE.encode() + b"#" * MAX_FILE_BYTES,
+            ": larger than 64 KiB, the limit for a scenario file",
+        ),
+        (b"", ": the file is empty; expected a mapping of scenario keys"),
+    ],
+    ids=["latin-1", "binary", "utf-16", "too large", "empty"],
+)
+def test_files_that_are_not_scenario_text(tmp_path, raw, expected):
+    path = tmp_path / "scn.yaml"
+    path.write_bytes(raw)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(f"{path}{expected}"), str(info.value)
+
+
+def test_utf8_byte_order_mark_is_fine(tmp_path):
+    path = tmp_path / "scn.yaml"
+    path.write_bytes(b"\xef\xbb\xbf" + BASE.encode())
+    assert len(expand(load_scenario(path))) == 1
+
+
+def test_deep_flow_nesting_is_refused_without_parsing_it_all(tmp_path):
+    # ruamel's scanner is quadratic in flow depth: the depth limit stops it early.
+    text = BASE + "description: " + "[" * 20_000 + "]" * 20_000 + "\n"
+    with pytest.raises(ScenarioError, match="nested deeper than 32 levels"):
+        load_scenario(_write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    "name, expected",
+    [
+        ("", "scenario: expected a path, got an empty one ('')"),
+        ("a\x00b", "scenario: 'a\\x00b' is not a valid path (it holds a NUL character)"),
+        ("examples", "examples: is a folder of built-in scenarios; pick one: examples/impact_pd,"),
+    ],
+)
+def test_odd_scenario_names(name, expected):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(name)
+    assert str(info.value).startswith(expected)
+
+
+def test_a_folder_or_device_is_not_a_scenario(tmp_path):
+    with pytest.raises(ScenarioError, match=f"^{tmp_path}: is a folder; expected a scenario YAML"):
+        load_scenario(tmp_path)
+    if Path("/dev/null").exists():
+        with pytest.raises(ScenarioError, match="^/dev/null: not a regular file"):
+            load_scenario("/dev/null")
+
+
+def test_validate_out_path(tmp_path):
+    (tmp_path / "file").write_text("x")
+    assert validate_out_path(tmp_path / "new" / "sub") == tmp_path / "new" / "sub"
+    assert validate_out_path(str(tmp_path)) == tmp_path
+    for bad, expected in [
+        ("", "--out: expected a path, got an empty one ('')"),
+        (tmp_path / "file", f"--out {tmp_path / 'file'}: exists and is not a folder"),
+        (
+            tmp_path / "file" / "sub",
+            f"--out {tmp_path / 'file' / 'sub'}: {tmp_path / 'file'} is a file, so the folder "
+            "cannot be created there",
+        ),
+    ]:
+        with pytest.raises(ScenarioError) as info:
+            validate_out_path(bad)
+        assert str(info.value).startswith(expected)
+    assert not (tmp_path / "new").exists()  # nothing is created
+
+
+# ---------------------------------------------------------------------------- run specs
+
+
+def test_run_specs_hold_resolved_parameters_and_are_deterministic(tmp_path):
+    from fjr_mj.simulator import Impact
+
+    text = (
+        SWEEP
+        + "disturbances: [{link: 1, at_s: 0.5, torque_Nm: 1}]\n"
+        + "monte_carlo: {samples: 2, tolerances: {link.mass: 0.01, motor.inertia: 0.03}}\n"
+    )
+    a = expand(load_scenario(_write(tmp_path, text)))
+    b = expand(load_scenario(_write(tmp_path, text)))
+    assert a == b  # every field, the plants included
+    s = a[3]
+    assert pickle.loads(pickle.dumps(s)) == s
+    assert s.plant_params() is s.plant and s.nominal_params() is s.nominal
+    assert s.nominal == preset("paper_sec6", 1)
+    assert s.id == "003-pd-90deg-link.mass=x0.5-joint.stiffness=4-mc001"
+    assert s.applied() == {
+        "set": {"joint.stiffness": 4.0},
+        "scale": {"link.mass": 0.5, **dict(s.mc_scale)},
+    }
+    expected = (
+        preset("paper_sec6", 1)
+        .with_values({"joint.stiffness": 4.0})
+        .scaled({"link.mass": 0.5})
+        .scaled(dict(s.mc_scale))
+    )
+    assert s.plant == expected
+    assert s.disturbances == (Impact(link=1, at_s=0.5, torque_Nm=1.0, duration_s=0.05),)
+    assert s.disturbances[0].to_meta() == {
+        "type": "impact",
+        "link": 1,
+        "at_s": 0.5,
+        "torque_Nm": 1.0,
+        "duration_s": 0.05,
+    }

@@ -38,8 +38,8 @@ __all__ = [
     "with_duration",
 ]
 
-#: Scenario files larger than this are refused (256 KiB; the built-in ones are below 4 KiB).
-MAX_FILE_BYTES = 256 * 1024
+#: Scenario files larger than this are refused (64 KiB; the built-in ones are below 4 KiB).
+MAX_FILE_BYTES = 64 * 1024
 #: Nesting of lists and mappings at most (the built-in scenarios use 5).
 MAX_DEPTH = 32
 #: Values (scalars, lists, mappings) in a file at most, counted with aliases expanded.

@@ -18,10 +18,10 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
-    ValidationInfo,
     WrapValidator,
     create_model,
     field_validator,
+    model_validator,
 )
 from pydantic_core import PydanticCustomError
 
@@ -54,8 +54,9 @@ MAX_PHYSICS_STEPS = 10_000_000
 #: Logged control samples per run (duration_s / control_dt_s) at most: 1e6 is 1000 s at 1 ms,
 #: about 64 MB of arrays for one link.
 MAX_CONTROL_SAMPLES = 1_000_000
-#: Runs per scenario (controllers × targets × sweep points × Monte Carlo samples) at most.
-MAX_RUNS = 100_000
+#: Runs per scenario (controllers × targets × sweep points × Monte Carlo samples) at most:
+#: their specs are built before anything runs (about 3 KB and 0.3 ms each).
+MAX_RUNS = 20_000
 
 
 def _expect(expected: str) -> WrapValidator:
@@ -209,37 +210,43 @@ class Scenario(_Base):
     _positions: dict[KeyPath, tuple[int, int]] = PrivateAttr(default_factory=dict)
     _resolved: Any = PrivateAttr(default=None)
 
-    @field_validator("timestep_s")
-    @classmethod
-    def _physics_steps(cls, v: float, info: ValidationInfo) -> float:
-        d = info.data.get("duration_s")
-        if d is not None and d / v > MAX_PHYSICS_STEPS:
-            raise ValueError(
-                f"expected at most {MAX_PHYSICS_STEPS} physics steps per run, got "
-                f"duration_s / timestep_s = {d:g} s / {v:g} s = {d / v:.3g} steps"
+    @model_validator(mode="after")
+    def _timing(self) -> Scenario:
+        # Each problem is put at the key the file gave (a default is not the culprit).
+        given = self.model_fields_set
+        d, ts, dt = self.duration_s, self.timestep_s, self.control_dt_s
+        out: list[tuple[str, str]] = []
+        try:
+            steps_per_control(ts, dt)
+        except ParameterError:
+            if "control_dt_s" in given or "timestep_s" not in given:
+                msg = f"expected a whole multiple of timestep_s = {ts:g} s, got {dt:g} s"
+                out.append(("control_dt_s", f"{msg} (ratio {dt / ts:.6g})"))
+            else:
+                msg = f"expected a whole fraction of control_dt_s = {dt:g} s, got {ts:g} s"
+                out.append(("timestep_s", f"{msg} (ratio {dt / ts:.6g})"))
+        if dt > d:
+            key = "control_dt_s" if "control_dt_s" in given else "duration_s"
+            out.append((key, f"expected control_dt_s <= duration_s, got {dt:g} s > {d:g} s"))
+        if d / ts > MAX_PHYSICS_STEPS:
+            out.append(
+                (
+                    "timestep_s" if "timestep_s" in given else "duration_s",
+                    f"expected at most {MAX_PHYSICS_STEPS} physics steps per run, got "
+                    f"duration_s / timestep_s = {d:g} s / {ts:g} s = {d / ts:.3g} steps",
+                )
             )
-        return v
-
-    @field_validator("control_dt_s")
-    @classmethod
-    def _control_period(cls, v: float, info: ValidationInfo) -> float:
-        ts, d = info.data.get("timestep_s"), info.data.get("duration_s")
-        if ts is not None:
-            try:
-                steps_per_control(ts, v)
-            except ParameterError:
-                raise ValueError(
-                    f"expected a whole multiple of timestep_s = {ts:g} s, got {v:g} s "
-                    f"(ratio {v / ts:.6g})"
-                ) from None
-        if d is not None and v > d:
-            raise ValueError(f"expected at most duration_s = {d:g} s, got {v:g}")
-        if d is not None and d / v > MAX_CONTROL_SAMPLES:
-            raise ValueError(
-                f"expected at most {MAX_CONTROL_SAMPLES} control samples per run, got "
-                f"duration_s / control_dt_s = {d:g} s / {v:g} s = {d / v:.3g} samples"
+        if d / dt > MAX_CONTROL_SAMPLES:
+            out.append(
+                (
+                    "control_dt_s" if "control_dt_s" in given else "duration_s",
+                    f"expected at most {MAX_CONTROL_SAMPLES} control samples per run, got "
+                    f"duration_s / control_dt_s = {d:g} s / {dt:g} s = {d / dt:.3g} samples",
+                )
             )
-        return v
+        if out:
+            raise PydanticCustomError("timing", "timing", {"problems": out})
+        return self
 
     @field_validator("integrator")
     @classmethod
@@ -370,9 +377,17 @@ def add_validation_errors(
         if len(loc) >= 2 and loc[0] == "reference" and loc[1] in REFERENCE_MODELS:
             loc = (loc[0],) + loc[2:]
         path = prefix + loc
-        if path in skip:
-            continue
         kind, got, ctx = err["type"], err.get("input"), err.get("ctx") or {}
+        if kind in ("finite_number", "expected") and any(s[: len(path)] == path for s in skip):
+            continue  # the non-finite value inside was reported
+        if kind == "timing":
+            for key, msg in ctx["problems"]:
+                problems.add(path + (key,), msg)
+            continue
+        if kind == "invalid_key" or loc[-1:] == ("[key]",):
+            parent = loc[:-2] if kind != "invalid_key" else loc[:-1]
+            problems.add(prefix + parent + (str(got),), f"expected a name as key, got {show(got)}")
+            continue
         if kind == "extra_forbidden":
             names = valid_keys
             if names is None:
