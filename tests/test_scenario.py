@@ -24,6 +24,7 @@ from fjr_mj.scenario import (
     expand,
     load_scenario,
     parse_scenario,
+    read_yaml,
     validate_out_path,
     with_duration,
 )
@@ -768,3 +769,23 @@ def test_run_specs_hold_resolved_parameters_and_are_deterministic(tmp_path):
         "torque_Nm": 1.0,
         "duration_s": 0.05,
     }
+
+
+def test_readme_yaml_tour_loads_as_written():
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    tour = text[text.index("## A tour of the scenario YAML") :]
+    block = tour.split("```yaml\n", 1)[1].split("```", 1)[0]
+    data, positions = read_yaml(block, "README.md")
+    specs = expand(parse_scenario(data, source="README.md", positions=positions))
+    assert len(specs) == 2 * 2 * 3 * 100
+    assert specs[0].timestep_s == 5e-4 and specs[0].control_dt_s == 1e-3
+
+
+def test_long_problem_lists_are_cut_in_the_message_not_in_the_data(tmp_path):
+    text = BASE + "".join(f"extra{i}: 1\n" for i in range(12))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    lines = str(info.value).splitlines()
+    assert lines[0].endswith(": 12 problems:") and lines[-1] == "  ... and 2 more"
+    assert len(lines) == 12 and len(info.value.problems) == 12

@@ -16,6 +16,9 @@ KeyPath = tuple[str | int, ...]
 #: 1-based (line, column) of keys and items, by key path.
 Positions = Mapping[KeyPath, tuple[int, int]]
 
+#: Problems listed in a message at most (ScenarioError.problems holds them all).
+MAX_LISTED = 10
+
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
@@ -105,7 +108,9 @@ class Problems:
             msg = self.items[0].text(src)
         else:
             lines = [f"{src}: {len(self.items)} problems:"]
-            lines += [f"  {p.text(src)}" for p in self.items]
+            lines += [f"  {p.text(src)}" for p in self.items[:MAX_LISTED]]
+            if len(self.items) > MAX_LISTED:
+                lines.append(f"  ... and {len(self.items) - MAX_LISTED} more")
             msg = "\n".join(lines)
         return ScenarioError(msg, problems=self.items, source=src)
 

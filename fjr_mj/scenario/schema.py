@@ -218,7 +218,7 @@ class Scenario(_Base):
         out: list[tuple[str, str]] = []
         try:
             steps_per_control(ts, dt)
-        except ParameterError:
+        except (ParameterError, OverflowError):  # OverflowError: an infinite ratio
             if "control_dt_s" in given or "timestep_s" not in given:
                 msg = f"expected a whole multiple of timestep_s = {ts:g} s, got {dt:g} s"
                 out.append(("control_dt_s", f"{msg} (ratio {dt / ts:.6g})"))
