@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 from fjr_mj.errors import ScenarioError
@@ -80,23 +80,24 @@ class Problems:
         self.source = source
         self.positions = positions
         self.items: list[Problem] = []
+        self._seen: set[tuple[KeyPath, str]] = set()
 
     def __bool__(self) -> bool:
         return bool(self.items)
 
     def add(self, path: Iterable[str | int], message: str) -> None:
         path = tuple(path)
-        if any(p.path == path and p.message == message for p in self.items):
+        if (path, message) in self._seen:
             return
+        self._seen.add((path, message))
         pos = position(path, self.positions)
         line, col = pos if pos is not None else (None, None)
         self.items.append(Problem(path, message, line, col))
 
     def add_problem(self, problem: Problem) -> None:
-        if problem.line is None:
-            self.add(problem.path, problem.message)
-        else:
-            self.items.append(problem)
+        """Add a problem whose position is already known."""
+        self._seen.add((problem.path, problem.message))
+        self.items.append(problem)
 
     def has(self, prefix: KeyPath) -> bool:
         """Whether a problem was found at or under ``prefix``."""
@@ -117,12 +118,3 @@ class Problems:
     def raise_if_any(self) -> None:
         if self.items:
             raise self.error()
-
-
-def relocate(problems: Iterable[Problem], positions: Positions | None) -> list[Problem]:
-    """The problems with positions looked up (for problems found without them)."""
-    out = []
-    for p in problems:
-        pos = position(p.path, positions) if p.line is None else None
-        out.append(replace(p, line=pos[0], column=pos[1]) if pos is not None else p)
-    return out
