@@ -304,7 +304,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     scn, specs = _load(args.scenario, args.duration)
     name = scn.resolved().name
-    out = Path(args.out)
+    from fjr_mj.scenario import validate_out_path
+
+    out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -342,7 +344,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _settings_text(cls: type) -> str:
     """``kp=20.0, kd=5.0, ...``: the defaults as they would be written in YAML (JSON flow)."""
-    from fjr_mj.scenario import _jsonable
+    from fjr_mj.scenario import jsonable as _jsonable
 
     parts = []
     for f in dataclasses.fields(cls):
@@ -360,7 +362,7 @@ def _settings_text(cls: type) -> str:
 def _scenario_description(name: str) -> str:
     import yaml
 
-    from fjr_mj.scenario import _locate
+    from fjr_mj.scenario import locate_scenario as _locate
 
     try:
         data = yaml.safe_load(_locate(name)[0].read_text(encoding="utf-8"))
