@@ -18,9 +18,10 @@
  *
  * The instance acts on the single degree of freedom of the named hinge or slide joint. It keeps
  * no state (nstate = 0): the parsed configuration lives in plugin_data, together with the model
- * it was parsed from. A Batch that runs other models on the same mjData (set_models) hands the
- * compute callback another model; the configuration is then parsed again from that model, so
- * the friction always follows the model being stepped.
+ * and the configuration text it was parsed from. A Batch that runs other models on the same
+ * mjData (set_models), or per-simulation model fields on one model (expand, plugin_attr
+ * included), hands the compute callback another model or another text; the configuration is
+ * then parsed again, so the friction always follows the model being stepped.
  *
  * Arithmetic, in the order of fjr_mj.friction.feeny_moon (the numpy oracle; built without
  * floating-point contraction so that no FMA changes the roundings):
@@ -40,8 +41,12 @@
 static const char* fjr_attributes[] = {"joint", "coulomb", "mu_k", "alpha", "beta"};
 enum { FJR_NATTR = sizeof(fjr_attributes) / sizeof(fjr_attributes[0]) };
 
+#define FJR_ATTR_CACHE 512
+
 typedef struct {
   const mjModel* model; /* the model the fields below were parsed from */
+  int attr_len;         /* its configuration text (plugin_attr of the instance), for */
+  char attr[FJR_ATTR_CACHE]; /* telling a change of configuration under the same model */
   int dof;
   double fc, mk, a, b;
   double one_minus; /* 1 - mk */
@@ -68,6 +73,14 @@ static int fjr_number(const mjModel* m, int instance, const char* key, double lo
   }
   *out = v;
   return 0;
+}
+
+/* The instance's configuration text in m->plugin_attr and its length in bytes. */
+static const char* fjr_attr(const mjModel* m, int instance, int* len) {
+  int start = m->plugin_attradr[instance];
+  int end = instance + 1 < m->nplugin ? m->plugin_attradr[instance + 1] : (int)m->npluginattr;
+  *len = end - start;
+  return m->plugin_attr + start;
 }
 
 /* Parse the instance's configuration from model m into f; 0 on success, -1 on failure. */
@@ -103,7 +116,19 @@ static int fjr_parse(const mjModel* m, int instance, fjr_friction* f) {
   f->b = b;
   f->one_minus = 1.0 - mk;
   f->model = m;
+  const char* attr = fjr_attr(m, instance, &f->attr_len);
+  if (f->attr_len <= FJR_ATTR_CACHE) memcpy(f->attr, attr, (size_t)f->attr_len);
   return 0;
+}
+
+/* Whether f was parsed from this model's current configuration of the instance. A batch may
+ * step simulations with per-simulation model fields (plugin_attr included) on one mjModel, so
+ * the pointer alone does not tell; the configuration text is compared as well (~100 bytes). */
+static int fjr_current(const mjModel* m, int instance, const fjr_friction* f) {
+  if (f->model != m) return 0;
+  int len;
+  const char* attr = fjr_attr(m, instance, &len);
+  return len == f->attr_len && len <= FJR_ATTR_CACHE && memcmp(attr, f->attr, (size_t)len) == 0;
 }
 
 static int fjr_nstate(const mjModel* m, int instance) { return 0; }
@@ -146,7 +171,7 @@ static void fjr_compute(const mjModel* m, mjData* d, int instance, int capabilit
   if (!(capability_bit & mjPLUGIN_PASSIVE)) return;
   fjr_friction* f = (fjr_friction*)d->plugin_data[instance];
   if (f == NULL) return;
-  if (f->model != m && fjr_parse(m, instance, f) != 0) {
+  if (!fjr_current(m, instance, f) && fjr_parse(m, instance, f) != 0) {
     mju_error("%s: instance %d: bad configuration in the model being stepped", FJR_PLUGIN_NAME,
               instance);
     return;

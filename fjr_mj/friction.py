@@ -34,12 +34,19 @@ def plugin_config(friction: FrictionParams, joint: str) -> dict[str, str]:
     """The ``fjr.feeny_moon`` instance configuration for motor joint ``joint``.
 
     Values are written with ``repr``, the shortest text that reads back as the same double, so
-    the plugin's parsed parameters equal the :class:`FrictionParams` bit for bit.
+    the plugin's parsed parameters equal the :class:`FrictionParams` bit for bit, padded with
+    spaces to :data:`PLUGIN_VALUE_WIDTH` characters: models of one structure then have
+    configuration texts of one length, so a batch can hold each simulation's friction as a
+    per-simulation model field.
     """
     out = {"joint": joint}
     for key in PLUGIN_KEYS:
-        out[key] = repr(float(getattr(friction, key)))
+        out[key] = repr(float(getattr(friction, key))).ljust(PLUGIN_VALUE_WIDTH)
     return out
+
+
+#: Width of a configuration value: the longest ``repr`` of a double (``-2.2250738585072014e-308``).
+PLUGIN_VALUE_WIDTH = 24
 
 
 def _sech(x: np.ndarray) -> np.ndarray:

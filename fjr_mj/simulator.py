@@ -407,12 +407,23 @@ class BatchSimulator:
         self.model = self.models[0]
         self.index = ModelIndex.from_model(self.model)
         self.nthread = _default_threads(self.nsim) if nthread is None else int(nthread)
-        shared = len(compiled) == 1
-        # Distinct models: one MjData per simulation (persistent), so that each simulation's
-        # plugin data is parsed from its own model once, not again at every switch of model.
-        self.batch = mujoco.batch.Batch(self.model, self.nsim, self.nthread, persistent=not shared)
-        if not shared:
+        # Distinct plants: the fields in which their compiled models differ become
+        # per-simulation fields of the first model (Batch.expand), each simulation's values
+        # copied from its own compiled model, so every simulation runs exactly the model it
+        # would run alone. Models whose sizes differ (not one structure after all) fall back to
+        # one model per simulation (set_models), on a persistent MjData each.
+        fields = _differing_fields(list(compiled.values())) if len(compiled) > 1 else {}
+        persistent = fields is None
+        self.batch = mujoco.batch.Batch(self.model, self.nsim, self.nthread, persistent=persistent)
+        if fields is None:
             self.batch.set_models(self.models)
+        else:
+            for name in fields:
+                per_sim = self.batch.expand(name)
+                for i, m in enumerate(self.models):
+                    per_sim[i] = _model_field(m, name)
+        #: model fields that differ between the simulations (empty: all run one model)
+        self.per_sim_fields: tuple[str, ...] = tuple(fields or ())
         lim = [
             [np.inf if m.voltage_limit is None else m.voltage_limit for m in p.motors]
             for p in plants
@@ -727,6 +738,31 @@ class BatchSimulator:
             texts.append(f"{mujoco.mjtWarning(j).name}" + (f" ({text})" if text else ""))
         t1 = t + self.control_dt_s
         return f"MuJoCo warning {', '.join(texts)} during t=[{t:.6g}, {t1:.6g}) s"
+
+
+def _model_field(model: mujoco.MjModel, name: str) -> np.ndarray:
+    if name.startswith("opt."):
+        return np.asarray(getattr(model.opt, name[4:]))
+    return np.asarray(getattr(model, name))
+
+
+def _differing_fields(models: Sequence[mujoco.MjModel]) -> list[str] | None:
+    """The model fields (``mujoco.batch.MODEL_FIELDS``) whose values differ among ``models``;
+    None when a field's shape differs (the models are not of one size)."""
+    base, others = models[0], models[1:]
+    names = sorted(mujoco.batch.MODEL_FIELDS)
+    ref = [_model_field(base, name) for name in names]
+    shapes = [a.shape for a in ref]
+    raw = [a.tobytes() for a in ref]
+    differ = [False] * len(names)
+    for m in others:
+        for j, name in enumerate(names):
+            v = _model_field(m, name)
+            if v.shape != shapes[j]:
+                return None
+            if not differ[j] and v.tobytes() != raw[j]:  # bytes: -0.0 and NaN count as changes
+                differ[j] = True
+    return [name for name, d in zip(names, differ, strict=True) if d]
 
 
 def _output_error(n: int, rows: int, u: Any) -> ParameterError:

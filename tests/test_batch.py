@@ -62,9 +62,11 @@ def test_a_batch_gives_each_run_its_single_run_trajectory_bit_for_bit() -> None:
     # states and impacts in one batch; one pd object drives all four.
     base, plants, refs, initial, impacts = _four_runs()
     ctrl = build_controller("pd", base, 0.001, {"kp": 40.0, "kd": 20.0})
-    batch = BatchSimulator(plants, nthread=2).run(
-        [ctrl] * 4, refs, duration_s=0.5, initial_q=initial, disturbances=impacts
-    )
+    sim = BatchSimulator(plants, nthread=2)
+    # the plants' differences are per-simulation fields of one model, friction text included
+    # (the plugin must notice the change of configuration under the same model)
+    assert {"body_mass", "plugin_attr", "actuator_ctrlrange"} <= set(sim.per_sim_fields)
+    batch = sim.run([ctrl] * 4, refs, duration_s=0.5, initial_q=initial, disturbances=impacts)
     for i, res in enumerate(batch):
         alone = Simulator(plants[i]).run(
             build_controller("pd", base, 0.001, {"kp": 40.0, "kd": 20.0}),
