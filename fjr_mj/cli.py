@@ -276,9 +276,15 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    scn, specs = _load(args.scenario)
+    from fjr_mj.calibration import describe
+    from fjr_mj.scenario import expand, load_scenario
+
+    scn = load_scenario(args.scenario)
+    specs = expand(scn, calibrate=False)  # calibration simulates: check only says what it does
     name = scn.resolved().name
     print(f"{scn.source}: scenario {name!r} is valid: {len(specs)} run(s)")
+    for line in describe(scn):
+        print(line)
     for s in specs:
         print(f"  {s.id}")
     return EXIT_OK

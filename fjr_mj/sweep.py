@@ -389,6 +389,7 @@ def run_meta(outcome: RunOutcome) -> dict[str, Any]:
         "integrator": sim_meta.get("integrator", spec.integrator),
         "disturbances": sim_meta.get("disturbances", [d.to_meta() for d in spec.disturbances]),
         "controller": outcome.controller_info or spec.controller_meta(),
+        "calibration": spec.calibration,
         "reference": spec.reference.to_meta(),
         "initial_q_rad": list(spec.initial_q_rad),
         "seed": spec.seed,

@@ -46,6 +46,8 @@ class RunSpec:
         disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses.
         duration_s, timestep_s, control_dt_s, integrator: timing.
         seed: the scenario's seed.
+        calibration: the record of how ``controller_settings`` were calibrated
+            (:mod:`fjr_mj.calibration`; None: as the scenario set them).
     """
 
     id: str
@@ -70,6 +72,7 @@ class RunSpec:
     control_dt_s: float
     integrator: str
     seed: int
+    calibration: dict[str, Any] | None = None
 
     def nominal_params(self) -> RobotParams:
         """What the controller is designed with (:attr:`nominal`)."""
@@ -80,11 +83,14 @@ class RunSpec:
         return self.plant
 
     def controller_meta(self) -> dict[str, Any]:
-        """``{"type": ..., **settings}`` (JSON-ready), plus ``label`` where it differs."""
+        """``{"type": ..., **settings}`` (JSON-ready), plus ``label`` where it differs and the
+        ``calibration`` record of calibrated settings."""
         out: dict[str, Any] = {"type": self.controller_type}
         out.update(jsonable(_fields(self.controller_settings)))
         if self.controller_label != self.controller_type:
             out["label"] = self.controller_label
+        if self.calibration is not None:
+            out["calibration"] = jsonable(self.calibration)
         return out
 
     def applied(self) -> dict[str, Any]:
@@ -141,14 +147,18 @@ def _point_text(point: tuple[tuple[str, str, Any], ...]) -> list[str]:
     return [f"{nm}={'x' if kind == 'scale' else ''}{_fmt(v)}" for kind, nm, v in point]
 
 
-def expand(scenario: Scenario) -> list[RunSpec]:
+def expand(scenario: Scenario, *, calibrate: bool = True) -> list[RunSpec]:
     """All runs: controllers × references × sweep grid × Monte Carlo samples, in that order.
 
     Every distinct plant is built here, once, so that an inconsistent sweep point or sample
-    (e.g. I < m lc²) is reported before anything runs.
+    (e.g. I < m lc²) is reported before anything runs. A scenario with ``calibrate`` has its
+    controllers calibrated here (:func:`fjr_mj.calibration.calibrate`: simulations, cached per
+    process), unless ``calibrate`` is False (``fjr-mj check``: the runs' ids, with the
+    settings as written).
 
     Raises:
-        ScenarioError: a sweep point or Monte Carlo sample gives invalid parameters.
+        ScenarioError: a sweep point or Monte Carlo sample gives invalid parameters; a
+            calibration target that cannot be reached.
     """
     res = scenario.resolved()
     grid = [
@@ -191,12 +201,24 @@ def expand(scenario: Scenario) -> list[RunSpec]:
             plants[g, s] = (p, overrides + sweep_set, tuple(scale.items()))
     problems.raise_if_any()
 
+    cal: dict[int, Any] = {}
+    if calibrate and res.calibration is not None:
+        from fjr_mj.calibration import calibrate as _calibrate
+
+        cal = _calibrate(scenario)
+
     total = len(res.controllers) * len(res.references) * len(grid) * len(samples)
     width = max(3, len(str(total - 1)))
     mc_width = max(3, len(str(mc.samples - 1))) if mc is not None else 0
     specs: list[RunSpec] = []
     for ctrl in res.controllers:
+        settings, record = ctrl.settings, None
+        if ctrl.index in cal:
+            settings, record = cal[ctrl.index].settings, cal[ctrl.index].record
         for ref in res.references:
+            q0 = res.initial_q_rad
+            if scenario.initial.at_reference:
+                q0 = tuple(float(v) for v in ref.sample(0.0).q)
             for g, point in enumerate(grid):
                 for s, (k, mc_scale) in enumerate(samples):
                     idx = len(specs)
@@ -219,15 +241,16 @@ def expand(scenario: Scenario) -> list[RunSpec]:
                             mc_scale=mc_scale,
                             controller_type=ctrl.type,
                             controller_label=ctrl.label,
-                            controller_settings=ctrl.settings,
+                            controller_settings=settings,
                             reference=ref,
-                            initial_q_rad=res.initial_q_rad,
+                            initial_q_rad=q0,
                             disturbances=res.disturbances,
                             duration_s=scenario.duration_s,
                             timestep_s=scenario.timestep_s,
                             control_dt_s=scenario.control_dt_s,
                             integrator=scenario.integrator,
                             seed=scenario.seed,
+                            calibration=record,
                         )
                     )
     return specs

@@ -74,6 +74,7 @@ class Resolved:
     mc_tolerances: dict[str, float] | None
     mc_seed: int
     n_runs: int
+    calibration: Any = None  # fjr_mj.calibration.CalibrationPlan, or None
 
 
 def resolve(scn: Scenario) -> Resolved:
@@ -109,8 +110,10 @@ def resolve(scn: Scenario) -> Resolved:
             f"sample(s) = {total} runs",
         )
 
+    good = [c for c in ctrls if c is not None]
+    cal = _calibration(scn, good, q0, problems) if scn.calibrate is not None else None
     if nominal is not None and not problems:
-        _check_controllers(scn, [c for c in ctrls if c is not None], nominal, refs, q0, problems)
+        _check_controllers(scn, good, nominal, refs, q0, problems)
     problems.raise_if_any()
     assert nominal is not None
     return Resolved(
@@ -124,6 +127,7 @@ def resolve(scn: Scenario) -> Resolved:
         mc_tolerances=tol,
         mc_seed=mc_seed,
         n_runs=total,
+        calibration=cal,
     )
 
 
@@ -461,6 +465,72 @@ def _multisine(r: MultisineSpec, n: int, problems: Problems) -> list[Reference]:
     assert off is not None
     amps = tuple(math.radians(a) for a in amp)
     return [MultisineReference(off, amps, tuple(r.frequencies_hz), phases)]
+
+
+def _calibration(
+    scn: Scenario, ctrls: Sequence[ControllerChoice], q0: tuple[float, ...], problems: Problems
+) -> Any:
+    """``calibrate`` -> a :class:`fjr_mj.calibration.CalibrationPlan` (None after problems)."""
+    from fjr_mj.calibration import KNOBS, CalibrationPlan, knob_for
+
+    cal = scn.calibrate
+    assert cal is not None
+    n = scn.n_links
+    path = ("calibrate", "on", "target_deg")
+    target = _per_link(cal.on.target_deg, n, path, problems)
+    r = scn.reference
+    ref: Reference | None = None
+    if target is not None:
+        if isinstance(r, StepSpec):
+            ref = StepReference(target)
+        elif isinstance(r, SmoothStepSpec):
+            ref = SmoothStepReference(q0, target, r.ramp_s, r.start_s)
+        else:
+            problems.add(
+                ("calibrate",),
+                f"expected a step or smooth_step reference to calibrate on, got reference type "
+                f"{r.type!r}",
+            )
+    if ref is not None and scn.initial.at_reference and isinstance(r, StepSpec):
+        problems.add(
+            ("initial", "at_reference"),
+            "calibrate needs a run that moves: with a step and at_reference the calibration run "
+            "would start at rest at its own target",
+        )
+    labels = {c.label: c for c in ctrls}
+    chosen: list[ControllerChoice] = []
+    if cal.controllers is None:
+        chosen = list(ctrls)
+    else:
+        for j, lab in enumerate(cal.controllers):
+            if lab not in labels:
+                problems.add(
+                    ("calibrate", "controllers", j),
+                    f"no controller labelled {lab!r}; labels: {', '.join(labels)}",
+                )
+            elif labels[lab] not in chosen:
+                chosen.append(labels[lab])
+    for c in chosen:
+        if knob_for(c.type, c.settings) is None:
+            where: tuple[Any, ...] = ("calibrate",)
+            if cal.controllers is not None:
+                where = ("calibrate", "controllers", cal.controllers.index(c.label))
+            problems.add(
+                where,
+                f"controller {c.label!r} (type {c.type!r}) has no effort knob to calibrate "
+                f"(knobs: {', '.join(KNOBS)}); list the others under calibrate.controllers",
+            )
+    if problems.has(("calibrate",)) or ref is None:
+        return None
+    start = tuple(ref.sample(0.0).q) if scn.initial.at_reference else q0
+    return CalibrationPlan(
+        metric=cal.metric,
+        target=cal.target,
+        tolerance=cal.tolerance,
+        reference=ref,
+        initial_q_rad=tuple(float(v) for v in start),
+        indices=tuple(c.index for c in chosen),
+    )
 
 
 # --------------------------------------------------------------------------------------------

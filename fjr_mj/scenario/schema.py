@@ -45,6 +45,8 @@ __all__ = [
     "ImpactSpec",
     "SweepSpec",
     "MonteCarloSpec",
+    "CalibrateSpec",
+    "CalibrateOnSpec",
     "settings_model",
     "add_validation_errors",
 ]
@@ -157,9 +159,26 @@ REFERENCE_MODELS: dict[str, type[BaseModel]] = {
 
 
 class InitialSpec(_Base):
-    """``initial``: link angles at t = 0 (a number for every link, or one per link)."""
+    """``initial``: link angles at t = 0 (a number for every link, or one per link), or
+    ``at_reference: true``: each run starts at rest where its reference is at t = 0 (a step's
+    target: the run starts settled at the set-point)."""
 
     q_link_deg: PerLink = 0.0
+    at_reference: bool = False
+
+    @model_validator(mode="after")
+    def _one_start(self) -> InitialSpec:
+        if self.at_reference and "q_link_deg" in self.model_fields_set:
+            raise PydanticCustomError(
+                "start",
+                "start",
+                {
+                    "problems": [
+                        ("q_link_deg", "expected either q_link_deg or at_reference: true, not both")
+                    ]
+                },
+            )
+        return self
 
 
 class ImpactSpec(_Base):
@@ -187,6 +206,36 @@ class MonteCarloSpec(_Base):
     tolerances: dict[str, Tolerance] | None = None
 
 
+#: Metrics a scenario can calibrate to (``calibrate.metric``): measures of effort, monotone in
+#: each controller's effort knob (:mod:`fjr_mj.calibration`).
+CALIBRATION_METRICS = ("peak_voltage_V", "voltage_tv_V", "voltage_energy_V2s")
+
+
+class CalibrateOnSpec(_Base):
+    """``calibrate.on``: the run the effort is measured on (the scenario's reference type to
+    this target, on the nominal plant, with the scenario's initial state, impacts and timing)."""
+
+    target_deg: PerLink
+
+
+class CalibrateSpec(_Base):
+    """``calibrate``: tune every controller's effort knob until ``metric`` equals ``target``
+    (within ``tolerance``, relative) on the run ``on``, before the scenario runs."""
+
+    metric: str
+    target: float = Field(gt=0)
+    on: CalibrateOnSpec
+    tolerance: float = Field(0.01, gt=0, le=0.2)
+    controllers: list[Label] | None = Field(None, min_length=1)
+
+    @field_validator("metric")
+    @classmethod
+    def _known_metric(cls, v: str) -> str:
+        if v not in CALIBRATION_METRICS:
+            raise ValueError(f"expected one of {', '.join(CALIBRATION_METRICS)}, got {v!r}")
+        return v
+
+
 class Scenario(_Base):
     """A validated scenario file (see :mod:`fjr_mj.scenario`). Build with ``load_scenario``."""
 
@@ -204,6 +253,7 @@ class Scenario(_Base):
     integrator: str = "RK4"
     sweep: SweepSpec | None = None
     monte_carlo: MonteCarloSpec | None = None
+    calibrate: CalibrateSpec | None = None
     seed: int = Field(0, ge=0)
 
     _source: str = PrivateAttr(default="<scenario>")
@@ -308,6 +358,8 @@ _SECTION_MODELS: dict[str, type[BaseModel]] = {
     "disturbances": ImpactSpec,
     "sweep": SweepSpec,
     "monte_carlo": MonteCarloSpec,
+    "calibrate": CalibrateSpec,
+    "calibrate.on": CalibrateOnSpec,
 }
 
 
@@ -380,7 +432,7 @@ def add_validation_errors(
         kind, got, ctx = err["type"], err.get("input"), err.get("ctx") or {}
         if kind in ("finite_number", "expected") and any(s[: len(path)] == path for s in skip):
             continue  # the non-finite value inside was reported
-        if kind == "timing":
+        if kind in ("timing", "start"):
             for key, msg in ctx["problems"]:
                 problems.add(path + (key,), msg)
             continue
