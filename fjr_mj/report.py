@@ -74,6 +74,7 @@ __all__ = [
     "sweep_figure",
     "bode_figure",
     "PNG_MAGIC",
+    "ANALYSIS_FILE",
 ]
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -108,6 +109,10 @@ class RunData:
         mc_sample: the Monte Carlo sample index (None outside Monte Carlo).
         arrays: the npz arrays (``t`` (N,), the others (N, n)); None when there is no npz.
         meta: the npz's ``meta`` (None when there is no npz).
+        calibration: the run's calibration record (``controller.calibration`` of summary.json,
+            :mod:`fjr_mj.calibration`; None when its settings were not calibrated).
+        analysis: the run's entry of the folder's ``analysis.json`` (numbers derived from its
+            arrays by :mod:`fjr_mj.reproduce`; None when the folder has none).
     """
 
     id: str
@@ -122,6 +127,8 @@ class RunData:
     mc_sample: int | None
     arrays: dict[str, np.ndarray] | None = field(default=None, repr=False)
     meta: dict[str, Any] | None = field(default=None, repr=False)
+    calibration: dict[str, Any] | None = None
+    analysis: dict[str, Any] | None = field(default=None, repr=False)
 
     @property
     def has_data(self) -> bool:
@@ -312,6 +319,7 @@ def load_runs(path: str | Path) -> RunSet:
             f"{sfile}: expected JSON {{'scenario', 'runs': [...]}} as written by fjr-mj run, "
             f"got an unreadable file ({type(e).__name__}: {e})"
         ) from None
+    analysis = _load_analysis(root)
     runs = []
     for i, e in enumerate(entries):
         try:
@@ -321,6 +329,7 @@ def load_runs(path: str | Path) -> RunSet:
             raise ReportError(f"{sfile}: runs[{i}]: expected an object with an 'id'") from None
         ctype = str(ctrl.pop("type", "?"))
         label = str(ctrl.pop("label", ctype))
+        calibration = ctrl.pop("calibration", None)
         arrays, meta = _load_npz(root / f"{rid}.npz")
         runs.append(
             RunData(
@@ -336,9 +345,30 @@ def load_runs(path: str | Path) -> RunSet:
                 mc_sample=e.get("mc_sample"),
                 arrays=arrays,
                 meta=meta,
+                calibration=calibration,
+                analysis=analysis.get(rid),
             )
         )
     return RunSet(scenario=name, path=root, runs=tuple(runs))
+
+
+#: Per-run numbers derived from the npz arrays, next to summary.json (written by
+#: :func:`fjr_mj.reproduce.write_analysis`): what a folder without its npz files is judged from.
+ANALYSIS_FILE = "analysis.json"
+
+
+def _load_analysis(root: Path) -> dict[str, Any]:
+    path = root / ANALYSIS_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        runs = data["runs"]
+        if not isinstance(runs, dict):
+            raise TypeError("runs is not a mapping")
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as e:
+        raise ReportError(f"{path}: unreadable ({type(e).__name__}: {e})") from None
+    return runs
 
 
 def _load_npz(path: Path) -> tuple[dict[str, np.ndarray] | None, dict[str, Any] | None]:
@@ -963,10 +993,11 @@ def plot_sweep(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     return _save(sweep_figure(rs, **kw), Path(path))
 
 
-def bode_figure(rs: RunSet, *, title: str | None = None) -> Any:
+def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) -> Any:
     """Bode magnitude (dB) and phase (deg) against Hz (paper Fig. 9), one column per link:
-    measured q_ref → q_link (markers), theory of the linearized loop (four repeated poles,
-    solid black) and the loop linearised by python-control (dashed), per controller."""
+    measured q_ref → q_link (markers; fitted from ``settle_s``, see
+    :func:`frequency_response`), theory of the linearized loop (four repeated poles, solid
+    black) and the loop linearised by python-control (dashed), per controller."""
     plt = _plt()
     n = rs.n_links()
     fig, axes = plt.subplots(2, n, figsize=(8 if n == 1 else 5.5 * n, 6.5), sharex=True,
@@ -983,7 +1014,7 @@ def bode_figure(rs: RunSet, *, title: str | None = None) -> Any:
                 continue
             if k >= r.n_links:
                 continue
-            fr = frequency_response(r, link=k)
+            fr = frequency_response(r, settle_s=settle_s, link=k)
             f, h = fr["frequencies_hz"], fr["response"]
             c = cols[ctrls.index(r.controller)]
             fine = np.geomspace(f.min() / 2, f.max() * 2, 300)

@@ -1,31 +1,51 @@
 """Reproduce the paper's §6 (Akbari et al., Fig. 5–12): run every scenario of
-``scenarios/paper/``, draw the figures, and check each claim against the numbers measured.
+``scenarios/paper/``, draw the figures, and check each claim against the numbers measured,
+under the settings the verdict depends on.
 
     fjr-mj reproduce [--out DIR] [--quick] [--workers N] [--only NAME ...] [--recording]
 
 writes::
 
-    DIR/REPRODUCTION.md     the claim table (claim, measured number, scenario and run ids,
-                            HOLDS / PARTLY / DOES NOT HOLD / NOT MEASURED and why), baselines
-    DIR/claims.json         the same rows, machine-readable
-    DIR/figures/*.png       the paper's figures (fjr_mj.report)
-    DIR/runs/<scenario>/    summary.json and <id>.npz of each scenario (as fjr-mj run writes)
+    DIR/REPRODUCTION.md        the claims, their verdicts under each setting run, the rules,
+                               the calibration, the studies, the baselines (rendered from the
+                               files below alone: write_markdown(DIR))
+    DIR/claims.json            the claim rows, machine-readable
+    DIR/reproduction.json      what ran: scenarios, runs, time, workers, mode, figures, studies
+    DIR/figures/*.png          the paper's figures (fjr_mj.report) and the added ones
+    DIR/studies/<name>.json    the integrator trade-off and the γ study (fjr_mj.studies), rows
+    DIR/runs/<scenario>/       summary.json and <id>.npz of each scenario (as fjr-mj run
+                               writes), analysis.json (the numbers the claims take from the
+                               arrays) and reproduce.json (the folder's mode)
 
-Every number of the claim table is read back from the files under ``DIR/runs`` (summary.json
-metrics, or an analysis of the npz arrays in :mod:`fjr_mj.report`), never typed in:
-:func:`evaluate_claims` takes only the run folders. The thresholds that turn a number into a
-verdict are the module constants below, and REPRODUCTION.md states them.
+Every number of the claim table is read back from the run folders: summary.json metrics, and
+``analysis.json``, the few numbers a claim needs from a run's arrays (times to 10/50/90 % of
+the step, voltage reversals, impact recovery, the measured and linearised frequency
+responses), computed from the npz files by :func:`write_analysis`. :func:`evaluate_claims`
+takes only the run folders and needs no npz: a committed reproduction (summary.json,
+analysis.json, no npz) is re-judged from its files (``tests/test_reproduction_committed.py``).
+The thresholds that turn a number into a verdict are the module constants below, and
+REPRODUCTION.md states them.
+
+Settings a verdict depends on. The claims of Fig. 5–7 are judged on three scenarios:
+``fig05_07_steps`` (the controllers' defaults, no voltage limit: the paper's setting),
+``fig05_07_matched`` (every controller first calibrated to the same peak voltage on the 180°
+step, :mod:`fjr_mj.calibration`) and ``fig05_07_drive`` (the defaults on a 24 V drive,
+saturation on); each row carries its verdict under each (``settings``) and a sentence naming
+what it depends on (``depends``). The integrator and γ dependence come from
+:mod:`fjr_mj.studies` (``integrator_tradeoff``, ``gamma_study``) when it is importable; without
+it, those parts are NOT MEASURED and say so.
 
 All runs of all scenarios go through one :func:`fjr_mj.sweep.run_all` (batches; ``--workers``
-processes, default 1), as
-``fjr-mj run`` does for one scenario. ``--quick`` (CI) shortens every run to ``QUICK_S``
-seconds, moves an impact that would fall after the end to half the horizon, and caps Monte
-Carlo at ``QUICK_MC_SAMPLES`` samples: the pipeline and the table's shape are exercised, the
-numbers are not the paper's.
+processes, default 1), as ``fjr-mj run`` does for one scenario. A scenario whose calibration
+fails (a target out of a knob's reach) is not run; its claims are NOT MEASURED with the reason.
+``--quick`` (CI) shortens every run to ``QUICK_S`` seconds, moves an impact that would fall
+after the end to half the horizon, caps Monte Carlo at ``QUICK_MC_SAMPLES`` samples and skips
+the studies: the pipeline and the table's shape are exercised, the numbers are not the paper's.
 """
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import sys
@@ -38,10 +58,12 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.report import (
+    ANALYSIS_FILE,
     ReportError,
     RunData,
     RunSet,
     chain_gains,
+    chain_theory,
     frequency_response,
     impact_recovery,
     linear_model_response,
@@ -57,13 +79,18 @@ from fjr_mj.report import (
 
 __all__ = [
     "PAPER_SCENARIOS",
+    "STEP_SETTINGS",
+    "STUDIES",
     "PROPOSAL",
     "COMPARATOR",
     "Claim",
     "Reproduction",
     "quick_scenario",
     "reproduce",
+    "analyse_run",
+    "write_analysis",
     "evaluate_claims",
+    "run_studies",
     "write_figures",
     "write_markdown",
     "fmt",
@@ -72,6 +99,8 @@ __all__ = [
 #: The scenarios, by built-in name; the folder under DIR/runs is the part after ``paper/``.
 PAPER_SCENARIOS: tuple[str, ...] = (
     "paper/fig05_07_steps",
+    "paper/fig05_07_matched",
+    "paper/fig05_07_drive",
     "paper/fig08_impacts",
     "paper/fig09_frequency_response",
     "paper/fig10_mass",
@@ -79,27 +108,54 @@ PAPER_SCENARIOS: tuple[str, ...] = (
     "paper/fig12_stiffness",
     "paper/monte_carlo_tolerances",
 )
+#: The scenario folders the Fig. 5–7 claims are judged on, in order: the paper's setting
+#: first (the row's own verdict), then the alternatives.
+STEP_SETTINGS: tuple[str, ...] = ("fig05_07_steps", "fig05_07_matched", "fig05_07_drive")
 #: Controller labels of the paper's proposal and comparator in those scenarios.
 PROPOSAL, COMPARATOR = "fl_hinf", "nl_hinf"
 FRF_LABELS = {"paper": "fl_paper", "exact": "fl_exact"}
+#: The studies of :mod:`fjr_mj.studies`: (name, function, plot function, what it varies).
+STUDIES: tuple[tuple[str, str, str, str], ...] = (
+    ("integrator_tradeoff", "integrator_tradeoff", "plot_integrator_tradeoff",
+     "the integrator setting"),
+    ("gamma_study", "gamma_study", "plot_gamma_study", "γ"),
+)  # fmt: skip
 
 #: "settled by t = 5 s" (Fig. 5) and "compensated at less than 5 s" (Fig. 8).
 SETTLE_BY_S = 5.0
 #: Impact recovery: |q − q_ref| stays below this after the impact, deg.
 IMPACT_BAND_DEG = 1.0
-#: "High overshoot": the comparator's exceeds the proposal's by at least this, % of the step.
-OVERSHOOT_MARGIN_PCT = 5.0
+#: Fig. 8 needs a settled loop when the impact hits: |q − q_ref| over the PRE_IMPACT_S before
+#: it at most SETTLED_DEG, else the claim is NOT MEASURED.
+PRE_IMPACT_S, SETTLED_DEG = 0.5, 0.1
+#: "High overshoot" (Fig. 5): the comparator's overshoot at least HIGH_OVERSHOOT_PCT of the step
+#: (high in itself) and at least OVERSHOOT_MARGIN_PCT points above the proposal's (higher).
+HIGH_OVERSHOOT_PCT, OVERSHOOT_MARGIN_PCT = 10.0, 5.0
+#: "Delay" (Fig. 5): the comparator reaches 90 % of the step (and, for HOLDS, 50 %) later than
+#: the proposal, by more than this, s (50 control periods).
+LAG_MARGIN_S = 0.05
+#: Two peak voltages within this relative difference are equal (e.g. both at a limit).
+PEAK_EQUAL_REL = 0.01
 #: A measured frequency response "differs from theory" beyond these, dB / deg.
 FRF_DEV_DB, FRF_DEV_DEG = 1.0, 10.0
 #: "Around 0.3 and 0.45 Hz": the band searched for extra poles and zeros, Hz.
 FRF_BAND_HZ = (0.2, 0.6)
 #: A pole or zero of the linearised loop counts as a designed chain pole within this (relative).
 POLE_MATCH_REL = 0.02
+#: The frequency response is fitted from this time on (s), long enough for the paper loop's
+#: slow poles to forget the start; FRF_SHORT_SETTLE_S is the former window, shown for contrast.
+FRF_SETTLE_S, FRF_SHORT_SETTLE_S = 8.0, 2.0
 
 QUICK_S = 1.0
 QUICK_MC_SAMPLES = 2
 
 HOLDS, PARTLY, FAILS, NOT_MEASURED = "HOLDS", "PARTLY", "DOES NOT HOLD", "NOT MEASURED"
+VERDICTS = (HOLDS, PARTLY, FAILS, NOT_MEASURED)
+
+#: The file of what ran (top level of DIR).
+INFO_FILE = "reproduction.json"
+#: Settings named in each verdict's "measured with ...", where the controller has them.
+SHOWN_SETTINGS = ("r", "gamma", "degree", "q6", "integral_band_deg", "integral_limit")
 
 
 # --------------------------------------------------------------------------------------------
@@ -115,7 +171,8 @@ class Claim:
         key: a stable identifier (``fig5_settling``).
         figure: the paper's figure (``Fig. 5``; ``added`` for checks the paper lacks).
         claim: what the paper says, in brief.
-        scenario: the scenario folder under ``runs/``.
+        scenario: the scenario folder under ``runs/`` of the row's own verdict (the paper's
+            setting).
         run_ids: the runs that measured it.
         measured: the numbers (finite floats), by name; units in the names.
         lower_bounds: names in ``measured`` that are lower bounds (the event did not happen
@@ -123,6 +180,10 @@ class Claim:
         text: the numbers as REPRODUCTION.md shows them.
         verdict: HOLDS, PARTLY, DOES NOT HOLD or NOT MEASURED.
         reason: why.
+        settings: the verdict under each setting run, the first being this row's own:
+            ``{"scenario", "setting", "verdict", "reason", "text", "run_ids", "measured",
+            "lower_bounds"}``.
+        depends: what the verdict depends on and how it moves, in a sentence or two.
     """
 
     key: str
@@ -135,11 +196,14 @@ class Claim:
     text: str
     verdict: str
     reason: str
+    settings: tuple[dict[str, Any], ...] = ()
+    depends: str = ""
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["run_ids"] = list(self.run_ids)
         d["lower_bounds"] = list(self.lower_bounds)
+        d["settings"] = [dict(s) for s in self.settings]
         return d
 
 
@@ -185,7 +249,7 @@ class _Measure:
     def put(self, name: str, value: float, run: RunData | None = None) -> float:
         if run is not None and run.id not in self.ids:
             self.ids.append(run.id)
-        if not math.isfinite(value):
+        if value is None or not math.isfinite(value):
             raise _Missing(f"{name}: not a finite number ({value})")
         self.values[name] = float(value)
         return float(value)
@@ -204,12 +268,135 @@ def _settling(run: RunData) -> float | None:
     return _metric(run, "settling_time_s") if run.status == "completed" else None
 
 
+def _need(v: float | None, run: RunData) -> float:
+    if v is None:
+        raise _Missing(f"run {run.id}: the metric is undefined ({run.status})")
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# What a claim takes from a run's arrays: analysis.json
+# --------------------------------------------------------------------------------------------
+
+
+def _turns(run: RunData) -> float:
+    """Reversals of the voltage's direction (sign changes of ΔV beyond 1 mV)."""
+    dv = np.diff(run.series("voltage"))
+    dv = dv[np.abs(dv) > 1e-3]
+    return float(np.count_nonzero(np.diff(np.sign(dv)) != 0)) if dv.size > 1 else 0.0
+
+
+def _pairs(z: Any) -> list[list[float]]:
+    return [[float(np.real(v)), float(np.imag(v))] for v in np.atleast_1d(z)]
+
+
+def _complex(pairs: Any) -> np.ndarray:
+    a = np.asarray(pairs, dtype=float).reshape(-1, 2)
+    return a[:, 0] + 1j * a[:, 1]
+
+
+def _impact(run: RunData, index: int) -> dict[str, Any]:
+    rec = dict(impact_recovery(run, band_deg=IMPACT_BAND_DEG, index=index))
+    d = run.impacts[index]
+    link = int(d.get("link", 1)) - 1
+    t = run.series("t", link)
+    e = np.degrees(np.abs(run.series("q_ref", link) - run.series("q_link", link)))
+    at = float(d["at_s"])
+    pre = (t >= at - PRE_IMPACT_S - 1e-12) & (t < at - 1e-12)
+    rec["pre_impact_error_deg"] = float(e[pre].max()) if pre.any() else None
+    return rec
+
+
+def _frf_analysis(run: RunData) -> dict[str, Any]:
+    fr = frequency_response(run, settle_s=FRF_SETTLE_S)
+    f, h = fr["frequencies_hz"], fr["response"]
+    out: dict[str, Any] = {
+        "frequencies_hz": [float(x) for x in f],
+        "response": _pairs(h),
+        "window_s": [float(x) for x in fr["window_s"]],
+        "gains": chain_gains(run),
+    }
+    try:
+        j = (run.meta or {})["params"]["joint"][0]
+        out["K_over_D_Hz"] = float(j["stiffness"]) / float(j["damping"]) / (2 * np.pi)
+    except (KeyError, IndexError, TypeError, ZeroDivisionError):
+        pass
+    try:
+        lm = linear_model_response(run, f)
+        pz = poles_zeros_hz(run)
+    except ReportError as e:
+        out["model_error"] = str(e)
+        return out
+    out["model_response"] = _pairs(lm)
+    out["poles"] = _pairs(pz["poles"])
+    out["zeros"] = _pairs(pz["zeros"])
+    short = frequency_response(run, settle_s=FRF_SHORT_SETTLE_S)
+    out["short_window_s"] = [float(x) for x in short["window_s"]]
+    out["short_window_vs_model_dB"] = float(
+        np.abs(20 * np.log10(np.abs(short["response"] / lm))).max()
+    )
+    return out
+
+
+def analyse_run(run: RunData) -> dict[str, Any]:
+    """The numbers the claims take from one run's arrays (JSON-ready): ``t10_s``, ``t50_s``,
+    ``t90_s`` (times to 10/50/90 % of the step, None when never reached), ``voltage_turns``,
+    ``impacts`` (per impact: :func:`fjr_mj.report.impact_recovery` plus
+    ``pre_impact_error_deg``) and, for multisine runs, ``frf`` (measured response fitted from
+    :data:`FRF_SETTLE_S`, the outer loop's gains, the linearised loop's response, poles and
+    zeros, the fit from :data:`FRF_SHORT_SETTLE_S` against it, K/D). Empty without data."""
+    out: dict[str, Any] = {}
+    if not run.has_data:
+        return out
+    out["duration_s"] = run.duration_s
+    if run.target_deg is not None:
+        for f in (0.1, 0.5, 0.9):
+            out[f"t{round(100 * f)}_s"] = time_to_fraction(run, f)
+    out["voltage_turns"] = _turns(run)
+    if run.impacts:
+        imps = []
+        for i in range(len(run.impacts)):
+            try:
+                imps.append(_impact(run, i))
+            except ReportError as e:
+                imps.append({"error": str(e)})
+        out["impacts"] = imps
+    if run.reference.get("type") in ("multisine", "sine"):
+        out["frf"] = _frf_analysis(run)
+    return out
+
+
+def write_analysis(run_dir: str | Path) -> Path:
+    """Write ``run_dir/analysis.json``: :func:`analyse_run` of every run with an npz."""
+    from fjr_mj.scenario import jsonable
+
+    rs = load_runs(run_dir)
+    runs = {r.id: analyse_run(r) for r in rs.runs if r.has_data}
+    path = Path(run_dir) / ANALYSIS_FILE
+    path.write_text(json.dumps(jsonable({"runs": runs}), indent=1) + "\n", encoding="utf-8")
+    return path
+
+
+def _an(run: RunData) -> dict[str, Any]:
+    """The run's analysis: from analysis.json when the folder had one, else from its arrays."""
+    if run.analysis is not None:
+        return run.analysis
+    if not run.has_data:
+        raise _Missing(f"run {run.id}: no analysis.json entry and no npz")
+    return analyse_run(run)
+
+
+# --------------------------------------------------------------------------------------------
+# The rules
+# --------------------------------------------------------------------------------------------
+
+
 def _claim_fig5_settling(rs: RunSet) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     parts, late = [], []
     for tg in (90.0, 120.0, 180.0):
         r = _run(rs, PROPOSAL, tg)
-        st = m.add(f"settling_s@{tg:g}", _settling(r), r, bound=r.duration_s)
+        st = m.add(f"settling_s@{tg:g}", _settling(r), r, bound=_duration(r))
         parts.append(f"{tg:g}°: {m.show(f'settling_s@{tg:g}')} s")
         if st > SETTLE_BY_S:
             late.append(f"{tg:g}°")
@@ -227,51 +414,63 @@ def _claim_fig5_overshoot(rs: RunSet) -> tuple[_Measure, str, str, str]:
     op = m.put("overshoot_pct_proposal@180", _need(_metric(p, "overshoot_pct"), p), p)
     oc = m.put("overshoot_pct_comparator@180", _need(_metric(c, "overshoot_pct"), c), c)
     text = f"overshoot at 180°: {COMPARATOR} {fmt(oc)} %, {PROPOSAL} {fmt(op)} %"
-    if oc >= op + OVERSHOOT_MARGIN_PCT:
-        return (
-            m,
-            text,
-            HOLDS,
-            f"the comparator overshoots by ≥ {OVERSHOOT_MARGIN_PCT:g} points more",
-        )
-    if oc > op:
-        return (
-            m,
-            text,
-            PARTLY,
-            (
-                f"the comparator overshoots more, but by less than {OVERSHOOT_MARGIN_PCT:g} points "
-                "of the step: not the paper's 'high overshoot'"
-            ),
-        )
-    return m, text, FAILS, "the comparator does not overshoot more than the proposal"
-
-
-def _need(v: float | None, run: RunData) -> float:
-    if v is None:
-        raise _Missing(f"run {run.id}: the metric is undefined ({run.status})")
-    return v
+    high = oc >= HIGH_OVERSHOOT_PCT
+    higher = oc >= op + OVERSHOOT_MARGIN_PCT
+    if high and higher:
+        return m, text, HOLDS, (
+            f"the comparator's overshoot is high (≥ {HIGH_OVERSHOOT_PCT:g} %) and "
+            f"≥ {OVERSHOOT_MARGIN_PCT:g} points above the proposal's"
+        )  # fmt: skip
+    if high:
+        return m, text, PARTLY, (
+            f"high (≥ {HIGH_OVERSHOOT_PCT:g} %), but within {OVERSHOOT_MARGIN_PCT:g} points of "
+            "the proposal's"
+        )  # fmt: skip
+    if higher:
+        return m, text, PARTLY, (
+            f"≥ {OVERSHOOT_MARGIN_PCT:g} points above the proposal's, but not high "
+            f"(< {HIGH_OVERSHOOT_PCT:g} %)"
+        )  # fmt: skip
+    return m, text, FAILS, (
+        f"not high (< {HIGH_OVERSHOOT_PCT:g} % of the step) and not {OVERSHOOT_MARGIN_PCT:g} "
+        f"points above the proposal's ({fmt(oc - op)} points)"
+    )  # fmt: skip
 
 
 def _claim_fig5_lag(rs: RunSet) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     p, c = _run(rs, PROPOSAL, 90.0), _run(rs, COMPARATOR, 90.0)
-    tp = m.add("t90_s_proposal@90", time_to_fraction(p, 0.9), p, bound=p.duration_s)
-    tc = m.add("t90_s_comparator@90", time_to_fraction(c, 0.9), c, bound=c.duration_s)
-    sp = m.add("settling_s_proposal@90", _settling(p), p, bound=p.duration_s)
-    sc = m.add("settling_s_comparator@90", _settling(c), c, bound=c.duration_s)
+    ap, ac = _an(p), _an(c)
+    got = {}
+    for frac in (10, 50, 90):
+        for who, r, a in (("proposal", p, ap), ("comparator", c, ac)):
+            got[(who, frac)] = m.add(f"t{frac}_s_{who}@90", a.get(f"t{frac}_s"), r,
+                                     bound=_duration(r))  # fmt: skip
+    m.add("settling_s_proposal@90", _settling(p), p, bound=_duration(p))
+    m.add("settling_s_comparator@90", _settling(c), c, bound=_duration(c))
     text = (
-        f"at 90°, time to 90 % of the step: {COMPARATOR} {m.show('t90_s_comparator@90')} s, "
-        f"{PROPOSAL} {m.show('t90_s_proposal@90')} s; settling: {COMPARATOR} "
-        f"{m.show('settling_s_comparator@90')} s, {PROPOSAL} {m.show('settling_s_proposal@90')} s"
+        f"at 90°, time to 50 % / 90 % of the step: {COMPARATOR} "
+        f"{m.show('t50_s_comparator@90')} / {m.show('t90_s_comparator@90')} s, {PROPOSAL} "
+        f"{m.show('t50_s_proposal@90')} / {m.show('t90_s_proposal@90')} s; settling: "
+        f"{COMPARATOR} {m.show('settling_s_comparator@90')} s, {PROPOSAL} "
+        f"{m.show('settling_s_proposal@90')} s"
     )
-    later = [tc > tp, sc > sp]
-    if all(later):
-        return m, text, HOLDS, "the comparator reaches 90 % and settles later"
-    if any(later):
-        which = "settles later but rises faster" if later[1] else "rises later but settles sooner"
-        return m, text, PARTLY, f"the comparator {which}"
-    return m, text, FAILS, "the comparator rises and settles sooner than the proposal"
+    for f in (50, 90):
+        if math.isinf(got[("comparator", f)]) and math.isinf(got[("proposal", f)]):
+            raise _Missing(f"neither reaches {f} % of the 90° step within the run")
+    late = {f: got[("comparator", f)] > got[("proposal", f)] + LAG_MARGIN_S for f in (50, 90)}
+    if late[50] and late[90]:
+        return m, text, HOLDS, "the comparator reaches 50 % and 90 % of the step later"
+    if late[90]:
+        return m, text, PARTLY, "the comparator reaches 90 % later, but 50 % no later"
+    sc = m.values["settling_s_comparator@90"]
+    sp = m.values["settling_s_proposal@90"]
+    why = "no delay: the comparator reaches 90 % of the step first"
+    if late[50]:
+        why += " (it is later to 50 % only)"
+    if sc > sp:
+        why += "; it settles later through its overshoot and tail, not a delay"
+    return m, text, FAILS, why
 
 
 def _claim_fig6_error(rs: RunSet) -> tuple[_Measure, str, str, str]:
@@ -297,13 +496,6 @@ def _claim_fig6_error(rs: RunSet) -> tuple[_Measure, str, str, str]:
     return m, text, FAILS, "neither part of the claim"
 
 
-def _turns(run: RunData) -> float:
-    """Reversals of the voltage's direction (sign changes of ΔV beyond 1 mV)."""
-    dv = np.diff(run.series("voltage"))
-    dv = dv[np.abs(dv) > 1e-3]
-    return float(np.count_nonzero(np.diff(np.sign(dv)) != 0)) if dv.size > 1 else 0.0
-
-
 def _claim_fig7_voltage(rs: RunSet) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     p, c = _run(rs, PROPOSAL, 180.0), _run(rs, COMPARATOR, 180.0)
@@ -313,8 +505,9 @@ def _claim_fig7_voltage(rs: RunSet) -> tuple[_Measure, str, str, str]:
         out[(who, "pk")] = m.put(
             f"peak_voltage_V_{who}@180", _need(_metric(r, "peak_voltage_V"), r), r
         )
-        if r.has_data:
-            m.put(f"voltage_turns_{who}@180", _turns(r), r)
+        turns = _an(r).get("voltage_turns") if (r.analysis or r.has_data) else None
+        if turns is not None:
+            m.put(f"voltage_turns_{who}@180", float(turns), r)
     text = (
         f"at 180°: voltage TV {COMPARATOR} {fmt(out[('comparator', 'tv')])} V, {PROPOSAL} "
         f"{fmt(out[('proposal', 'tv')])} V; peak |V| {COMPARATOR} "
@@ -325,36 +518,49 @@ def _claim_fig7_voltage(rs: RunSet) -> tuple[_Measure, str, str, str]:
             f"; direction reversals {COMPARATOR} {fmt(m.values['voltage_turns_comparator@180'])}"
             f", {PROPOSAL} {fmt(m.values['voltage_turns_proposal@180'])}"
         )
+    pk_c, pk_p = out[("comparator", "pk")], out[("proposal", "pk")]
+    equal_pk = abs(pk_c - pk_p) <= PEAK_EQUAL_REL * max(pk_c, pk_p)
     more_tv = out[("comparator", "tv")] > out[("proposal", "tv")]
-    more_pk = out[("comparator", "pk")] > out[("proposal", "pk")]
+    more_pk = pk_c > pk_p and not equal_pk
     if more_tv and more_pk:
         return m, text, HOLDS, "the comparator's voltage varies more and peaks higher"
     if more_tv or more_pk:
-        return (
-            m,
-            text,
-            PARTLY,
-            (
-                "the comparator's voltage "
-                + ("varies more" if more_tv else "peaks higher")
-                + " but "
-                + ("does not peak higher" if more_tv else "varies less")
-            ),
-        )
+        if more_tv:
+            why = "peaks no higher" if not equal_pk else "peaks the same (both at the limit)"
+            return m, text, PARTLY, f"the comparator's voltage varies more but {why}"
+        return m, text, PARTLY, "the comparator's voltage peaks higher but varies less"
+    if equal_pk:
+        return m, text, FAILS, "the proposal's voltage varies more; the peaks are equal"
     return m, text, FAILS, "the opposite: the proposal's voltage varies more and peaks higher"
 
 
 def _recovery(m: _Measure, rs: RunSet, tg: float) -> float:
     r = _run(rs, PROPOSAL, tg)
-    if not r.impacts:
+    imps = _an(r).get("impacts") or []
+    if not imps:
         raise _Missing(f"run {r.id}: no impact within the run")
-    try:
-        rec = impact_recovery(r, band_deg=IMPACT_BAND_DEG)
-    except ReportError as e:
-        raise _Missing(str(e)) from None
+    if "error" in imps[0]:
+        raise _Missing(str(imps[0]["error"]))
+    rec = imps[0]
+    pre = rec.get("pre_impact_error_deg")
+    if pre is not None:
+        m.put(f"pre_impact_error_deg@{tg:g}", pre, r)
+        if pre > SETTLED_DEG:
+            raise _Missing(
+                f"run {r.id}: the loop had not settled when the impact hit (|q - q_ref| up to "
+                f"{fmt(pre)}° in the {PRE_IMPACT_S:g} s before it; at most {SETTLED_DEG:g}°)"
+            )
     m.put(f"impact_peak_deviation_deg@{tg:g}", rec["peak_deviation_deg"], r)
     name = f"impact_recovery_s@{tg:g}"
     return m.add(name, rec["recovery_s"] if rec["recovered"] else None, r, bound=rec["recovery_s"])
+
+
+def _pre_text(m: _Measure, tgs: Sequence[float]) -> str:
+    pre = [m.values[f"pre_impact_error_deg@{tg:g}"] for tg in tgs
+           if f"pre_impact_error_deg@{tg:g}" in m.values]  # fmt: skip
+    if not pre:
+        return ""
+    return f"; error before the impact at most {fmt(max(pre))}°"
 
 
 def _claim_fig8_fast(rs: RunSet) -> tuple[_Measure, str, str, str]:
@@ -365,6 +571,7 @@ def _claim_fig8_fast(rs: RunSet) -> tuple[_Measure, str, str, str]:
         f"{fmt(m.values[f'impact_peak_deviation_deg@{tg:g}'])}°)"
         for tg in recs
     )
+    text += _pre_text(m, list(recs))
     slow = [f"{tg:g}°" for tg, v in recs.items() if v >= SETTLE_BY_S]
     if not slow:
         return m, text, HOLDS, f"both recover within {SETTLE_BY_S:g} s"
@@ -380,7 +587,7 @@ def _claim_fig8_slow(rs: RunSet) -> tuple[_Measure, str, str, str]:
         f"{PROPOSAL} recovery at 180°: {m.show('impact_recovery_s@180')} s (peak "
         f"{fmt(m.values['impact_peak_deviation_deg@180'])}°), against "
         f"{m.show('impact_recovery_s@60')} s at 60° and {m.show('impact_recovery_s@90')} s at 90°"
-    )
+    ) + _pre_text(m, list(recs))
     r180 = recs[180.0]
     if r180 >= SETTLE_BY_S:
         return m, text, HOLDS, f"the upright takes {SETTLE_BY_S:g} s or more to recover"
@@ -397,15 +604,14 @@ def _claim_fig8_slow(rs: RunSet) -> tuple[_Measure, str, str, str]:
 def _frf(m: _Measure, rs: RunSet, mode: str) -> dict[str, Any]:
     label = FRF_LABELS[mode]
     r = _run(rs, label)
-    if not r.has_data:
-        raise _Missing(f"run {r.id}: no data")
-    g = chain_gains(r)
+    a = _an(r).get("frf")
+    if not a:
+        raise _Missing(f"run {r.id}: no frequency-response analysis")
+    g = a.get("gains")
     if g is None:
-        raise _Missing(f"run {r.id}: the controller's info has no outer-loop gains")
-    from fjr_mj.report import chain_theory
-
-    fr = frequency_response(r)
-    f, h = fr["frequencies_hz"], fr["response"]
+        raise _Missing(f"run {r.id}: its controller reports no outer-loop gains")
+    f = np.asarray(a["frequencies_hz"], dtype=float)
+    h = _complex(a["response"])
     th = chain_theory(g, f)
     dev = h / th
     db, deg = 20 * np.log10(np.abs(dev)), np.degrees(np.angle(dev))
@@ -416,62 +622,87 @@ def _frf(m: _Measure, rs: RunSet, mode: str) -> dict[str, Any]:
     m.put(f"{mode}_max_dev_from_theory_deg", float(np.abs(deg).max()))
     m.put(f"{mode}_band_dev_from_theory_dB", float(np.abs(db[band]).max()) if band.any() else 0.0)
     m.put(f"{mode}_band_dev_from_theory_deg", float(np.abs(deg[band]).max()) if band.any() else 0.0)
-    out: dict[str, Any] = {"db": db, "deg": deg, "band": band, "run": r}
-    try:
-        lm = linear_model_response(r, f)
-        m.put(f"{mode}_measured_vs_model_dB", float(np.abs(20 * np.log10(np.abs(h / lm))).max()))
-        pz = poles_zeros_hz(r)
-    except ReportError as e:
-        out["model_error"] = str(e)
+    m.put(f"{mode}_fit_from_s", float(a["window_s"][0]))
+    out: dict[str, Any] = {"run": r, "analysis": a}
+    if "model_error" in a:
+        out["model_error"] = a["model_error"]
         return out
+    lm = _complex(a["model_response"])
+    m.put(f"{mode}_measured_vs_model_dB", float(np.abs(20 * np.log10(np.abs(h / lm))).max()))
+    if "short_window_vs_model_dB" in a:
+        m.put(f"{mode}_measured_vs_model_dB_fit_from_{FRF_SHORT_SETTLE_S:g}s",
+              float(a["short_window_vs_model_dB"]))  # fmt: skip
+    poles, zeros = _complex(a["poles"]), _complex(a["zeros"])
     designed = np.roots([1.0, *reversed(g)])
-    extra_p = [
-        p for p in pz["poles"]
-        if np.min(np.abs(designed - p)) > POLE_MATCH_REL * max(abs(p), 1e-9)
-    ]  # fmt: skip
-    in_band = lambda zs: [abs(z) / (2 * np.pi) for z in zs  # noqa: E731
-                          if FRF_BAND_HZ[0] <= abs(z) / (2 * np.pi) <= FRF_BAND_HZ[1]]  # fmt: skip
+    near = lambda p: np.min(np.abs(designed - p)) <= POLE_MATCH_REL * max(abs(p), 1e-9)  # noqa: E731
+    extra_p = [p for p in poles if not near(p)]
+    kept = len(poles) - len(extra_p)
+    hz = lambda z: abs(z) / (2 * np.pi)  # noqa: E731
+    in_band = lambda zs: [hz(z) for z in zs if FRF_BAND_HZ[0] <= hz(z) <= FRF_BAND_HZ[1]]  # noqa: E731
     out["extra_poles_hz"] = sorted(in_band(extra_p))
-    out["zeros_hz"] = sorted(in_band(pz["zeros"]))
+    out["zeros_hz"] = sorted(in_band(zeros))
     out["all_extra_poles"] = len(extra_p)
-    out["all_zeros"] = len(pz["zeros"])
+    out["all_zeros"] = len(zeros)
+    out["designed"] = designed
+    out["designed_kept"] = kept
+    out["poles"] = sorted(poles, key=abs)
+    m.put(f"{mode}_model_designed_poles_kept", float(kept))
     m.put(f"{mode}_model_extra_poles_in_band", float(len(out["extra_poles_hz"])))
     m.put(f"{mode}_model_zeros_in_band", float(len(out["zeros_hz"])))
     for i, v in enumerate(out["extra_poles_hz"]):
         m.put(f"{mode}_model_extra_pole{i + 1}_Hz", v)
     for i, v in enumerate(out["zeros_hz"]):
         m.put(f"{mode}_model_zero{i + 1}_Hz", v)
+    if "K_over_D_Hz" in a:
+        m.put(f"{mode}_K_over_D_Hz", float(a["K_over_D_Hz"]))
     return out
+
+
+def _pole_text(p: complex) -> str:
+    f = abs(p) / (2 * np.pi)
+    if abs(p.imag) <= 1e-9 * max(abs(p), 1.0):
+        return f"{fmt(f)} Hz (real)"
+    return f"{fmt(f)} Hz (pair, ζ {fmt(-p.real / abs(p))})"
+
+
+def _poles_text(poles: Sequence[complex]) -> str:
+    out, seen = [], []
+    for p in poles:
+        if p.imag < -1e-12 and any(abs(q - p.conjugate()) < 1e-9 * max(abs(p), 1) for q in seen):
+            continue
+        seen.append(p)
+        out.append(_pole_text(p))
+    return ", ".join(out) or "none"
 
 
 def _frf_text(m: _Measure, mode: str, out: dict[str, Any]) -> str:
     v = m.values
     s = (
-        f"{FRF_LABELS[mode]}: measured vs four-repeated-pole theory up to "
-        f"{fmt(v[f'{mode}_max_dev_from_theory_dB'])} dB (at "
+        f"{FRF_LABELS[mode]}: measured (fit from {fmt(v[f'{mode}_fit_from_s'])} s) vs "
+        f"four-repeated-pole theory up to {fmt(v[f'{mode}_max_dev_from_theory_dB'])} dB (at "
         f"{fmt(v[f'{mode}_max_dev_from_theory_at_Hz'])} Hz) / "
         f"{fmt(v[f'{mode}_max_dev_from_theory_deg'])}°"
     )
     if "model_error" in out:
         return s + f"; linearised loop unavailable ({out['model_error']})"
     hz = lambda xs: ", ".join(f"{fmt(x)} Hz" for x in xs) or "none"  # noqa: E731
-    return s + (
-        f"; linearised loop (python-control, matches the measurement within "
-        f"{fmt(v[f'{mode}_measured_vs_model_dB'])} dB): poles besides the designed four in "
-        f"{FRF_BAND_HZ[0]:g}–{FRF_BAND_HZ[1]:g} Hz: {hz(out['extra_poles_hz'])}; zeros there: "
+    d = out["designed"]
+    s += (
+        f"; linearised loop (python-control; matches the measurement within "
+        f"{fmt(v[f'{mode}_measured_vs_model_dB'])} dB) keeps {out['designed_kept']} of the "
+        f"{len(d)} designed poles ({fmt(float(np.mean(d.real)))} rad/s, "
+        f"{fmt(float(np.mean(np.abs(d))) / (2 * np.pi))} Hz); its poles: "
+        f"{_poles_text(out['poles'])}; zeros in {FRF_BAND_HZ[0]:g}–{FRF_BAND_HZ[1]:g} Hz: "
         f"{hz(out['zeros_hz'])}"
     )
+    return s
 
 
 def _kd_note(m: _Measure, out: dict[str, Any], mode: str) -> str:
-    """', one at K/D = … Hz (the joint's spring/damper corner)' when a zero sits there."""
-    r = out["run"]
-    try:
-        j = (r.meta or {})["params"]["joint"][0]
-        kd = float(j["stiffness"]) / float(j["damping"]) / (2 * np.pi)
-    except (KeyError, IndexError, TypeError, ZeroDivisionError):
+    """', its zero sits at K/D = … Hz (...)' when a zero sits there."""
+    kd = m.values.get(f"{mode}_K_over_D_Hz")
+    if kd is None:
         return ""
-    m.put(f"{mode}_K_over_D_Hz", kd)
     if any(abs(z - kd) <= POLE_MATCH_REL * kd for z in out.get("zeros_hz", [])):
         return f"; its zero sits at K/D = {fmt(kd)} Hz (the joint spring/damper corner)"
     return ""
@@ -489,16 +720,19 @@ def _claim_fig9_paper(rs: RunSet) -> tuple[_Measure, str, str, str]:
     if "model_error" in out:
         return m, text, PARTLY if deviates else FAILS, "no linear model to locate poles/zeros"
     features = bool(out["extra_poles_hz"] or out["zeros_hz"])
+    kept = out["designed_kept"] >= len(out["designed"])
+    if deviates and features and kept:
+        return m, text, HOLDS, (
+            "the measured response leaves the four-pole theory in the band, and the linearised "
+            "loop has the four designed poles and poles/zeros in the band besides"
+            + _kd_note(m, out, "paper")
+        )  # fmt: skip
     if deviates and features:
-        return (
-            m,
-            text,
-            HOLDS,
-            (
-                "the measured response leaves the four-pole theory in the band and the linearised "
-                "loop has poles/zeros there" + _kd_note(m, out, "paper")
-            ),
-        )
+        return m, text, PARTLY, (
+            "the response leaves the four-pole theory, with poles near 0.3 Hz and a zero in the "
+            "band as the paper says" + _kd_note(m, out, "paper") + "; but not besides the four "
+            f"repeated poles: the paper-linearized loop keeps {out['designed_kept']} of them"
+        )  # fmt: skip
     if deviates or features:
         return m, text, PARTLY, "only one of: a deviation in the band, poles/zeros in the band"
     return m, text, FAILS, "the measured response follows the four-pole theory"
@@ -549,7 +783,7 @@ def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
         m.ids.append(r.id)
     worst_st = max((_settling(r) or math.inf) for r in runs)
     m.add("worst_settling_s", None if math.isinf(worst_st) else worst_st, runs[0],
-          bound=max(r.duration_s for r in runs))  # fmt: skip
+          bound=max(_duration(r) for r in runs))  # fmt: skip
     sse = [_metric(r, "steady_state_error_deg") for r in bounded]
     sse_v = [x for x in sse if x is not None]
     if sse_v:
@@ -589,9 +823,16 @@ def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
     return m, text, HOLDS, "every point stays bounded and settles within the run"
 
 
+def _duration(r: RunData) -> float:
+    """The run's length: from its arrays, else from its analysis.json entry (0 if unknown)."""
+    if r.has_data:
+        return r.duration_s
+    return float((r.analysis or {}).get("duration_s") or 0.0)
+
+
 _Evaluator = Callable[[RunSet], tuple[_Measure, str, str, str]]
 
-#: (key, figure, claim, scenario folder, evaluator)
+#: (key, figure, claim, scenario folder of the paper's setting, evaluator)
 CLAIMS: tuple[tuple[str, str, str, str, _Evaluator], ...] = (
     ("fig5_settling", "Fig. 5", "the proposal settles by t = 5 s at 90°, 120°, 180°",
      "fig05_07_steps", _claim_fig5_settling),
@@ -622,36 +863,274 @@ CLAIMS: tuple[tuple[str, str, str, str, _Evaluator], ...] = (
      "monte_carlo_tolerances", lambda rs: _robust(rs, "the Monte Carlo samples")),
 )  # fmt: skip
 
+#: The scenario folders each claim is judged on (default: its own one only).
+CLAIM_SETTINGS: dict[str, tuple[str, ...]] = {
+    key: STEP_SETTINGS
+    for key in ("fig5_settling", "fig5_overshoot", "fig5_lag", "fig6_error", "fig7_voltage")
+}
+#: The studies whose figure says how each claim moves with a controller setting.
+CLAIM_STUDIES: dict[str, tuple[str, ...]] = {
+    "fig5_settling": ("integrator_tradeoff", "gamma_study"),
+    "fig5_overshoot": ("integrator_tradeoff",),
+    "fig10_mass": ("integrator_tradeoff", "gamma_study"),
+    "fig11_motor_inertia": ("integrator_tradeoff", "gamma_study"),
+    "fig12_stiffness": ("integrator_tradeoff", "gamma_study"),
+    "mc_tolerances": ("integrator_tradeoff", "gamma_study"),
+}
+#: Settings a claim depends on that no run varies (said in its ``depends``).
+CLAIM_NOTES: dict[str, str] = {
+    "fig8_fast": "the impact, which the paper does not size: 3 N m for 50 ms on a loop at rest "
+    "at its set-point (a larger or longer pulse recovers later)",
+    "fig8_slow": "the impact, which the paper does not size: 3 N m for 50 ms on a loop at rest "
+    "at its set-point (a larger or longer pulse recovers later)",
+    "fig10_mass": "m·l ± 50 % realised as link.mass ×0.5/×1.5 (the inertia I kept)",
+}
+
+
+def _folder_error(root: Path, folder: str) -> str | None:
+    """The recorded reason a folder was not run (a calibration that failed), if any."""
+    try:
+        mode = json.loads((root / folder / "reproduce.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    err = mode.get("error")
+    return str(err) if err else None
+
+
+def _setting_label(rs: RunSet) -> str:
+    """What a step scenario's runs were run with, read from its summary: calibration records
+    and a voltage limit among the overrides."""
+    parts = []
+    cal = next((r.calibration for r in rs.runs if r.calibration), None)
+    if cal is not None:
+        on = (cal.get("on") or {}).get("reference") or {}
+        tg = on.get("target_deg")
+        tg = tg[0] if isinstance(tg, list) and tg else tg
+        unit = {"peak_voltage_V": "V", "voltage_tv_V": "V", "voltage_energy_V2s": "V² s"}.get(
+            cal.get("metric"), ""
+        )
+        parts.append(
+            f"matched effort ({cal.get('metric')} {fmt(float(cal['target']))} {unit} at "
+            f"{fmt(float(tg))}°)"
+            if tg is not None
+            else f"matched effort ({cal.get('metric')} {fmt(float(cal['target']))} {unit})"
+        )
+    lim = None
+    for r in rs.runs:
+        v = ((r.overrides or {}).get("set") or {}).get("motor.voltage_limit")
+        if v is not None:
+            lim = float(v)
+            break
+    parts.append(f"{fmt(lim)} V drive (saturation on)" if lim is not None else "no voltage limit")
+    if cal is None:
+        parts.insert(0, "defaults")
+    return ", ".join(parts)
+
+
+def _as_run(rs: RunSet, labels: Sequence[str]) -> str:
+    """``fl_hinf r = 0.001, gamma = 20, ...; nl_hinf r = 0.1, ...`` from the runs' settings."""
+    out = []
+    for lab in labels:
+        run = next((r for r in rs.runs if r.controller == lab), None)
+        if run is None:
+            continue
+        items = []
+        for k in SHOWN_SETTINGS:
+            if k in run.settings and run.settings[k] is not None:
+                v = run.settings[k]
+                v = v[0] if isinstance(v, list) and len(v) == 1 else v
+                items.append(f"{k} = {fmt(float(v)) if isinstance(v, (int, float)) else v}")
+        if "outer" in run.settings and isinstance(run.settings["outer"], dict):
+            o = run.settings["outer"]
+            poles = o.get("poles")
+            items.append(f"outer {o.get('type')}" + (f" {poles}" if poles else " (default)"))
+        if items:
+            out.append(f"{lab} " + ", ".join(items))
+    return "; ".join(out)
+
+
+def _study_status(root: Path) -> dict[str, dict[str, Any]]:
+    """studies/<name>.json of a reproduction folder, by name (missing: NOT MEASURED)."""
+    out = {}
+    for name, _, _, _ in STUDIES:
+        path = root / "studies" / f"{name}.json"
+        try:
+            out[name] = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            out[name] = {"study": name, "status": f"{NOT_MEASURED}: not run into this folder"}
+    return out
+
+
+def _depends(key: str, entries: Sequence[dict[str, Any]], primary: RunSet | None,
+             studies: dict[str, dict[str, Any]]) -> str:  # fmt: skip
+    parts: list[str] = []
+    if len(entries) > 1:
+        verdicts = [e["verdict"] for e in entries]
+        if len(set(verdicts)) == 1:
+            parts.append(
+                f"{verdicts[0]} under every setting run: "
+                + "; ".join(e["setting"] for e in entries)
+            )
+        else:
+            parts.append("; ".join(f"{e['verdict']} at {e['setting']}" for e in entries))
+    elif entries:
+        parts.append(f"{entries[0]['verdict']} at {entries[0]['setting']}")
+    if key in CLAIM_NOTES:
+        parts.append("it depends on " + CLAIM_NOTES[key])
+    if key.startswith("fig9") and entries and entries[0]["measured"]:
+        mode = "paper" if key == "fig9_paper" else "exact"
+        v = entries[0]["measured"]
+        long_db = v.get(f"{mode}_measured_vs_model_dB")
+        short_db = v.get(f"{mode}_measured_vs_model_dB_fit_from_{FRF_SHORT_SETTLE_S:g}s")
+        if long_db is not None and short_db is not None:
+            parts.append(
+                f"it depends on the fit window: from {fmt(v[f'{mode}_fit_from_s'])} s the "
+                f"measurement and the linearised loop agree within {fmt(long_db)} dB, from "
+                f"{FRF_SHORT_SETTLE_S:g} s within {fmt(short_db)} dB (the start's transient)"
+            )
+    if primary is not None:
+        labels = list(FRF_LABELS.values()) if key.startswith("fig9") else [PROPOSAL, COMPARATOR]
+        as_run = _as_run(primary, labels)
+        if as_run:
+            parts.append(f"measured with {as_run}")
+    for name in CLAIM_STUDIES.get(key, ()):
+        what = next(w for n, _, _, w in STUDIES if n == name)
+        st = studies.get(name, {})
+        status = str(st.get("status", NOT_MEASURED))
+        if status == "measured":
+            parts.append(f"how it moves with {what}: figures/{name}.png (rows in "
+                         f"studies/{name}.json)")  # fmt: skip
+        else:
+            parts.append(f"how it moves with {what}: {status}")
+    return ". ".join(parts)
+
+
+def _evaluate(fn: _Evaluator, rs: RunSet | str) -> dict[str, Any]:
+    if isinstance(rs, str):
+        return {"verdict": NOT_MEASURED, "reason": rs, "text": "", "run_ids": [],
+                "measured": {}, "lower_bounds": []}  # fmt: skip
+    try:
+        m, shown, verdict, reason = fn(rs)
+    except _Missing as e:
+        return {"verdict": NOT_MEASURED, "reason": str(e), "text": "", "run_ids": [],
+                "measured": {}, "lower_bounds": []}  # fmt: skip
+    return {"verdict": verdict, "reason": reason, "text": shown, "run_ids": list(m.ids),
+            "measured": dict(m.values), "lower_bounds": list(m.lower)}  # fmt: skip
+
 
 def evaluate_claims(runs_root: str | Path) -> list[Claim]:
-    """Evaluate every claim from the run folders under ``runs_root`` (``<scenario>/summary.json``
-    and its npz files) alone.
+    """Evaluate every claim from the run folders under ``runs_root`` alone
+    (``<scenario>/summary.json``, its ``analysis.json`` and, where there is no analysis.json,
+    its npz files), under each setting in :data:`CLAIM_SETTINGS`.
 
     A claim whose scenario folder, run or data is missing is NOT MEASURED with the reason.
     """
     root = Path(runs_root)
+    studies = _study_status(root.parent)
     sets: dict[str, RunSet | str] = {}
+
+    def get(folder: str) -> RunSet | str:
+        if folder not in sets:
+            err = _folder_error(root, folder)
+            try:
+                sets[folder] = load_runs(root / folder) if err is None else f"not run: {err}"
+            except ReportError as e:
+                sets[folder] = str(e)
+        return sets[folder]
+
     rows = []
     for key, fig, text, scn, fn in CLAIMS:
-        if scn not in sets:
-            try:
-                sets[scn] = load_runs(root / scn)
-            except ReportError as e:
-                sets[scn] = str(e)
-        rs = sets[scn]
-        if isinstance(rs, str):
-            rows.append(Claim(key, fig, text, scn, (), {}, (), "", NOT_MEASURED, rs))
-            continue
-        try:
-            m, shown, verdict, reason = fn(rs)
-        except _Missing as e:
-            rows.append(Claim(key, fig, text, scn, (), {}, (), "", NOT_MEASURED, str(e)))
-            continue
+        entries = []
+        for folder in CLAIM_SETTINGS.get(key, (scn,)):
+            rs = get(folder)
+            e = _evaluate(fn, rs)
+            label = _setting_label(rs) if isinstance(rs, RunSet) else "not run"
+            entries.append({"scenario": folder, "setting": label, **e})
+        own = entries[0]
+        primary = get(scn)
         rows.append(
-            Claim(key, fig, text, scn, tuple(m.ids), dict(m.values), tuple(m.lower), shown,
-                  verdict, reason)
+            Claim(
+                key, fig, text, scn, tuple(own["run_ids"]), dict(own["measured"]),
+                tuple(own["lower_bounds"]), own["text"], own["verdict"], own["reason"],
+                settings=tuple(entries),
+                depends=_depends(key, entries, primary if isinstance(primary, RunSet) else None,
+                                 studies),
+            )
         )  # fmt: skip
     return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Studies (fjr_mj.studies, when present)
+# --------------------------------------------------------------------------------------------
+
+
+def _call(fn: Callable[..., Any], **kw: Any) -> Any:
+    """Call ``fn`` with those of ``kw`` its signature accepts."""
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return fn()
+    if any(p.kind == p.VAR_KEYWORD for p in params.values()):
+        return fn(**kw)
+    return fn(**{k: v for k, v in kw.items() if k in params})
+
+
+def run_studies(
+    out_dir: str | Path,
+    names: Sequence[str] | None = None,
+    *,
+    quick: bool = False,
+    workers: int | None = None,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, str]:
+    """Run the studies of :mod:`fjr_mj.studies` (``integrator_tradeoff``, ``gamma_study``)
+    into ``out_dir/studies/<name>.json`` (``{"study", "status", "rows"}``) and their figures
+    into ``out_dir/figures/<name>.png``.
+
+    Without ``fjr_mj.studies`` (or without a function), each study's status is ``NOT MEASURED:
+    needs fjr_mj.studies ...``; a study that raises is NOT MEASURED with the error. In quick
+    mode none runs. Returns the status by name (``measured`` or why not).
+    """
+    from fjr_mj.scenario import jsonable
+
+    say = log or (lambda s: None)
+    out = Path(out_dir)
+    (out / "studies").mkdir(parents=True, exist_ok=True)
+    chosen = [s for s in STUDIES if names is None or s[0] in names]
+    status: dict[str, str] = {}
+    try:
+        import fjr_mj.studies as studies_mod  # type: ignore[import-not-found]
+    except ImportError as e:
+        studies_mod = None
+        missing = f"{NOT_MEASURED}: needs fjr_mj.studies (not importable here: {e})"
+    for name, fn_name, plot_name, _ in chosen:
+        rows: Any = None
+        if quick:
+            st = f"{NOT_MEASURED}: studies are not run in --quick mode"
+        elif studies_mod is None:
+            st = missing
+        elif not callable(getattr(studies_mod, fn_name, None)):
+            st = f"{NOT_MEASURED}: needs fjr_mj.studies.{fn_name}"
+        else:
+            say(f"reproduce: study {name}")
+            try:
+                rows = _call(getattr(studies_mod, fn_name), workers=workers, progress=False)
+                st = "measured"
+                plot = getattr(studies_mod, plot_name, None)
+                if callable(plot):
+                    plot(rows, out / "figures" / f"{name}.png")
+                else:
+                    st = f"measured (no figure: needs fjr_mj.studies.{plot_name})"
+            except Exception as e:  # a study's own failure must not lose the reproduction
+                st = f"{NOT_MEASURED}: fjr_mj.studies.{fn_name} raised {type(e).__name__}: {e}"
+                rows = None
+        status[name] = st
+        doc = {"study": name, "status": st, "rows": jsonable(rows) if rows is not None else []}
+        (out / "studies" / f"{name}.json").write_text(
+            json.dumps(doc, indent=1) + "\n", encoding="utf-8"
+        )
+    return status
 
 
 # --------------------------------------------------------------------------------------------
@@ -702,6 +1181,8 @@ class Reproduction:
     quick: bool
     scenarios: tuple[str, ...] = field(default=PAPER_SCENARIOS)
     failed: tuple[str, ...] = ()
+    not_run: tuple[str, ...] = ()
+    studies: dict[str, str] = field(default_factory=dict)
 
 
 def reproduce(
@@ -711,15 +1192,17 @@ def reproduce(
     quick_s: float = QUICK_S,
     workers: int | None = None,
     scenarios: Sequence[str] | None = None,
+    studies: Sequence[str] | None = None,
     recording: bool = False,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> Reproduction:
-    """Run the paper's scenarios, write runs/, figures/, claims.json and REPRODUCTION.md.
+    """Run the paper's scenarios and studies, write runs/, studies/, figures/, claims.json,
+    reproduction.json and REPRODUCTION.md.
 
     Args:
         out_dir: the output folder (created).
-        quick: short horizons for CI (see :func:`quick_scenario`).
+        quick: short horizons for CI (see :func:`quick_scenario`); no studies.
         quick_s: the quick horizon, s.
         workers: processes for all batches together (default 1: one process, each batch
             stepped on one thread per CPU).
@@ -728,6 +1211,8 @@ def reproduce(
             into an existing reproduction refreshes those folders and keeps the others (the
             Scenarios table of REPRODUCTION.md says which mode each folder came from); a claim
             whose folder is absent is NOT MEASURED.
+        studies: names of :data:`STUDIES` to run (default: all of them when ``scenarios`` is
+            None, none otherwise); the others' files are kept.
         recording: also write each scenario's ``recording.rrd``.
         progress: a progress bar on a TTY.
         log: where to print progress lines (None: nowhere).
@@ -736,28 +1221,48 @@ def reproduce(
         A :class:`Reproduction`.
 
     Raises:
-        ScenarioError: a scenario does not load.
+        ScenarioError: a scenario does not load (a calibration that fails only marks its
+            scenario not run).
     """
+    from fjr_mj.errors import ScenarioError
     from fjr_mj.scenario import expand, load_scenario
     from fjr_mj.sweep import run_all, write_outputs
 
     say = log or (lambda s: None)
     out = Path(out_dir)
     names = tuple(scenarios) if scenarios is not None else PAPER_SCENARIOS
+    if studies is None:
+        studies = [s[0] for s in STUDIES] if scenarios is None else []
+    t0 = time.perf_counter()
     loaded = []
+    not_run: list[str] = []
     for name in names:
         scn = load_scenario(name)
         if quick:
             scn = quick_scenario(scn, horizon_s=quick_s)
-        loaded.append((folder_name(name), scn, expand(scn)))
-    specs = [s for _, _, sp in loaded for s in sp]
+        folder = folder_name(name)
+        if scn.calibrate is not None:
+            say(f"reproduce: calibrating {folder}")
+        try:
+            specs = expand(scn)
+        except ScenarioError as e:
+            if scn.calibrate is None:
+                raise
+            not_run.append(f"{folder}: {e}")
+            run_dir = out / "runs" / folder
+            run_dir.mkdir(parents=True, exist_ok=True)
+            for stale in (run_dir / "summary.json", run_dir / ANALYSIS_FILE):
+                stale.unlink(missing_ok=True)
+            mode = {"quick": quick, "duration_s": scn.duration_s, "runs": 0, "error": str(e)}
+            (run_dir / "reproduce.json").write_text(json.dumps(mode) + "\n", encoding="utf-8")
+            continue
+        loaded.append((folder, scn, specs))
+    all_specs = [s for _, _, sp in loaded for s in sp]
     n = workers if workers is not None else 1
-    n = max(1, min(n, len(specs)))
-    say(f"reproduce: {len(loaded)} scenario(s), {len(specs)} run(s) as batches, {n} process(es)"
-        + (f", quick ({quick_s:g} s horizons)" if quick else ""))  # fmt: skip
-    t0 = time.perf_counter()
-    outcomes = run_all(specs, workers=n, progress=progress)
-    wall = time.perf_counter() - t0
+    n = max(1, min(n, len(all_specs) or 1))
+    say(f"reproduce: {len(loaded)} scenario(s), {len(all_specs)} run(s) as batches, {n} "
+        "process(es)" + (f", quick ({quick_s:g} s horizons)" if quick else ""))  # fmt: skip
+    outcomes = run_all(all_specs, workers=n, progress=progress) if all_specs else []
     failed = []
     i = 0
     for folder, scn, sp in loaded:
@@ -765,42 +1270,113 @@ def reproduce(
         i += len(sp)
         run_dir = out / "runs" / folder
         write_outputs(scn.resolved().name, mine, run_dir, recording=recording)
+        write_analysis(run_dir)
         mode = {"quick": quick, "duration_s": scn.duration_s, "runs": len(sp)}
         (run_dir / "reproduce.json").write_text(json.dumps(mode) + "\n", encoding="utf-8")
         failed += [f"{folder}/{o.id}: {o.reason}" for o in mine if o.failed]
+    status = run_studies(out, studies, quick=quick, workers=workers, log=say) if studies else {}
+    wall = time.perf_counter() - t0
     say(f"reproduce: runs done in {wall:.1f} s; drawing figures")
     figures = write_figures(out / "runs", out / "figures")
     claims = evaluate_claims(out / "runs")
     rep = Reproduction(
-        out_dir=out, claims=claims, figures=figures, n_runs=len(specs), wall_s=wall, workers=n,
-        quick=quick, scenarios=names, failed=tuple(failed),
+        out_dir=out, claims=claims, figures=figures, n_runs=len(all_specs), wall_s=wall,
+        workers=n, quick=quick, scenarios=names, failed=tuple(failed), not_run=tuple(not_run),
+        studies=status,
     )  # fmt: skip
     (out / "claims.json").write_text(
         json.dumps([c.to_json() for c in claims], indent=2) + "\n", encoding="utf-8"
     )
-    write_markdown(rep, out / "REPRODUCTION.md")
+    _write_info(rep)
+    write_markdown(out)
     say(f"reproduce: wrote {out / 'REPRODUCTION.md'} in {time.perf_counter() - t0:.1f} s")
     return rep
 
 
+def _write_info(rep: Reproduction) -> Path:
+    from fjr_mj import __version__
+
+    out = rep.out_dir
+    figs = sorted({p.relative_to(out).as_posix() for p in rep.figures if p.is_relative_to(out)}
+                  | {f"figures/{p.name}" for p in (out / "figures").glob("*.png")})  # fmt: skip
+    info = {
+        "version": __version__,
+        "command": "fjr-mj reproduce" + (" --quick" if rep.quick else ""),
+        "scenarios": list(rep.scenarios),
+        "runs": rep.n_runs,
+        "wall_s": round(rep.wall_s, 1),
+        "workers": rep.workers,
+        "quick": rep.quick,
+        "failed": list(rep.failed),
+        "not_run": list(rep.not_run),
+        "figures": figs,
+    }
+    path = out / INFO_FILE
+    path.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+    return path
+
+
 # --------------------------------------------------------------------------------------------
-# Figures and REPRODUCTION.md
+# Figures
 # --------------------------------------------------------------------------------------------
 
 _PAIR = [PROPOSAL, COMPARATOR]
 _PAIR_NOTE = f"proposal {PROPOSAL} solid, comparator {COMPARATOR} dashed"
 
 
+def effort_figure(sets: Sequence[tuple[str, RunSet]], *, target_deg: float = 180.0) -> Any:
+    """Link angle (deg) and voltage (V, symmetric log scale) of every controller at one target,
+    one column per setting (default, matched effort, drive)."""
+    from fjr_mj.report import _colors, _plt
+
+    plt = _plt()
+    ctrls: list[str] = []
+    for _, rs in sets:
+        ctrls += [c for c in rs.controllers() if c not in ctrls]
+    cols = _colors(len(ctrls))
+    fig, axes = plt.subplots(2, max(len(sets), 1), figsize=(4.6 * max(len(sets), 1), 6.4),
+                             sharex=True, squeeze=False)  # fmt: skip
+    for j, (title, rs) in enumerate(sets):
+        for r in rs.select(target_deg=target_deg):
+            if not r.has_data:
+                continue
+            c = cols[ctrls.index(r.controller)]
+            ls = "-" if r.controller == PROPOSAL else "--" if r.controller == COMPARATOR else ":"
+            lw = 1.6 if r.controller in _PAIR else 1.0
+            pk = _metric(r, "peak_voltage_V")
+            lab = r.controller + (f" (peak {fmt(pk)} V)" if pk is not None else "")
+            t = r.series("t")
+            axes[0, j].plot(t, np.degrees(r.series("q_link")), color=c, ls=ls, lw=lw, label=lab)
+            axes[1, j].step(t, r.series("voltage"), where="post", color=c, ls=ls, lw=lw)
+        axes[0, j].axhline(target_deg, color="0.5", lw=0.6, ls=(0, (1, 1)))
+        axes[0, j].set_title(title, fontsize=9)
+        axes[1, j].set_yscale("symlog", linthresh=10.0)
+        axes[1, j].set_xlabel("time (s)")
+        axes[0, j].legend(fontsize=7, loc="lower right")
+        for ax in axes[:, j]:
+            ax.grid(True, alpha=0.3)
+    axes[0, 0].set_ylabel("link angle (deg)")
+    axes[1, 0].set_ylabel("voltage (V, symlog)")
+    fig.suptitle(f"Step to {target_deg:g}° at default effort, at matched effort and under a "
+                 f"voltage limit ({_PAIR_NOTE})")  # fmt: skip
+    fig.tight_layout()
+    return fig
+
+
 def write_figures(runs_root: str | Path, fig_dir: str | Path) -> list[Path]:
-    """The paper's figures from the run folders present under ``runs_root``."""
+    """The paper's figures and the added ones from the run folders present under
+    ``runs_root`` (folders without npz files draw nothing)."""
+    from fjr_mj.report import _save
+
     root, figs = Path(runs_root), Path(fig_dir)
     out: list[Path] = []
 
     def rs_of(name: str) -> RunSet | None:
         try:
-            return load_runs(root / name)
+            rs = load_runs(root / name)
         except ReportError:
             return None
+        return rs if any(r.has_data for r in rs.runs) else None
 
     if (rs := rs_of("fig05_07_steps")) is not None:
         out.append(plot_steps(rs, figs / "fig05_link_angle.png", controllers=_PAIR,
@@ -817,13 +1393,27 @@ def write_figures(runs_root: str | Path, fig_dir: str | Path) -> list[Path]:
                                 title=f"Fig. 7: motor voltage, 180° ({_PAIR_NOTE})"))  # fmt: skip
         out.append(plot_voltage(rs, figs / "fig07_voltage_baselines.png",
                                 title="Fig. 7 with the baselines: motor voltage"))  # fmt: skip
+    for folder, tag, what in (("fig05_07_matched", "matched", "at matched effort"),
+                              ("fig05_07_drive", "drive", "under the 24 V drive")):  # fmt: skip
+        if (rs := rs_of(folder)) is not None:
+            out.append(plot_steps(rs, figs / f"fig05_link_angle_{tag}.png",
+                                  title=f"Fig. 5 {what}: link position"))  # fmt: skip
+            out.append(plot_voltage(rs, figs / f"fig07_voltage_180_{tag}.png", controllers=_PAIR,
+                                    targets=[180.0], overlay=True,
+                                    title=f"Fig. 7 {what}: motor voltage, 180° "
+                                    f"({_PAIR_NOTE})"))  # fmt: skip
+    sets = [(f"{f}: {_setting_label(rs)}", rs) for f in STEP_SETTINGS
+            if (rs := rs_of(f)) is not None]  # fmt: skip
+    if len(sets) > 1:
+        out.append(_save(effort_figure(sets), figs / "matched_effort_steps.png"))
     if (rs := rs_of("fig08_impacts")) is not None:
         out.append(plot_impacts(rs, figs / "fig08_impacts.png",
-                                title="Fig. 8: impacts on the link at 60°, 90°, 180°"))  # fmt: skip
+                                title="Fig. 8: impacts on the link at rest at 60°, 90°, "
+                                "180°"))  # fmt: skip
     if (rs := rs_of("fig09_frequency_response")) is not None:
-        out.append(plot_bode(rs, figs / "fig09_frequency_response.png",
+        out.append(plot_bode(rs, figs / "fig09_frequency_response.png", settle_s=FRF_SETTLE_S,
                              title="Fig. 9: frequency response of the linearized loop, "
-                             "q_ref → q_link"))  # fmt: skip
+                             f"q_ref → q_link (fit from {FRF_SETTLE_S:g} s)"))  # fmt: skip
     for name, fig, what in (
         ("fig10_mass", "Fig. 10", "link mass ×0.5/×1/×1.5 (m·l ± 50 %)"),
         ("fig11_motor_inertia", "Fig. 11", "motor inertia ×0.8/×1/×1.2 (J ± 20 %)"),
@@ -834,6 +1424,10 @@ def write_figures(runs_root: str | Path, fig_dir: str | Path) -> list[Path]:
             out.append(plot_sweep(rs, figs / f"{name}.png", title=f"{fig}: {what}"))
     return out
 
+
+# --------------------------------------------------------------------------------------------
+# REPRODUCTION.md, from the files alone
+# --------------------------------------------------------------------------------------------
 
 _BASELINE_COLS = (
     ("settle s", "settling_time_s"),
@@ -864,12 +1458,12 @@ def _baseline_table(rs: RunSet, impacts: bool = False) -> list[str]:
         row += [_cell((r.metrics or {}).get(k)) for _, k in _BASELINE_COLS]
         if impacts:
             try:
-                rec = impact_recovery(r, band_deg=IMPACT_BAND_DEG)
+                rec = (_an(r).get("impacts") or [{}])[0]
                 row += [
                     fmt(rec["recovery_s"], not rec["recovered"]),
                     fmt(rec["peak_deviation_deg"]),
                 ]
-            except ReportError:
+            except (_Missing, KeyError, ReportError):
                 row += ["–", "–"]
         lines.append("| " + " | ".join(row) + " |")
     return lines
@@ -885,7 +1479,7 @@ def _robust_table(rs: RunSet) -> list[str]:
         st = [_settling(r) for r in ok]
         settled = [x for x in st if x is not None]
         worst_st = (fmt(max(settled)) if len(settled) == len(runs) else
-                    f"> {fmt(max(r.duration_s for r in runs))}") if runs else "–"  # fmt: skip
+                    f"> {fmt(max(_duration(r) for r in runs))}") if runs else "–"  # fmt: skip
         sse = [x for x in (_metric(r, "steady_state_error_deg") for r in ok) if x is not None]
         osv = [x for x in (_metric(r, "overshoot_pct") for r in ok) if x is not None]
         lines.append(
@@ -895,104 +1489,255 @@ def _robust_table(rs: RunSet) -> list[str]:
     return lines
 
 
-def write_markdown(rep: Reproduction, path: str | Path) -> Path:
-    """REPRODUCTION.md: the claim table, the details, the baselines, the figures."""
-    from fjr_mj import __version__
+def _calibration_table(rs: RunSet) -> list[str]:
+    head = ["controller", "knob", "scenario's value", "calibrated value", "factor", "achieved",
+            "target", "rounds", "runs"]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    seen = set()
+    for r in rs.runs:
+        cal = r.calibration
+        if not cal or r.controller in seen:
+            continue
+        seen.add(r.controller)
 
-    out = Path(path)
-    rows = rep.claims
-    counts = {v: sum(c.verdict == v for c in rows) for v in (HOLDS, PARTLY, FAILS, NOT_MEASURED)}
+        def show(v: Any) -> str:
+            if isinstance(v, dict):
+                return ", ".join(f"{k} {show(x)}" for k, x in v.items())
+            if isinstance(v, list):
+                vals = [show(x) for x in v]
+                return vals[0] if len(vals) == 1 else "[" + ", ".join(vals) + "]"
+            return fmt(float(v)) if isinstance(v, (int, float)) else str(v)
+
+        lines.append(
+            f"| {r.controller} | {cal['knob']} | {_md(show(cal['base']))} | "
+            f"{_md(show(cal['value']))} | ×{fmt(float(cal['scale']))} | "
+            f"{fmt(float(cal['achieved']))} | {fmt(float(cal['target']))} ± "
+            f"{fmt(100 * float(cal['tolerance']))} % | {cal['iterations']} | "
+            f"{cal['evaluations']} |"
+        )
+    return lines
+
+
+def _study_table(rows: Sequence[dict[str, Any]], limit: int = 40) -> list[str]:
+    """A table of any list of flat dicts (columns: the union of their scalar keys)."""
+    keys: list[str] = []
+    for r in rows:
+        for k, v in r.items():
+            if k not in keys and (v is None or isinstance(v, (int, float, str, bool))):
+                keys.append(k)
+    if not keys:
+        return []
+
+    def cell(v: Any) -> str:
+        if v is None:
+            return "–"
+        if isinstance(v, bool):
+            return str(v).lower()
+        if isinstance(v, (int, float)):
+            return fmt(float(v))
+        return _md(str(v))
+
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows[:limit]:
+        lines.append("| " + " | ".join(cell(r.get(k)) for k in keys) + " |")
+    if len(rows) > limit:
+        lines.append(f"\n({len(rows) - limit} more rows in the JSON)")
+    return lines
+
+
+def _rules() -> list[str]:
+    return [
+        f'- Settling: the 2 % band of the step (`settling_time_s`); "by 5 s" = at most '
+        f"{SETTLE_BY_S:g} s. `>` marks a lower bound: it never happened within the run.",
+        f'- High overshoot (Fig. 5, claim 2): "high" = the comparator\'s overshoot at least '
+        f"{HIGH_OVERSHOOT_PCT:g} % of the step, and higher = at least "
+        f"{OVERSHOOT_MARGIN_PCT:g} points above the proposal's. Both: HOLDS; one: PARTLY; "
+        "neither: DOES NOT HOLD.",
+        f'- Lag (Fig. 5, claim 3): "delay" = the comparator reaches the command later: later '
+        f"than the proposal to 90 % of the step (by more than {LAG_MARGIN_S:g} s). Later to 50 %"
+        " and to 90 %: HOLDS; to 90 % only: PARTLY; not later to 90 % (it reaches the command "
+        "first): DOES NOT HOLD, whatever happens at 50 %. Settling times are shown but do not "
+        "count: a later settling after an earlier rise is overshoot and tail (claim 2), not "
+        "delay.",
+        "- Tracking error (Fig. 6): IAE = ∫|q_ref − q| dt (`iae_rad_s`).",
+        "- Voltage (Fig. 7): total variation Σ|ΔV| (`voltage_tv_V`) and peak |V| "
+        f"(`peak_voltage_V`; peaks within {100 * PEAK_EQUAL_REL:g} % are equal, e.g. both at a "
+        "voltage limit); direction reversals of V are shown for information.",
+        f"- Impact recovery (Fig. 8): each run starts at rest at its set-point "
+        f"(`initial.at_reference`) and is hit by 3 N m for 50 ms at t = 1 s (the paper gives no"
+        f" size; see the scenario file); recovery = time from the impact until |q − q_ref| "
+        f'stays below {IMPACT_BAND_DEG:g}°; "less than 5 s" = below {SETTLE_BY_S:g} s, '
+        f'"long" = {SETTLE_BY_S:g} s or more (slowest of the three but under {SETTLE_BY_S:g} s: '
+        f"PARTLY). The loop must be settled when the impact hits (|q − q_ref| ≤ "
+        f"{SETTLED_DEG:g}° over the {PRE_IMPACT_S:g} s before it), else NOT MEASURED.",
+        f"- Frequency response (Fig. 9): the measured q_ref → q_link response (least squares on"
+        f" the multisine's frequencies over whole periods, fitted from {FRF_SETTLE_S:g} s: the "
+        f"paper loop's slow poles need that long to forget the start) against the theory "
+        f'k0/(s⁴ + k3 s³ + k2 s² + k1 s + k0) of the outer loop\'s gains; "differs" = more than'
+        f" {FRF_DEV_DB:g} dB or {FRF_DEV_DEG:g}°. Poles and zeros are those of the loop "
+        f"linearised by python-control (`fjr_mj.linear.closed_loop_statespace`, rebuilt from "
+        f"the run's meta); a pole within {100 * POLE_MATCH_REL:g} % of a designed one is a kept "
+        f"designed pole, the others are extra; extra poles and zeros are searched in "
+        f"{FRF_BAND_HZ[0]:g}–{FRF_BAND_HZ[1]:g} Hz. The paper's claim (claim 8) HOLDS when the "
+        "response differs in the band, the loop has poles/zeros there, and it keeps the four "
+        "designed poles besides; without the four it is PARTLY.",
+        "- Robustness (Fig. 10–12, Monte Carlo): every run of the proposal bounded and settled "
+        "(2 %) within the run = HOLDS; all bounded but some not settled = PARTLY (stable, with "
+        "steady errors); any diverged = DOES NOT HOLD. m·l ± 50 % is a scale of the plant's "
+        "link.mass (the gravity torque m g lc scales; the inertia I is kept).",
+        "- Settings: the Fig. 5–7 claims are judged on three scenarios, the paper's setting "
+        "(`fig05_07_steps`, its verdict is the row's) and two alternatives: matched effort "
+        "(`fig05_07_matched`: each controller's effort knob calibrated, `fjr_mj.calibration`) and"
+        " a realistic drive (`fig05_07_drive`: a voltage limit, saturation on).",
+    ]
+
+
+def write_markdown(out_dir: str | Path) -> Path:
+    """Write ``out_dir/REPRODUCTION.md`` from the files of a reproduction folder alone
+    (reproduction.json, claims.json, runs/*/summary.json and analysis.json, studies/*.json):
+    the same folder always renders the same text."""
+    out = Path(out_dir)
+    info = json.loads((out / INFO_FILE).read_text(encoding="utf-8"))
+    rows = [_claim_from_json(d) for d in json.loads((out / "claims.json").read_text("utf-8"))]
+    studies = _study_status(out)
+    counts = {v: sum(c.verdict == v for c in rows) for v in VERDICTS}
+    quick = bool(info.get("quick"))
     L: list[str] = [
         "# Reproduction of Akbari et al., §6 (Fig. 5–12)",
         "",
-        f"Generated by `fjr-mj reproduce{' --quick' if rep.quick else ''}` (fjr_mj "
-        f"{__version__}): {rep.n_runs} runs of {len(rep.scenarios)} scenarios "
-        f"(`scenarios/paper/`) in {rep.wall_s:.0f} s on {rep.workers} worker(s). Every number "
-        "below is read back from the run outputs under `runs/` (summary.json metrics, or the "
-        "npz arrays through `fjr_mj.report`); `claims.json` holds the same rows.",
+        f"Generated by `{info.get('command', 'fjr-mj reproduce')}` (fjr_mj {info.get('version')})"
+        f": {info.get('runs')} runs of {len(info.get('scenarios', []))} scenarios "
+        f"(`scenarios/paper/`) in {float(info.get('wall_s', 0)):.0f} s on {info.get('workers')}"
+        " worker(s), calibration and studies included. Every number below is read back from "
+        "the run outputs under `runs/`: each scenario's `summary.json` (metrics, settings as "
+        "run, calibration records) and `analysis.json` (the few numbers taken from the npz "
+        "arrays); `claims.json` holds the same rows, and this file is rendered from those files "
+        "alone (`fjr_mj.reproduce.write_markdown`).",
         "",
     ]
-    if rep.quick:
+    if quick:
         L += [
-            "> **Quick mode**: every run is cut to a short horizon, impacts are moved inside it "
-            "and Monte Carlo is capped. The pipeline ran; the numbers and verdicts below are "
-            "**not** a reproduction of the paper. Run `fjr-mj reproduce` without `--quick`.",
+            "> **Quick mode**: every run is cut to a short horizon, impacts are moved inside it, "
+            "Monte Carlo is capped and the studies are not run. The pipeline ran; the numbers "
+            "and verdicts below are **not** a reproduction of the paper. Run `fjr-mj reproduce` "
+            "without `--quick`.",
             "",
         ]
     L += [
         f"Verdicts: {counts[HOLDS]} HOLDS, {counts[PARTLY]} PARTLY, {counts[FAILS]} DOES NOT "
         f"HOLD, {counts[NOT_MEASURED]} NOT MEASURED.",
         "",
+        "These are the verdicts at the paper's setting: the controllers' defaults, no voltage "
+        "limit. The Fig. 5–7 claims are also judged at matched effort and under a realistic "
+        "drive (last column, and the table further down); what each verdict depends on, and how"
+        " it moves, follows the table.",
+        "",
         "Proposal = `fl_hinf` (feedback linearization + Taylor-series nonlinear H∞, the "
         "paper's 4-chain linearization), comparator = `nl_hinf` (the series on the nonlinear "
-        "plant), both with the defaults of `controllers/hinf.py`; plant preset `paper_sec6` "
-        "(m = 0.7 kg, L = 0.55 m).",
+        "plant); plant preset `paper_sec6` (m = 0.7 kg, L = 0.55 m).",
         "",
-        "| # | Fig. | claim | measured | scenario / runs | verdict |",
-        "|---|---|---|---|---|---|",
+        "| # | Fig. | claim | measured | scenario / runs | verdict | other settings |",
+        "|---|---|---|---|---|---|---|",
     ]
     for i, c in enumerate(rows, 1):
         ids = ", ".join(f"`{x}`" for x in c.run_ids[:4])
         if len(c.run_ids) > 4:
             ids += f" … ({len(c.run_ids)} runs)"
+        others = "; ".join(f"`{s['scenario']}`: {s['verdict']}" for s in c.settings[1:]) or "–"
         L.append(
             f"| {i} | {c.figure} | {_md(c.claim)} | {_md(c.text or '–')} | `{c.scenario}`"
-            f"{': ' + ids if ids else ''} | **{c.verdict}**: {_md(c.reason)} |"
+            f"{': ' + ids if ids else ''} | **{c.verdict}**: {_md(c.reason)} | {_md(others)} |"
         )
-    L += [
-        "",
-        "## How the numbers become verdicts",
-        "",
-        f'- Settling: the 2 % band of the step (`settling_time_s`); "by 5 s" = at most '
-        f"{SETTLE_BY_S:g} s. `>` marks a lower bound: it never happened within the run.",
-        f"- High overshoot (Fig. 5): the comparator's overshoot at least {OVERSHOOT_MARGIN_PCT:g}"
-        " points of the step above the proposal's; above it by less is PARTLY.",
-        "- Lag (Fig. 5): time to 90 % of the step and settling time, both later = HOLDS.",
-        "- Tracking error (Fig. 6): IAE = ∫|q_ref − q| dt (`iae_rad_s`).",
-        "- Voltage (Fig. 7): total variation Σ|ΔV| (`voltage_tv_V`) and peak |V| "
-        "(`peak_voltage_V`); direction reversals of V are shown for information.",
-        f"- Impact recovery (Fig. 8): time from the impact until |q − q_ref| stays below "
-        f'{IMPACT_BAND_DEG:g}°; "less than 5 s" = below {SETTLE_BY_S:g} s, "long" = '
-        f"{SETTLE_BY_S:g} s or more (slowest of the three but under {SETTLE_BY_S:g} s: PARTLY). "
-        "Impact: 3 N m for 50 ms at t = 4 s (the paper gives no size; see the scenario file).",
-        f"- Frequency response (Fig. 9): the measured q_ref → q_link response (least squares on"
-        f" the multisine's frequencies over whole periods) against the theory k0/(s⁴ + k3 s³ + "
-        f'k2 s² + k1 s + k0) of the outer loop\'s gains; "differs" = more than {FRF_DEV_DB:g} dB'
-        f" or {FRF_DEV_DEG:g}°. Poles and zeros are those of the loop linearised by "
-        f"python-control (`fjr_mj.linear.closed_loop_statespace`, rebuilt from the run's "
-        f"meta), searched in {FRF_BAND_HZ[0]:g}–{FRF_BAND_HZ[1]:g} Hz; a pole within "
-        f"{100 * POLE_MATCH_REL:g} % of a designed one is not extra.",
-        "- Robustness (Fig. 10–12, Monte Carlo): every run of the proposal bounded and settled "
-        "(2 %) within the run = HOLDS; all bounded but some not settled = PARTLY (stable, with "
-        "steady errors); any diverged = DOES NOT HOLD. m·l ± 50 % is a scale of the plant's "
-        "link.mass (the gravity torque m g lc scales; the inertia I is kept).",
-        "",
-    ]
+    L += ["", "## What each verdict depends on", ""]
+    L += [f"{i}. {c.figure}, {c.claim}: {c.depends or '–'}." for i, c in enumerate(rows, 1)]
+    multi = [c for c in rows if len(c.settings) > 1]
+    if multi:
+        cols = [s["scenario"] for s in multi[0].settings]
+        labels = {s["scenario"]: s["setting"] for c in multi for s in c.settings}
+        L += ["", "## The Fig. 5–7 claims under each setting", ""]
+        L += [f"- `{f}`: {labels.get(f, 'not run')}" for f in cols]
+        L += ["", "| # | claim | " + " | ".join(f"`{f}`" for f in cols) + " |",
+              "|---|---|" + "---|" * len(cols)]  # fmt: skip
+        for c in multi:
+            i = rows.index(c) + 1
+            by = {s["scenario"]: s for s in c.settings}
+            L.append(f"| {i} | {_md(c.claim)} | " + " | ".join(
+                f"**{by[f]['verdict']}**" if f in by else "–" for f in cols) + " |")  # fmt: skip
+        L += ["", "What each was measured as:", ""]
+        for c in multi:
+            L += [f"**{rows.index(c) + 1}. {c.figure}: {_md(c.claim)}**", ""]
+            for s in c.settings:
+                L.append(
+                    f"- `{s['scenario']}` ({s['setting']}): **{s['verdict']}**: "
+                    f"{_md(s['reason'])}" + (f". {_md(s['text'])}" if s["text"] else "")
+                )
+            L.append("")
+    root = out / "runs"
+
+    def rs_of(folder: str) -> RunSet | None:
+        if _folder_error(root, folder) is not None:
+            return None
+        try:
+            return load_runs(root / folder)
+        except ReportError:
+            return None
+
+    L += ["## Matched effort: the calibration", ""]
+    rs_m = rs_of("fig05_07_matched")
+    err = _folder_error(root, "fig05_07_matched")
+    if rs_m is not None:
+        L += [
+            "Each controller's effort knob was searched (`fjr_mj.calibration`: bracketing, "
+            "bisection and a log-log secant, batched) until its peak voltage on the nominal "
+            "plant's 180° step was within the tolerance of the target; `summary.json` holds the"
+            " settings as run and this record for every run of `fig05_07_matched`.",
+            "",
+            *_calibration_table(rs_m),
+            "",
+        ]
+    else:
+        L += [f"{NOT_MEASURED}: {err or 'fig05_07_matched was not run into this folder'}", ""]
+    L += ["## How the numbers become verdicts", "", *_rules(), ""]
+    L += ["## Studies (fjr_mj.studies)", ""]
+    for name, fn, _, what in STUDIES:
+        st = studies[name]
+        status = str(st.get("status"))
+        L += [f"### {name}: how the verdicts move with {what}", ""]
+        if status.startswith("measured"):
+            L += [f"Measured (`fjr_mj.studies.{fn}`); figure `figures/{name}.png`, rows in "
+                  f"`studies/{name}.json`.", ""]  # fmt: skip
+            L += [*_study_table(st.get("rows") or []), ""]
+        else:
+            L += [f"{status}.", ""]
     L += ["## Scenarios", "", "| folder | runs | horizon s | mode |", "|---|---|---|---|"]
     mixed = False
-    for folder in sorted({c.scenario for c in rows}):
+    folders = []
+    for c in rows:
+        for s in c.settings or ({"scenario": c.scenario},):
+            if s["scenario"] not in folders:
+                folders.append(s["scenario"])
+    for folder in sorted(folders):
         try:
-            mode = json.loads((rep.out_dir / "runs" / folder / "reproduce.json").read_text())
+            mode = json.loads((root / folder / "reproduce.json").read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError):
             L.append(f"| `{folder}` | – | – | not run |")
             continue
-        mixed = mixed or bool(mode.get("quick")) != rep.quick
-        L.append(
-            f"| `{folder}` | {mode.get('runs')} | {mode.get('duration_s'):g} | "
-            f"{'quick' if mode.get('quick') else 'full'} |"
-        )
+        mixed = mixed or bool(mode.get("quick")) != quick
+        state = "quick" if mode.get("quick") else "full"
+        if mode.get("error"):
+            state += ": not run, calibration failed"
+        L.append(f"| `{folder}` | {mode.get('runs')} | {mode.get('duration_s'):g} | {state} |")
     if mixed:
         L += ["", "> **Mixed**: some folders come from an earlier run in the other mode."]
     L += [""]
     L += ["## Baselines and the comparator on the same scenarios", ""]
-    root = rep.out_dir / "runs"
     for folder, title, imp in (
-        ("fig05_07_steps", "Steps (Fig. 5–7)", False),
+        ("fig05_07_steps", "Steps (Fig. 5–7), defaults, no voltage limit", False),
+        ("fig05_07_matched", "Steps (Fig. 5–7) at matched effort", False),
+        ("fig05_07_drive", "Steps (Fig. 5–7) under the 24 V drive", False),
         ("fig08_impacts", "Impacts (Fig. 8)", True),
     ):
-        try:
-            rs = load_runs(root / folder)
-        except ReportError:
+        if (rs := rs_of(folder)) is None:
             continue
         L += [f"### {title}: `{folder}`", "", *_baseline_table(rs, impacts=imp), ""]
     for folder, title in (
@@ -1001,30 +1746,45 @@ def write_markdown(rep: Reproduction, path: str | Path) -> Path:
         ("fig12_stiffness", "K ± 20 % (Fig. 12)"),
         ("monte_carlo_tolerances", "Monte Carlo, Tables I–II tolerances"),
     ):
-        try:
-            rs = load_runs(root / folder)
-        except ReportError:
+        if (rs := rs_of(folder)) is None:
             continue
         L += [f"### {title}: `{folder}`", "", *_robust_table(rs), ""]
-    if rep.failed:
+    if info.get("not_run"):
+        L += ["## Scenarios not run (calibration failed)", ""]
+        L += [f"- {_md(x)}" for x in info["not_run"]] + [""]
+    if info.get("failed"):
         L += ["## Runs that failed (internal errors)", ""]
-        L += [f"- {x}" for x in rep.failed] + [""]
+        L += [f"- {x}" for x in info["failed"]] + [""]
     L += ["## Figures", ""]
-    for p in rep.figures:
-        rel = p.relative_to(rep.out_dir) if p.is_relative_to(rep.out_dir) else p
-        L.append(f"- [{p.stem}]({rel.as_posix()})")
+    for rel in info.get("figures", []):
+        L.append(f"- [{Path(rel).stem}]({rel})")
     L.append("")
-    out.write_text("\n".join(L), encoding="utf-8")
-    return out
+    path = out / "REPRODUCTION.md"
+    path.write_text("\n".join(L), encoding="utf-8")
+    return path
+
+
+def _claim_from_json(d: dict[str, Any]) -> Claim:
+    return Claim(
+        key=d["key"], figure=d["figure"], claim=d["claim"], scenario=d["scenario"],
+        run_ids=tuple(d["run_ids"]), measured=dict(d["measured"]),
+        lower_bounds=tuple(d["lower_bounds"]), text=d["text"], verdict=d["verdict"],
+        reason=d["reason"], settings=tuple(d.get("settings", ())), depends=d.get("depends", ""),
+    )  # fmt: skip
 
 
 def main_cli(args: Any) -> int:
-    """The body of ``fjr-mj reproduce`` (called from :mod:`fjr_mj.cli`)."""
+    """The body of ``fjr-mj reproduce`` (called from :mod:`fjr_mj.cli`). ``--only`` takes
+    scenario names, and ``study/<name>`` for a study of :data:`STUDIES`."""
+    only = list(args.only or [])
+    scenarios = [x for x in only if not x.startswith("study/")]
+    studies = [x.removeprefix("study/") for x in only if x.startswith("study/")]
     rep = reproduce(
         args.out,
         quick=args.quick,
         workers=args.workers,
-        scenarios=args.only or None,
+        scenarios=(scenarios or ([] if studies else None)) if only else None,
+        studies=studies if only else None,
         recording=args.recording,
         progress=not args.quiet,
         log=None if args.quiet else (lambda s: print(s, file=sys.stderr)),
@@ -1037,7 +1797,14 @@ def main_cli(args: Any) -> int:
             )
         width = max(len(c.key) for c in rep.claims)
         for c in rep.claims:
-            print(f"{c.key.ljust(width)}  {c.verdict:13s}  {c.text or c.reason}")
+            extra = ""
+            if len(c.settings) > 1:
+                extra = "  [" + ", ".join(s["verdict"] for s in c.settings) + "]"
+            print(f"{c.key.ljust(width)}  {c.verdict:13s}  {c.text or c.reason}{extra}")
+        for name, st in rep.studies.items():
+            print(f"study {name}: {st}")
+    for f in rep.not_run:
+        print(f"NOT RUN (calibration failed): {f}", file=sys.stderr)
     for f in rep.failed:
         print(f"FAILED (internal error): {f}", file=sys.stderr)
     return 1 if rep.failed else 0

@@ -37,16 +37,18 @@ SHORT_S = 0.3  # the CI horizon of this test: the numbers are not the paper's, t
 EXPECTED_KEYS = {
     "fig5_settling": {"settling_s@90", "settling_s@120", "settling_s@180"},
     "fig5_overshoot": {"overshoot_pct_proposal@180", "overshoot_pct_comparator@180"},
-    "fig5_lag": {"t90_s_proposal@90", "t90_s_comparator@90", "settling_s_proposal@90",
-                 "settling_s_comparator@90"},
+    "fig5_lag": {"t50_s_proposal@90", "t50_s_comparator@90", "t90_s_proposal@90",
+                 "t90_s_comparator@90", "settling_s_proposal@90", "settling_s_comparator@90"},
     "fig6_error": {"iae_rad_s_proposal@90", "iae_rad_s_comparator@90", "iae_rad_s_proposal@180",
                    "iae_rad_s_comparator@180"},
     "fig7_voltage": {"voltage_tv_V_proposal@180", "voltage_tv_V_comparator@180",
                      "peak_voltage_V_proposal@180", "peak_voltage_V_comparator@180"},
-    "fig8_fast": {"impact_recovery_s@60", "impact_recovery_s@90"},
+    "fig8_fast": {"impact_recovery_s@60", "impact_recovery_s@90", "pre_impact_error_deg@60",
+                  "pre_impact_error_deg@90"},
     "fig8_slow": {"impact_recovery_s@60", "impact_recovery_s@90", "impact_recovery_s@180"},
     "fig9_paper": {"paper_max_dev_from_theory_dB", "paper_band_dev_from_theory_dB",
-                   "paper_model_extra_poles_in_band", "paper_model_zeros_in_band"},
+                   "paper_model_extra_poles_in_band", "paper_model_zeros_in_band",
+                   "paper_model_designed_poles_kept", "paper_fit_from_s"},
     "fig9_exact": {"exact_max_dev_from_theory_dB", "exact_model_extra_poles_in_band",
                    "exact_model_zeros_in_band"},
     "fig10_mass": {"runs", "bounded", "settled", "worst_settling_s"},
@@ -93,10 +95,20 @@ def test_output_layout(rep):
         assert f"figures/{p.name}" in md
 
 
+#: Claims whose events lie beyond the CI horizon: NOT MEASURED there, and saying why.
+BEYOND_SHORT_HORIZON = {"fig5_lag": "within the run"}
+
+
 def test_every_claim_row_is_measured_with_finite_numbers(rep):
     rows = json.loads((rep.out_dir / "claims.json").read_text())
     assert [r["key"] for r in rows] == [c[0] for c in CLAIMS]
     for r in rows:
+        for s in r["settings"]:
+            # every setting's scenario ran (the calibration of fig05_07_matched included)
+            assert "not run" not in s["reason"], f"{r['key']} / {s['scenario']}: {s['reason']}"
+        if r["key"] in BEYOND_SHORT_HORIZON and r["verdict"] == NOT_MEASURED:
+            assert BEYOND_SHORT_HORIZON[r["key"]] in r["reason"], r["reason"]
+            continue
         assert r["verdict"] != NOT_MEASURED, f"{r['key']}: {r['reason']}"
         assert r["run_ids"], r["key"]
         missing = EXPECTED_KEYS[r["key"]] - set(r["measured"])
@@ -225,7 +237,13 @@ def _claim(key):
 
 @pytest.mark.parametrize(
     ("proposal", "comparator", "verdict"),
-    [(1.0, 12.0, HOLDS), (1.0, 3.0, PARTLY), (4.0, 3.0, "DOES NOT HOLD")],
+    [
+        (1.0, 12.0, HOLDS),  # high and 11 points above
+        (8.0, 12.0, PARTLY),  # high, but within 5 points of the proposal's
+        (1.0, 7.0, PARTLY),  # 6 points above, but not high
+        (1.9, 3.16, FAILS),  # the paper's Fig. 5 as measured: neither
+        (4.0, 3.0, FAILS),
+    ],
 )
 def test_overshoot_verdict(proposal, comparator, verdict):
     rs = RunSet("x", Path("."), (
@@ -262,16 +280,29 @@ def test_robustness_verdict_fails_on_a_diverged_run():
     assert m.values["bounded"] == 1.0 and m.values["runs"] == 2.0
 
 
-def _response_run(label, target, *, tau, metrics=None, impacts=(), voltage=None, t_end=12.0):
-    """A first-order step response q = target (1 − e^{−t/τ}), or, with impacts, q at the
-    target knocked 5° off at the first impact and back as 5° e^{−(t − at)/τ}."""
+def _response_run(
+    label,
+    target,
+    *,
+    tau,
+    metrics=None,
+    impacts=(),
+    voltage=None,
+    t_end=12.0,
+    delay=0.0,
+    pre_error_deg=0.0,
+):
+    """A first-order step response q = target (1 − e^{−(t − delay)/τ}), or, with impacts, q at
+    the target (``pre_error_deg`` below it) knocked 5° off at the first impact and back as
+    5° e^{−(t − at)/τ}."""
     t = np.arange(0.0, t_end, 1e-3)
     tgt = math.radians(target)
     if impacts:
         at = impacts[0]["at_s"]
-        q = np.where(t < at, tgt, tgt - math.radians(5.0) * np.exp(-(t - at) / tau))
+        before = tgt - math.radians(pre_error_deg)
+        q = np.where(t < at, before, tgt - math.radians(5.0) * np.exp(-(t - at) / tau))
     else:
-        q = tgt * (1.0 - np.exp(-t / tau))
+        q = tgt * (1.0 - np.exp(-np.clip(t - delay, 0.0, None) / tau))
     v = np.zeros_like(t) if voltage is None else voltage(t)
     arrays = {"t": t, "q_link": q[:, None], "q_ref": np.full((t.size, 1), tgt),
               "voltage": v[:, None]}  # fmt: skip
@@ -284,26 +315,42 @@ def _response_run(label, target, *, tau, metrics=None, impacts=(), voltage=None,
 
 
 @pytest.mark.parametrize(
-    ("tau_c", "settle_c", "verdict", "why"),
+    ("tau_c", "delay_c", "settle_c", "verdict", "why"),
     [
-        (1.0, 3.0, HOLDS, "reaches 90 % and settles later"),
-        (1.0, 1.5, PARTLY, "rises later but settles sooner"),
-        (0.25, 3.0, PARTLY, "settles later but rises faster"),
-        (0.25, 1.5, FAILS, "rises and settles sooner"),
+        # the proposal: τ = 0.5 s, t50 = 0.347 s, t90 = 1.151 s
+        (1.0, 0.0, 3.0, HOLDS, "reaches 50 % and 90 % of the step later"),
+        (0.55, 0.0, 3.0, PARTLY, "reaches 90 % later, but 50 % no later"),  # +0.03 / +0.12 s
+        (0.35, 0.2, 3.0, FAILS, "reaches 90 % of the step first (it is later to 50 % only)"),
+        (0.25, 0.0, 3.0, FAILS, "settles later through its overshoot and tail, not a delay"),
+        (0.25, 0.0, 1.5, FAILS, "no delay: the comparator reaches 90 % of the step first"),
     ],
 )
-def test_lag_verdict(tau_c, settle_c, verdict, why):
+def test_lag_verdict(tau_c, delay_c, settle_c, verdict, why):
     rs = RunSet("x", Path("."), (
         _response_run(PROPOSAL, 90.0, tau=0.5, metrics={"settling_time_s": 2.0}),
-        _response_run(COMPARATOR, 90.0, tau=tau_c, metrics={"settling_time_s": settle_c}),
+        _response_run(COMPARATOR, 90.0, tau=tau_c, delay=delay_c,
+                      metrics={"settling_time_s": settle_c}),
     ))  # fmt: skip
     m, _, v, reason = _claim("fig5_lag")(rs)
     assert v == verdict and why in reason
-    # 90 % of a first-order step at τ ln 10; linear interpolation on the 1 ms grid of an
-    # exponential: error ≲ (1 ms)² / (8 τ²) relative.
+    # 90 % of a first-order step at τ ln 10 (+ delay); linear interpolation on the 1 ms grid of
+    # an exponential: error ≲ (1 ms)² / (8 τ²) relative.
     np.testing.assert_allclose(m.values["t90_s_proposal@90"], 0.5 * math.log(10), rtol=1e-5)
-    np.testing.assert_allclose(m.values["t90_s_comparator@90"], tau_c * math.log(10), rtol=1e-5)
+    np.testing.assert_allclose(m.values["t50_s_proposal@90"], 0.5 * math.log(2), rtol=1e-5)
+    np.testing.assert_allclose(m.values["t90_s_comparator@90"],
+                               delay_c + tau_c * math.log(10), rtol=1e-4)  # fmt: skip
     assert m.values["settling_s_comparator@90"] == settle_c
+
+
+def test_lag_is_not_measured_when_neither_reaches_the_step():
+    import fjr_mj.reproduce as rp
+
+    rs = RunSet("x", Path("."), (
+        _response_run(PROPOSAL, 90.0, tau=50.0, metrics={"settling_time_s": None}),
+        _response_run(COMPARATOR, 90.0, tau=60.0, metrics={"settling_time_s": None}),
+    ))  # fmt: skip
+    with pytest.raises(rp._Missing, match="within the run"):
+        _claim("fig5_lag")(rs)
 
 
 @pytest.mark.parametrize(
@@ -332,8 +379,9 @@ def test_tracking_error_verdict(iae, verdict):
 
 @pytest.mark.parametrize(
     ("tv_c", "peak_c", "verdict"),
-    [(50.0, 30.0, HOLDS), (50.0, 10.0, PARTLY), (5.0, 30.0, PARTLY), (5.0, 10.0, FAILS)],
-)
+    [(50.0, 30.0, HOLDS), (50.0, 10.0, PARTLY), (5.0, 30.0, PARTLY), (5.0, 10.0, FAILS),
+     (50.0, 20.1, PARTLY), (5.0, 20.1, FAILS)],  # peaks within 1 %: equal, e.g. at a limit
+)  # fmt: skip
 def test_voltage_verdict(tv_c, peak_c, verdict):
     # The comparator's voltage 10 sin(2π t) over 2 s turns 4 times; the proposal's ramp never.
     rs = RunSet("x", Path("."), (
@@ -385,6 +433,18 @@ def test_impact_slow_verdict(rec, verdict):
     m, _, v, _ = _claim("fig8_slow")(_impact_set(rec))
     assert v == verdict
     assert 0.0 <= m.values["impact_recovery_s@180"] - rec[180.0] < 1.01e-3
+    assert m.values["pre_impact_error_deg@180"] == 0.0
+
+
+def test_impact_on_a_loop_that_has_not_settled_is_not_measured():
+    import fjr_mj.reproduce as rp
+
+    rs = RunSet("x", Path("."), tuple(
+        _response_run(PROPOSAL, tg, tau=0.5, impacts=_IMPACT, pre_error_deg=err)
+        for tg, err in ((60.0, 0.0), (90.0, 1.7))
+    ))  # fmt: skip
+    with pytest.raises(rp._Missing, match="had not settled"):
+        _claim("fig8_fast")(rs)
 
 
 def test_robustness_verdict_holds_and_partly():
@@ -439,6 +499,14 @@ _DESIGNED = [-6.0 + 0j] * 4
         ("exact", 2.0, _DESIGNED, [-3.33 / 1.2 + 0j], PARTLY),
         ("exact", 0.0, [*_DESIGNED, -2.0 + 0j], [], FAILS),
         ("paper", 2.0, [*_DESIGNED, -2.0 + 0j], [], HOLDS),
+        # poles in the band, but none of the designed four kept (the paper loop as measured)
+        (
+            "paper",
+            2.0,
+            [-1.7 + 0j, -0.87 + 1.82j, -0.87 - 1.82j, -189.0 + 0j],
+            [-3.33 / 1.2 + 0j],
+            PARTLY,
+        ),
         ("paper", 2.0, _DESIGNED, [], PARTLY),
         ("paper", 0.0, _DESIGNED, [-3.33 / 1.2 + 0j], PARTLY),
         ("paper", 0.0, _DESIGNED, [], FAILS),
@@ -459,11 +527,13 @@ def test_frequency_response_verdict(monkeypatch, mode, gain_db, poles, zeros, ve
     np.testing.assert_allclose(m.values[f"{mode}_measured_vs_model_dB"], gain_db, atol=1e-6)
     n_extra = sum(1 for p in poles if abs(p + 6.0) > 1e-9 and 0.2 <= abs(p) / (2 * np.pi) <= 0.6)
     assert m.values[f"{mode}_model_extra_poles_in_band"] == n_extra
+    kept = sum(1 for p in poles if abs(p + 6.0) <= 0.02 * 6.0)
+    assert m.values[f"{mode}_model_designed_poles_kept"] == kept
 
 
 @pytest.mark.slow
 def test_full_horizon_steps_and_frequency_response(tmp_path):
-    # The full-length Fig. 5-7 and Fig. 9 scenarios (17 runs, ~20 s on 2 cores): the verdicts
+    # The full-length Fig. 5-7 and Fig. 9 scenarios (17 runs, ~25 s on 2 cores): the verdicts
     # measured when this test was written (fjr-mj reproduce, paper_sec6, hinf.py defaults).
     rep = reproduce(
         tmp_path / "full",
@@ -473,13 +543,16 @@ def test_full_horizon_steps_and_frequency_response(tmp_path):
     )
     rows = {c.key: c for c in rep.claims}
     assert rows["fig5_settling"].verdict == HOLDS
-    assert rows["fig9_paper"].verdict == HOLDS
+    # the paper loop has the poles near 0.3 Hz and the zero at K/D, but none of the designed four
+    assert rows["fig9_paper"].verdict == PARTLY
+    assert rows["fig9_paper"].measured["paper_model_designed_poles_kept"] == 0.0
     assert rows["fig9_exact"].verdict == PARTLY
-    # Fig. 9: the measurement agrees with the python-control linearisation of the same loop
-    # (the multisine is 0.5° per component, so nonlinearity stays small): within 0.5 dB for the
-    # exact loop; the paper loop's fast pole (~30 Hz) and the held voltage leave ~3-4 dB at 3 Hz.
-    assert rows["fig9_exact"].measured["exact_measured_vs_model_dB"] < 0.5
-    assert rows["fig9_paper"].measured["paper_measured_vs_model_dB"] < 6.0
+    # Fig. 9: fitted from 8 s, the measurement agrees with the python-control linearisation of
+    # the same loop (the multisine is 0.5° per component, so nonlinearity stays small) to 0.1 dB
+    # for both loops; fitted from 2 s the paper loop's slow poles are still ringing.
+    assert rows["fig9_exact"].measured["exact_measured_vs_model_dB"] < 0.1
+    assert rows["fig9_paper"].measured["paper_measured_vs_model_dB"] < 0.1
+    assert rows["fig9_paper"].measured["paper_measured_vs_model_dB_fit_from_2s"] > 0.5
 
 
 def test_robustness_table_counts_diverged_and_unsettled_runs():
