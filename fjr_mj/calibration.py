@@ -530,10 +530,19 @@ def calibrate(scenario: Any) -> dict[int, Calibrated]:
                 if srch.rounds >= MAX_ROUNDS:
                     pts, _, _ = srch.branch()
                     near = min((m for _, m in pts), key=lambda m: abs(m - plan.target))
+                    below = [(x, m) for x, m in pts if m < plan.target]
+                    above = [(x, m) for x, m in pts if m > plan.target]
+                    jump = ""
+                    if below and above:
+                        (xa, ma), (xb, mb) = below[-1], above[0]
+                        jump = (
+                            f"; it jumps from {_fmt(ma)} to {_fmt(mb)} between "
+                            f"× {srch.factor(xa):.6g} and × {srch.factor(xb):.6g}"
+                        )
                     raise _Unreachable(
                         f"controller {srch.label!r}: no {plan.metric} within "
                         f"{100 * plan.tolerance:g} % of {plan.target:g} after {MAX_ROUNDS} "
-                        f"rounds (nearest {_fmt(near)})"
+                        f"rounds (nearest {_fmt(near)}{jump})"
                     )
                 nxt[i] = srch.next_candidates(plan.metric)
             except _Unreachable as e:

@@ -134,8 +134,10 @@ HIGH_OVERSHOOT_PCT, OVERSHOOT_MARGIN_PCT = 10.0, 5.0
 #: "Delay" (Fig. 5): the comparator reaches 90 % of the step (and, for HOLDS, 50 %) later than
 #: the proposal, by more than this, s (50 control periods).
 LAG_MARGIN_S = 0.05
-#: Two peak voltages within this relative difference are equal (e.g. both at a limit).
-PEAK_EQUAL_REL = 0.01
+#: "Larger" / "more" (Fig. 6 IAE, Fig. 7 voltage variation and peaks): by more than this,
+#: relative; closer numbers are equal (e.g. two peaks at one voltage limit, or calibrated to one
+#: target within its 1 % tolerance).
+COMPARE_REL = 0.05
 #: A measured frequency response "differs from theory" beyond these, dB / deg.
 FRF_DEV_DB, FRF_DEV_DEG = 1.0, 10.0
 #: "Around 0.3 and 0.45 Hz": the band searched for extra poles and zeros, Hz.
@@ -266,6 +268,11 @@ def _metric(run: RunData, key: str) -> float | None:
 def _settling(run: RunData) -> float | None:
     """Settling time, None unless the run completed and settled."""
     return _metric(run, "settling_time_s") if run.status == "completed" else None
+
+
+def _more(a: float, b: float) -> bool:
+    """a is larger than b by more than :data:`COMPARE_REL` (relative)."""
+    return a > b * (1.0 + COMPARE_REL)
 
 
 def _need(v: float | None, run: RunData) -> float:
@@ -485,15 +492,16 @@ def _claim_fig6_error(rs: RunSet) -> tuple[_Measure, str, str, str]:
         f"{fmt(vals[('proposal', 180.0)])}; at 90°: {COMPARATOR} "
         f"{fmt(vals[('comparator', 90.0)])}, {PROPOSAL} {fmt(vals[('proposal', 90.0)])}"
     )
-    hi180 = vals[("comparator", 180.0)] > vals[("proposal", 180.0)]
-    lo90 = vals[("comparator", 90.0)] < vals[("proposal", 90.0)]
+    hi180 = _more(vals[("comparator", 180.0)], vals[("proposal", 180.0)])
+    lo90 = _more(vals[("proposal", 90.0)], vals[("comparator", 90.0)])
+    by = f"by more than {100 * COMPARE_REL:g} %"
     if hi180 and lo90:
-        return m, text, HOLDS, "larger error at 180°, smaller at 90° for the comparator"
+        return m, text, HOLDS, f"larger error at 180°, smaller at 90° for the comparator ({by})"
     if hi180 or lo90:
         ok = "larger at 180°" if hi180 else "smaller at 90°"
         bad = "not smaller at 90°" if hi180 else "not larger at 180°"
-        return m, text, PARTLY, f"the comparator's error is {ok} but {bad}"
-    return m, text, FAILS, "neither part of the claim"
+        return m, text, PARTLY, f"the comparator's error is {ok} but {bad} ({by})"
+    return m, text, FAILS, f"neither part of the claim ({by})"
 
 
 def _claim_fig7_voltage(rs: RunSet) -> tuple[_Measure, str, str, str]:
@@ -519,19 +527,24 @@ def _claim_fig7_voltage(rs: RunSet) -> tuple[_Measure, str, str, str]:
             f", {PROPOSAL} {fmt(m.values['voltage_turns_proposal@180'])}"
         )
     pk_c, pk_p = out[("comparator", "pk")], out[("proposal", "pk")]
-    equal_pk = abs(pk_c - pk_p) <= PEAK_EQUAL_REL * max(pk_c, pk_p)
-    more_tv = out[("comparator", "tv")] > out[("proposal", "tv")]
-    more_pk = pk_c > pk_p and not equal_pk
+    equal_pk = not _more(pk_c, pk_p) and not _more(pk_p, pk_c)
+    more_tv = _more(out[("comparator", "tv")], out[("proposal", "tv")])
+    more_pk = _more(pk_c, pk_p)
     if more_tv and more_pk:
         return m, text, HOLDS, "the comparator's voltage varies more and peaks higher"
     if more_tv or more_pk:
         if more_tv:
-            why = "peaks no higher" if not equal_pk else "peaks the same (both at the limit)"
+            why = "peaks no higher" if not equal_pk else "peaks the same (within 5 %)"
             return m, text, PARTLY, f"the comparator's voltage varies more but {why}"
         return m, text, PARTLY, "the comparator's voltage peaks higher but varies less"
     if equal_pk:
-        return m, text, FAILS, "the proposal's voltage varies more; the peaks are equal"
-    return m, text, FAILS, "the opposite: the proposal's voltage varies more and peaks higher"
+        return m, text, FAILS, (
+            "the comparator's voltage varies no more than the proposal's; the peaks are equal "
+            f"(within {100 * COMPARE_REL:g} %)"
+        )  # fmt: skip
+    if _more(out[("proposal", "tv")], out[("comparator", "tv")]):
+        return m, text, FAILS, "the opposite: the proposal's voltage varies more and peaks higher"
+    return m, text, FAILS, "the comparator's voltage varies no more and peaks lower"
 
 
 def _recovery(m: _Measure, rs: RunSet, tg: float) -> float:
@@ -963,20 +976,26 @@ def _study_status(root: Path) -> dict[str, dict[str, Any]]:
 
 def _depends(key: str, entries: Sequence[dict[str, Any]], primary: RunSet | None,
              studies: dict[str, dict[str, Any]]) -> str:  # fmt: skip
+    """What a verdict depends on and how it moves, as sentences (no final full stop)."""
     parts: list[str] = []
     if len(entries) > 1:
         verdicts = [e["verdict"] for e in entries]
-        if len(set(verdicts)) == 1:
+        if len(set(verdicts)) > 1:
+            parts.append("; ".join(f"{e['verdict']} at {e['setting']}" for e in entries))
+        elif len({e["reason"] for e in entries}) > 1:
+            parts.append(
+                f"{verdicts[0]} under every setting run, for different reasons: "
+                + "; ".join(f"at {e['setting']}, {e['reason']}" for e in entries)
+            )
+        else:
             parts.append(
                 f"{verdicts[0]} under every setting run: "
                 + "; ".join(e["setting"] for e in entries)
             )
-        else:
-            parts.append("; ".join(f"{e['verdict']} at {e['setting']}" for e in entries))
     elif entries:
         parts.append(f"{entries[0]['verdict']} at {entries[0]['setting']}")
     if key in CLAIM_NOTES:
-        parts.append("it depends on " + CLAIM_NOTES[key])
+        parts.append("It depends on " + CLAIM_NOTES[key])
     if key.startswith("fig9") and entries and entries[0]["measured"]:
         mode = "paper" if key == "fig9_paper" else "exact"
         v = entries[0]["measured"]
@@ -984,7 +1003,7 @@ def _depends(key: str, entries: Sequence[dict[str, Any]], primary: RunSet | None
         short_db = v.get(f"{mode}_measured_vs_model_dB_fit_from_{FRF_SHORT_SETTLE_S:g}s")
         if long_db is not None and short_db is not None:
             parts.append(
-                f"it depends on the fit window: from {fmt(v[f'{mode}_fit_from_s'])} s the "
+                f"It depends on the fit window: from {fmt(v[f'{mode}_fit_from_s'])} s the "
                 f"measurement and the linearised loop agree within {fmt(long_db)} dB, from "
                 f"{FRF_SHORT_SETTLE_S:g} s within {fmt(short_db)} dB (the start's transient)"
             )
@@ -992,16 +1011,16 @@ def _depends(key: str, entries: Sequence[dict[str, Any]], primary: RunSet | None
         labels = list(FRF_LABELS.values()) if key.startswith("fig9") else [PROPOSAL, COMPARATOR]
         as_run = _as_run(primary, labels)
         if as_run:
-            parts.append(f"measured with {as_run}")
+            parts.append(f"Measured with {as_run}")
     for name in CLAIM_STUDIES.get(key, ()):
         what = next(w for n, _, _, w in STUDIES if n == name)
         st = studies.get(name, {})
         status = str(st.get("status", NOT_MEASURED))
-        if status == "measured":
-            parts.append(f"how it moves with {what}: figures/{name}.png (rows in "
-                         f"studies/{name}.json)")  # fmt: skip
+        if status.startswith("measured"):
+            parts.append(f"How it moves with {what}: the study {name} (figures/{name}.png, rows "
+                         f"in studies/{name}.json)")  # fmt: skip
         else:
-            parts.append(f"how it moves with {what}: {status}")
+            parts.append(f"How it moves with {what}: {status}")
     return ". ".join(parts)
 
 
@@ -1103,7 +1122,8 @@ def run_studies(
         import fjr_mj.studies as studies_mod  # type: ignore[import-not-found]
     except ImportError as e:
         studies_mod = None
-        missing = f"{NOT_MEASURED}: needs fjr_mj.studies (not importable here: {e})"
+        missing = f"{NOT_MEASURED}: needs fjr_mj.studies, which is not importable here"
+        say(f"reproduce: no studies ({e})")
     for name, fn_name, plot_name, _ in chosen:
         rows: Any = None
         if quick:
@@ -1402,7 +1422,9 @@ def write_figures(runs_root: str | Path, fig_dir: str | Path) -> list[Path]:
                                     targets=[180.0], overlay=True,
                                     title=f"Fig. 7 {what}: motor voltage, 180° "
                                     f"({_PAIR_NOTE})"))  # fmt: skip
-    sets = [(f"{f}: {_setting_label(rs)}", rs) for f in STEP_SETTINGS
+    import textwrap
+
+    sets = [(textwrap.fill(f"{f}: {_setting_label(rs)}", 48), rs) for f in STEP_SETTINGS
             if (rs := rs_of(f)) is not None]  # fmt: skip
     if len(sets) > 1:
         out.append(_save(effort_figure(sets), figs / "matched_effort_steps.png"))
@@ -1559,10 +1581,12 @@ def _rules() -> list[str]:
         "first): DOES NOT HOLD, whatever happens at 50 %. Settling times are shown but do not "
         "count: a later settling after an earlier rise is overshoot and tail (claim 2), not "
         "delay.",
-        "- Tracking error (Fig. 6): IAE = ∫|q_ref − q| dt (`iae_rad_s`).",
+        "- Tracking error (Fig. 6): IAE = ∫|q_ref − q| dt (`iae_rad_s`); larger or smaller = by "
+        f"more than {100 * COMPARE_REL:g} %.",
         "- Voltage (Fig. 7): total variation Σ|ΔV| (`voltage_tv_V`) and peak |V| "
-        f"(`peak_voltage_V`; peaks within {100 * PEAK_EQUAL_REL:g} % are equal, e.g. both at a "
-        "voltage limit); direction reversals of V are shown for information.",
+        f"(`peak_voltage_V`); more or larger = by more than {100 * COMPARE_REL:g} %, so that two"
+        " peaks at one voltage limit, or calibrated to one target, are equal. Direction "
+        "reversals of V are shown for information.",
         f"- Impact recovery (Fig. 8): each run starts at rest at its set-point "
         f"(`initial.at_reference`) and is hit by 3 N m for 50 ms at t = 1 s (the paper gives no"
         f" size; see the scenario file); recovery = time from the impact until |q − q_ref| "
@@ -1682,6 +1706,9 @@ def write_markdown(out_dir: str | Path) -> Path:
         except ReportError:
             return None
 
+    L += _settings_section(
+        rs_of("fig05_07_steps"), rs_of("fig05_07_matched"), rs_of("fig05_07_drive")
+    )
     L += ["## Matched effort: the calibration", ""]
     rs_m = rs_of("fig05_07_matched")
     err = _folder_error(root, "fig05_07_matched")
@@ -1762,6 +1789,56 @@ def write_markdown(out_dir: str | Path) -> Path:
     path = out / "REPRODUCTION.md"
     path.write_text("\n".join(L), encoding="utf-8")
     return path
+
+
+def _settings_section(
+    default: RunSet | None, matched: RunSet | None, drive: RunSet | None
+) -> list[str]:
+    """Why the alternative settings are what they are (numbers from the paper_sec6 preset)."""
+    from fjr_mj.params import preset
+
+    p = preset("paper_sec6", 1)
+    link, mot = p.links[0], p.motors[0]
+    tau = link.mass * p.world.gravity * link.com
+    hold = mot.resistance * tau / mot.torque_constant
+    L = ["## The settings", ""]
+    lim = None
+    for r in drive.runs if drive is not None else ():
+        v = ((r.overrides or {}).get("set") or {}).get("motor.voltage_limit")
+        if v is not None:
+            lim = float(v)
+            break
+    if lim is not None:
+        L.append(
+            f"- **The {fmt(lim)} V drive** (`fig05_07_drive`): the same motor (Km = "
+            f"{fmt(mot.torque_constant)} N m/A, R = {fmt(mot.resistance)} Ω, Kb = "
+            f"{fmt(mot.backemf_constant)} V s/rad) saturating at {fmt(lim)} V, the common "
+            f"industrial DC supply. Holding the arm horizontal takes R m g lc / Km = "
+            f"{fmt(hold)} V, so the limit is {fmt(lim / hold)}× that: a stall torque of "
+            f"{fmt(mot.torque_constant * lim / mot.resistance)} N m against at most "
+            f"{fmt(tau)} N m of gravity. Its no-load speed, {fmt(lim / mot.backemf_constant)} "
+            f"rad/s, still allows a 180° move well within the paper's 5 s. Every default asks "
+            f"for more on the 180° step, so every controller saturates and peaks at "
+            f"{fmt(lim)} V: the drive matches their peak effort."
+        )
+    cal = next((r.calibration for r in matched.runs if r.calibration), None) if matched else None
+    if cal is not None:
+        spend = ""
+        peaks = [(pk, r.controller) for r in (default.select(target_deg=180.0) if default else [])
+                 if (pk := _metric(r, "peak_voltage_V")) is not None]  # fmt: skip
+        if peaks:
+            (lo, a), (hi, b) = min(peaks), max(peaks)
+            spend = (f" At their defaults the controllers spend from {fmt(lo)} V (`{a}`) to "
+                     f"{fmt(hi)} V (`{b}`) there.")  # fmt: skip
+        L.append(
+            f"- **Matched effort** (`fig05_07_matched`): every controller calibrated to a "
+            f"{fmt(float(cal['target']))} V peak on the nominal plant's 180° step, then run "
+            f"at 90°, 120° and 180° with those settings.{spend} The level is chosen in "
+            "`scenarios/paper/fig05_07_matched.yaml`: the lowest round one every controller "
+            "reached when it was written, `fl_hinf`'s peak at 180° having a floor near 125 V "
+            "(at γ = 20 it turns back up beyond r ≈ 0.018)."
+        )
+    return [*L, ""] if len(L) > 2 else []
 
 
 def _claim_from_json(d: dict[str, Any]) -> Claim:

@@ -279,3 +279,10 @@ def test_a_calibration_is_cached_per_process(tmp_path, monkeypatch):
     first = cal.calibrate(scn)
     n = len(calls)
     assert cal.calibrate(scn) == first and len(calls) == n
+
+
+def test_a_metric_that_jumps_over_the_target_fails_after_the_last_round(tmp_path, monkeypatch):
+    # e.g. an impact's response reaching a voltage limit above some gain: no value near 20
+    _fake(monkeypatch, lambda s: 10.0 * s if s < 1.5 else 24.0)
+    with pytest.raises(ScenarioError, match=r"after 12 rounds \(nearest .* it jumps from 1"):
+        cal.calibrate(_pd(tmp_path, 20.0))

@@ -380,7 +380,7 @@ def test_tracking_error_verdict(iae, verdict):
 @pytest.mark.parametrize(
     ("tv_c", "peak_c", "verdict"),
     [(50.0, 30.0, HOLDS), (50.0, 10.0, PARTLY), (5.0, 30.0, PARTLY), (5.0, 10.0, FAILS),
-     (50.0, 20.1, PARTLY), (5.0, 20.1, FAILS)],  # peaks within 1 %: equal, e.g. at a limit
+     (50.0, 20.9, PARTLY), (5.0, 20.9, FAILS), (20.5, 30.0, PARTLY)],  # within 5 %: equal
 )  # fmt: skip
 def test_voltage_verdict(tv_c, peak_c, verdict):
     # The comparator's voltage 10 sin(2π t) over 2 s turns 4 times; the proposal's ramp never.
