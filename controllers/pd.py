@@ -80,8 +80,26 @@ class PDController(BatchControllerBase):
                 theta_d, v_hold = self.setpoint(q_d)
             self._theta_d, self._v_hold = theta_d, v_hold
             self._cache_key = key
-        # Same operations, in the same order, as the former per-motor scalar law.
-        return self._kp * (self._theta_d - meas.theta) - self._kd * meas.dtheta + self._v_hold
+        kp, kd = self._kp, self._kd
+        if self.nsim == 1:
+            # A single run (the batch of one): the same operations, in the same order, on
+            # Python floats, ~2x cheaper than four numpy operations on (1, n) arrays and
+            # IEEE-identical to them elementwise (tests/test_batch_controllers.py compares).
+            return np.array(
+                [
+                    [
+                        kp * (td - th) - kd * dth + vh
+                        for td, th, dth, vh in zip(
+                            self._theta_d[0].tolist(),
+                            meas.theta[0].tolist(),
+                            meas.dtheta[0].tolist(),
+                            self._v_hold[0].tolist(),
+                            strict=True,
+                        )
+                    ]
+                ]
+            )
+        return kp * (self._theta_d - meas.theta) - kd * meas.dtheta + self._v_hold
 
     def info(self) -> dict[str, Any]:
         return {"type": "pd", **asdict(self.settings)}

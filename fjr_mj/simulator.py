@@ -413,7 +413,9 @@ class BatchSimulator:
         # would run alone. Models whose sizes differ (not one structure after all) fall back to
         # one model per simulation (set_models), on a persistent MjData each.
         fields = _differing_fields(list(compiled.values())) if len(compiled) > 1 else {}
-        persistent = fields is None
+        # persistent: one MjData per simulation, no state copies in and out of a shared one
+        # per call; measured cheaper for a single run, more memory traffic for many
+        persistent = fields is None or self.nsim == 1
         self.batch = mujoco.batch.Batch(self.model, self.nsim, self.nthread, persistent=persistent)
         if fields is None:
             self.batch.set_models(self.models)
@@ -565,9 +567,20 @@ class BatchSimulator:
                     reasons[i] = why(i) if callable(why) else why
             ids_alive = np.flatnonzero(alive).astype(np.int32)
 
+        # The binding's own call, skipping the wrapper's id validation (ids_alive is built
+        # here: sorted, unique, int32) — a few µs per control step, as much as a small
+        # controller costs; the wrapper's failure report is kept.
+        raw = getattr(getattr(b, "_b", None), "step", None)
+        stage_none = int(mujoco.mjtStage.mjSTAGE_NONE)
+
         def advance(nstep: int) -> None:
             try:
-                step(ids_alive, nstep)
+                if raw is None:  # pragma: no cover - another binding layout
+                    step(ids_alive, nstep)
+                else:
+                    nfail = raw(ids_alive, nstep, stage_none)
+                    if nfail:
+                        b._check(ids_alive, nfail)
             except mujoco.batch.SimulationError as e:
                 t0, t1 = k * dt, (k + 1) * dt
                 kill(
