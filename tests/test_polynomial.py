@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 
 import numpy as np
 import pytest
@@ -188,13 +187,21 @@ def test_from_kron_and_from_monomials() -> None:
     np.testing.assert_allclose(q.coef, p.coef, **EXACT)
 
 
-def test_speed_n4_degree8() -> None:
-    # a single-link FJR-style expression in 4 states to degree 8 (not a benchmark; a loose guard)
-    start = time.perf_counter()
+def test_fjr_style_expression_n4_degree8_is_its_taylor_series() -> None:
+    # A single-link FJR-style expression in 4 states to degree 8 (its cost is the HJI
+    # benchmark's business): at |x| ≤ 0.1 the truncated series matches the function to the
+    # first omitted terms, O(|x|⁹) ≈ 1e-9 (coefficients of sin/cos ≤ 1), and the Kronecker
+    # form evaluates to the same number.
     x = variables(4, 8)
     expr = (x.dot([1.0, 0.0, 0.5, 0.0]) + 0.2).sin() * x[1] ** 2 + x[3] * x[0].cos()
-    expr.to_kron(8)
-    assert time.perf_counter() - start < 5.0
+    kron = {k: expr.to_kron(k) for k in range(1, 9)}  # no constant term here
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        pt = rng.uniform(-0.1, 0.1, 4)
+        exact = math.sin(pt[0] + 0.5 * pt[2] + 0.2) * pt[1] ** 2 + pt[3] * math.cos(pt[0])
+        np.testing.assert_allclose(expr(pt), exact, rtol=0, atol=1e-8)
+        via_kron = sum(kron_eval(c, pt, k) for k, c in kron.items())
+        np.testing.assert_allclose(via_kron, expr(pt), rtol=0, atol=1e-14)
 
 
 def test_reciprocal_sqrt_and_division() -> None:
