@@ -1,6 +1,7 @@
 """The ``fjr-mj`` command line: run scenarios, list what is built in, benchmark.
 
-    fjr-mj run SCENARIO --out DIR [--workers N] [--duration S] [--no-recording]
+    fjr-mj run SCENARIO --out DIR [--workers N | --executor WHERE] [--resume | --overwrite]
+               [--batch-size N] [--duration S] [--no-recording]
     fjr-mj check SCENARIO                 validate and list the runs, run nothing
     fjr-mj list                           models, presets, controllers, scenarios
     fjr-mj view MODEL_OR_SCENARIO [--run ID]  MuJoCo's interactive viewer, friction on
@@ -9,7 +10,9 @@
     fjr-mj reproduce [--out DIR] [--quick]  the paper's §6: runs, figures, REPRODUCTION.md
 
 Exit status: 0 when every run completed or diverged (a diverged run is a result), 1 when a run
-crashed with an internal error, 2 for bad input (the message on stderr, no traceback).
+crashed with an internal error, writing the outputs failed part way, or runs were left unrun,
+2 for bad input or an unusable --out (the message on stderr, no traceback, nothing run), 130
+or 143 when SIGINT or SIGTERM stopped a sweep (finished runs kept; --resume continues).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ import importlib.resources
 import json
 import os
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -75,6 +77,33 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="S",
         help="override duration_s (quick looks; later impacts are dropped)",
+    )
+    r.add_argument(
+        "--executor",
+        default=None,
+        metavar="WHERE",
+        help="run the batches on Dask: dask-local[:N] (a LocalCluster of N processes on "
+        "127.0.0.1) or tcp://HOST:PORT (a running scheduler); needs fjr-mj[dask]",
+    )
+    r.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        metavar="N",
+        help="runs stepped together per batch (default: up to 64); a batch in progress when "
+        "the sweep is interrupted is lost",
+    )
+    r.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the scenario in DIR: simulate only runs missing, failed, not run, or "
+        "changed since (by content hash)",
+    )
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace another scenario's outputs in DIR (removes only the files its manifest "
+        "lists)",
     )
     r.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
@@ -185,9 +214,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FjrError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         print("interrupted", file=sys.stderr)
-        return 130
+        return int(getattr(e, "exit_status", 130))
     return EXIT_BAD_INPUT  # pragma: no cover
 
 
@@ -276,52 +305,101 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: Runs listed one by one on stderr per status (diverged, failed); the rest are counted.
+STDERR_RUNS = 10
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from fjr_mj.sweep import format_table, run_all, write_outputs
+    from fjr_mj.executors import open_executor, parse_executor
+    from fjr_mj.sweep import FAILED, NOT_RUN, format_table, run_sweep
+
+    def bad(msg: str) -> int:
+        print(f"error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
     if args.workers is not None and args.workers < 1:
-        print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return bad(f"--workers: expected a positive number, got {args.workers}")
+    if args.batch_size is not None and args.batch_size < 1:
+        return bad(f"--batch-size: expected a positive number of runs, got {args.batch_size}")
     if args.duration is not None and not args.duration > 0:
-        print(
-            f"error: --duration: expected a positive number of seconds, got {args.duration}",
-            file=sys.stderr,
-        )
-        return EXIT_BAD_INPUT
+        return bad(f"--duration: expected a positive number of seconds, got {args.duration}")
+    if args.resume and args.overwrite:
+        return bad("--resume and --overwrite exclude each other")
+    if args.executor is not None and args.workers is not None:
+        return bad("--workers is for local processes; with --executor use dask-local:N")
+    dask = parse_executor(args.executor) if args.executor is not None else None
     scn, specs = _load(args.scenario, args.duration)
     name = scn.resolved().name
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        print(f"error: --out {out}: cannot create the folder: {e.strerror}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     workers = args.workers if args.workers is not None else 1
     if not args.quiet:
-        where = f"{workers} processes" if workers > 1 else f"{os.cpu_count() or 1} thread(s)"
+        if dask is not None:
+            where = dask.label
+        elif workers > 1:
+            where = f"{workers} processes"
+        else:
+            where = f"{os.cpu_count() or 1} thread(s)"
         print(
             f"scenario {name!r}: {len(specs)} run(s), {scn.duration_s:g} s each, "
             f"stepped as batches on {where}",
             file=sys.stderr,
         )
-    t0 = time.perf_counter()
-    outcomes = run_all(specs, workers=workers, progress=not args.quiet)
-    wall = time.perf_counter() - t0
-    write_outputs(name, outcomes, out, recording=not args.no_recording)
+    common = dict(
+        resume=args.resume,
+        overwrite=args.overwrite,
+        batch_size=args.batch_size,
+        recording=not args.no_recording,
+        progress=not args.quiet,
+    )
+    if dask is None:
+        res = run_sweep(name, specs, out, workers=workers, **common)
+    else:
+        with open_executor(dask) as (executor, n, threads):
+            res = run_sweep(
+                name, specs, out, executor=executor, workers=n, nthread=threads, **common
+            )
     if not args.quiet:
-        print(format_table(outcomes))
-    crashed = [o for o in outcomes if o.failed]
-    for o in outcomes:
-        if o.status == "diverged":
-            print(f"{o.id}: diverged: {o.reason}", file=sys.stderr)
-    for o in crashed:
-        print(f"{o.id}: FAILED (internal error): {o.reason}", file=sys.stderr)
-        if o.traceback:
-            print(o.traceback.rstrip(), file=sys.stderr)
-    if not args.quiet:
+        print(format_table(res.records))
+    _report_runs(res.records, FAILED, "FAILED (internal error)")
+    _report_runs(res.records, "diverged", "diverged")
+    if res.failures:
+        print(
+            f"{sum(len(v) for v in res.failures.values())} run(s) failed "
+            f"({len(res.failures)} distinct failure(s)); tracebacks: {out / 'errors.log'}",
+            file=sys.stderr,
+        )
+    not_run = [r for r in res.records if r.status == NOT_RUN]
+    again = f"fjr-mj run {args.scenario} --out {out} --resume"
+    if res.state == "interrupted":
+        print(
+            f"interrupted: {len(specs) - len(not_run)} of {len(specs)} run(s) in {out}, "
+            f"{len(not_run)} not run; continue with: {again}",
+            file=sys.stderr,
+        )
+    elif res.state == "write_failed":
+        print(
+            f"error: --out {out}: {res.error}; kept the {len(specs) - len(not_run)} run(s) "
+            f"written; free some room, then: {again}",
+            file=sys.stderr,
+        )
+    elif not_run:
+        print(
+            f"error: {len(not_run)} run(s) not run ({not_run[0].reason}); continue with: {again}",
+            file=sys.stderr,
+        )
+    elif not args.quiet:
+        kept = f" ({res.kept} kept from before, {res.simulated} simulated)" if res.kept else ""
         extra = "" if args.no_recording else f"; view: rerun {out / 'recording.rrd'}"
-        print(f"wrote {out} in {wall:.1f} s{extra}", file=sys.stderr)
-    return EXIT_RUN_FAILED if crashed else EXIT_OK
+        print(f"wrote {out} in {res.wall_s:.1f} s{kept}{extra}", file=sys.stderr)
+    return res.exit_status
+
+
+def _report_runs(records: Sequence[Any], status: str, label: str) -> None:
+    hit = [r for r in records if r.status == status]
+    for r in hit[:STDERR_RUNS]:
+        print(f"{r.id}: {label}: {r.reason}", file=sys.stderr)
+    if len(hit) > STDERR_RUNS:
+        print(f"... and {len(hit) - STDERR_RUNS} more {status} run(s)", file=sys.stderr)
 
 
 def _settings_text(cls: type) -> str:

@@ -1,48 +1,77 @@
 """Running the runs of a scenario as batches, and the files they produce (``summary.json``,
-``<id>.npz``, the metrics table).
+``<id>.npz``, ``errors.log``, the metrics table).
 
 The runs that share one model structure (link count, timestep, control period, integrator,
 duration) step together in a :class:`~fjr_mj.simulator.BatchSimulator`: each with its own plant
 parameters, initial state, reference and impacts, every distinct controller (type and settings;
 always designed on the nominal model) evaluated once per control step for all of its runs.
 :func:`run_batch` is a pure function of its :class:`~fjr_mj.scenario.RunSpec` list, so results
-do not depend on how runs are grouped or where a batch runs: :func:`run_all` in a
-ProcessPoolExecutor, or on any Executor, returns exactly what one process does. An exception
-inside a run becomes a ``failed`` outcome with its reason; the other runs go on (a batch whose
-controller raises is rerun one run at a time, so that only the run that raised fails).
+do not depend on how runs are grouped or where a batch runs: in this process, in a
+:class:`~fjr_mj.pool.WorkerPool` of processes, or on any Executor (a Dask cluster's included).
+An exception inside a run becomes a ``failed`` outcome with its reason; the other runs go on (a
+batch whose controller raises is rerun one run at a time, so that only the run that raised
+fails). A batch whose worker dies, or whose task raises, is retried once run by run.
+
+:func:`run_sweep` (``fjr-mj run``) writes each batch's runs as soon as the batch finishes and
+keeps only their summary entries, so memory is bounded by one batch per worker whatever the
+sweep's size; it stops cleanly on SIGINT or SIGTERM and resumes by run hash
+(:mod:`fjr_mj.runhash`, :mod:`fjr_mj.outdir`).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import dataclasses
 import json
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fjr_mj.metrics import compute_metrics
+from fjr_mj.outdir import (
+    OutputFolder,
+    OutputWriteError,
+    atomic_path,
+    atomic_write,
+    atomic_write_text,
+)
+from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec, _jsonable
 
 __all__ = [
     "RunOutcome",
+    "RunRecord",
+    "SweepResult",
+    "Interrupted",
     "ARRAY_NAMES",
+    "COMPLETED",
+    "DIVERGED",
+    "FAILED",
+    "NOT_RUN",
     "run_one",
     "run_batch",
     "batch_key",
+    "iter_chunks",
     "run_all",
     "run_meta",
     "save_npz",
+    "load_npz_result",
     "summary",
     "write_summary",
     "format_table",
     "write_outputs",
+    "estimate_bytes",
+    "run_sweep",
     "run_scenario",
 ]
 
@@ -58,7 +87,7 @@ ARRAY_NAMES = (
     "q_ref",
 )
 
-COMPLETED, DIVERGED, FAILED = "completed", "diverged", "failed"
+COMPLETED, DIVERGED, FAILED, NOT_RUN = "completed", "diverged", "failed", "not run"
 
 
 @dataclass(frozen=True)
@@ -67,11 +96,12 @@ class RunOutcome:
 
     Attributes:
         spec: the run.
-        status: ``completed``, ``diverged`` (a result: the loop blew up) or ``failed`` (an
-            exception inside the run: a bug or an unforeseen input).
-        reason: why it diverged or failed (None when completed).
-        metrics: :func:`fjr_mj.metrics.compute_metrics` (None when failed).
-        result: the :class:`~fjr_mj.simulator.SimResult` (None when failed).
+        status: ``completed``, ``diverged`` (a result: the loop blew up), ``failed`` (an
+            exception inside the run: a bug or an unforeseen input) or ``not run`` (it never
+            ran: the sweep stopped, or the executor broke before it).
+        reason: why it diverged, failed or did not run (None when completed).
+        metrics: :func:`fjr_mj.metrics.compute_metrics` (None when failed or not run).
+        result: the :class:`~fjr_mj.simulator.SimResult` (None when failed or not run).
         controller_info: the controller's ``info()`` (None when it could not be built).
         traceback: the formatted traceback of a failed run.
         wall_s: wall-clock time of the run, s.
@@ -261,6 +291,10 @@ def _impacts(spec: RunSpec) -> tuple[Any, ...]:
     )
 
 
+def _not_run(spec: RunSpec, reason: str) -> RunOutcome:
+    return RunOutcome(spec, NOT_RUN, reason, None, None, None)
+
+
 def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
     """Runs grouped by :func:`batch_key` (first-seen order), each group cut into chunks."""
     groups: dict[Any, list[RunSpec]] = {}
@@ -272,18 +306,163 @@ def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
     return out
 
 
+#: Bytes of logged arrays one batch may hold while it runs (bounds a chunk's size).
+BATCH_LOG_BYTES = 64 * 2**20
+#: Runs per batch at most by default: a batch in progress when a sweep is interrupted is lost,
+#: and a batch holds its runs' arrays in memory until it is written.
+MAX_BATCH_RUNS = 64
+
+
 def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
-    """Runs per batch such that one batch's logs stay near :data:`BATCH_LOG_BYTES`."""
+    """Runs per batch: at most :data:`MAX_BATCH_RUNS`, and few enough that one batch's logs
+    stay near :data:`BATCH_LOG_BYTES`."""
     if not specs:
         return 1
     s = specs[0]
     samples = max(1, round(s.duration_s / s.control_dt_s))
     per_run = samples * 5 * s.n_links * 8  # positions, speeds (2n each) and commands (n)
-    return int(max(1, min(len(specs), BATCH_LOG_BYTES // per_run)))
+    return int(max(1, min(len(specs), MAX_BATCH_RUNS, BATCH_LOG_BYTES // per_run)))
 
 
-#: Bytes of logged arrays one batch may hold while it runs (bounds a chunk's size).
-BATCH_LOG_BYTES = 64 * 2**20
+def _plan(specs: Sequence[RunSpec], batch_size: int | None, parallel: int) -> list[list[RunSpec]]:
+    size = batch_size if batch_size is not None else _auto_batch_size(specs)
+    if size < 1:
+        raise ValueError(f"batch_size: expected a positive number of runs, got {size}")
+    if batch_size is None and parallel > 1:
+        size = max(1, min(size, -(-len(specs) // parallel)))  # every worker busy
+    return _chunks(specs, size)
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
+def _own(chunk: list[RunSpec], outcomes: list[RunOutcome]) -> list[RunOutcome]:
+    """Outcomes that came back from another process, pointed at this process's specs."""
+    if len(outcomes) != len(chunk):
+        raise RuntimeError(f"a batch of {len(chunk)} runs gave {len(outcomes)} outcomes")
+    return [
+        o if o.spec is s else dataclasses.replace(o, spec=s)
+        for s, o in zip(chunk, outcomes, strict=True)
+    ]
+
+
+def _retry(
+    chunk: list[RunSpec], attempt: int, reason: str, tb: str | None
+) -> tuple[list[list[RunSpec]], list[RunOutcome]]:
+    """A task that died or raised: its runs again one by one (first time), else failed."""
+    if attempt == 1:
+        return [[s] for s in chunk], []
+    why = f"{reason} (also when retried alone)"
+    return [], [
+        RunOutcome(s, FAILED, why, None, None, None, traceback=tb or f"{why}\n") for s in chunk
+    ]
+
+
+def iter_chunks(
+    specs: Sequence[RunSpec],
+    *,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    batch_size: int | None = None,
+    nthread: int | None = None,
+) -> Iterator[list[RunOutcome]]:
+    """Run every spec as batches; yield each batch's outcomes as it finishes (any order).
+
+    Close the generator (``contextlib.closing``) to stop early: the local worker processes
+    are killed and an executor's pending tasks cancelled.
+
+    Args:
+        specs: the runs (from :func:`fjr_mj.scenario.expand`).
+        executor: any ``concurrent.futures.Executor`` (threads, processes, a Dask client's
+            ``get_executor()``); each task is one batch (:func:`run_batch`). Used as is and not
+            shut down. A task that raises is retried once run by run; a broken executor's
+            runs are ``not run``.
+        workers: without an executor: None or 1: every batch in this process; N > 1: a
+            :class:`~fjr_mj.pool.WorkerPool` of N processes (a dead worker costs the batch it
+            held, retried once run by run). With an executor: how many tasks it runs at once
+            (sizes the batches).
+        batch_size: runs per batch (default: see :func:`_auto_batch_size`, and at most an
+            equal share per worker).
+        nthread: threads per batch (default: one per CPU in this process, CPUs / N in a pool
+            of N, the worker's choice on an executor).
+    """
+    specs = list(specs)
+    n = workers if workers is not None else 1
+    if n < 1:
+        raise ValueError(f"workers: expected a positive number of processes, got {n}")
+    chunks = _plan(specs, batch_size, n)
+    if not chunks:
+        return
+    if executor is not None:
+        yield from _on_executor(executor, chunks, nthread)
+    elif n == 1:
+        for chunk in chunks:
+            yield run_batch(chunk, nthread=nthread)
+    else:
+        threads = nthread if nthread is not None else max(1, _cpus() // n)
+        yield from _on_pool(min(n, len(chunks)), chunks, threads)
+
+
+def _on_pool(n: int, chunks: list[list[RunSpec]], threads: int) -> Iterator[list[RunOutcome]]:
+    from fjr_mj.pool import WorkerDied, WorkerPool
+
+    tasks: dict[int, tuple[list[RunSpec], int]] = {}
+    with WorkerPool(n) as pool:
+
+        def submit(chunk: list[RunSpec], attempt: int) -> None:
+            key = len(tasks)
+            tasks[key] = (chunk, attempt)
+            pool.submit(key, run_batch, chunk, nthread=threads)
+
+        for c in chunks:
+            submit(c, 1)
+        for key, ok, value in pool.results():
+            chunk, attempt = tasks.pop(key)  # type: ignore[call-overload]
+            if ok:
+                yield _own(chunk, value)
+                continue
+            tb = None if isinstance(value, WorkerDied) else getattr(value, "traceback", None)
+            again, failed = _retry(chunk, attempt, str(value), tb)
+            for c in again:
+                submit(c, attempt + 1)
+            if failed:
+                yield failed
+
+
+def _on_executor(
+    executor: cf.Executor, chunks: list[list[RunSpec]], nthread: int | None
+) -> Iterator[list[RunOutcome]]:
+    futures: dict[cf.Future, tuple[list[RunSpec], int]] = {}
+
+    def submit(chunk: list[RunSpec], attempt: int) -> None:
+        futures[executor.submit(run_batch, chunk, nthread=nthread)] = (chunk, attempt)
+
+    try:
+        for c in chunks:
+            submit(c, 1)
+        while futures:
+            done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                chunk, attempt = futures.pop(fut)
+                try:
+                    outcomes = _own(chunk, fut.result())
+                except (cf.CancelledError, cf.BrokenExecutor) as e:
+                    why = f"not run: the executor stopped ({type(e).__name__}: {e})"
+                    outcomes = [_not_run(s, why) for s in chunk]
+                except Exception as e:  # the task itself failed (e.g. Dask's KilledWorker)
+                    tb = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+                    again, outcomes = _retry(chunk, attempt, f"{type(e).__name__}: {e}", tb)
+                    for c in again:
+                        submit(c, attempt + 1)
+                if outcomes:
+                    yield outcomes
+    finally:
+        for fut in futures:
+            fut.cancel()
 
 
 def _progress(total: int, enabled: bool):
@@ -302,69 +481,38 @@ def run_all(
     workers: int | None = None,
     progress: bool = True,
     batch_size: int | None = None,
+    nthread: int | None = None,
 ) -> list[RunOutcome]:
-    """Run every spec as batches; outcomes in spec order, identical whichever way they ran.
+    """Run every spec as batches and keep every outcome (arrays included) in memory.
+
+    For a sweep of any size written to a folder, use :func:`run_sweep`, which writes each
+    batch as it finishes and keeps only the summary.
 
     Args:
-        specs: the runs (from :func:`fjr_mj.scenario.expand`).
-        executor: any ``concurrent.futures.Executor`` (processes, threads, a cluster's); each
-            task is one batch (:func:`run_batch`). Used as is and not shut down.
-        workers: processes when no executor is given. None or 1: every batch in this process,
-            stepped on one thread per CPU; N > 1: a ProcessPoolExecutor of N processes, each
-            batch on CPUs / N threads.
+        specs, executor, workers, batch_size, nthread: as :func:`iter_chunks`.
         progress: a tqdm bar on stderr (only on a TTY and for 4 or more runs).
-        batch_size: runs per batch (default: as many as keep a batch's logs near
-            :data:`BATCH_LOG_BYTES`).
 
     Returns:
-        One RunOutcome per spec, in the order of ``specs``.
+        One RunOutcome per spec, in the order of ``specs``, identical whichever way they ran.
     """
     specs = list(specs)
-    size = batch_size if batch_size is not None else _auto_batch_size(specs)
-    if size < 1:
-        raise ValueError(f"batch_size: expected a positive number of runs, got {size}")
-    n = workers if workers is not None else 1
-    if n < 1:
-        raise ValueError(f"workers: expected a positive number of processes, got {n}")
-    if executor is None and n > 1:
-        # enough batches to keep every process busy
-        size = max(1, min(size, -(-len(specs) // n)))
-    chunks = _chunks(specs, size)
     position = {id(s): i for i, s in enumerate(specs)}
     out: list[RunOutcome | None] = [None] * len(specs)
     bar = _progress(len(specs), progress)
-
-    def done(chunk: list[RunSpec], outcomes: list[RunOutcome]) -> None:
-        for s, o in zip(chunk, outcomes, strict=True):
-            out[position[id(s)]] = o
-        if bar is not None:
-            bar.update(len(chunk))
-
     try:
-        if executor is None and n == 1:
-            for chunk in chunks:
-                done(chunk, run_batch(chunk))
-        elif executor is None:
-            threads = max(1, (os.cpu_count() or 1) // n)
-            with cf.ProcessPoolExecutor(max_workers=min(n, len(chunks) or 1)) as pool:
-                _collect(pool, chunks, done, threads)
-        else:
-            _collect(executor, chunks, done, None)
+        gen = iter_chunks(
+            specs, executor=executor, workers=workers, batch_size=batch_size, nthread=nthread
+        )
+        with contextlib.closing(gen):
+            for outcomes in gen:
+                for o in outcomes:
+                    out[position[id(o.spec)]] = o
+                if bar is not None:
+                    bar.update(len(outcomes))
     finally:
         if bar is not None:
             bar.close()
     return out  # type: ignore[return-value]
-
-
-def _collect(executor: cf.Executor, chunks: list[list[RunSpec]], done: Any, threads: Any) -> None:
-    futures = {executor.submit(run_batch, c, nthread=threads): c for c in chunks}
-    for fut in cf.as_completed(futures):
-        chunk = futures[fut]
-        try:
-            outcomes = fut.result()
-        except Exception as e:  # the executor itself failed (e.g. a worker process died)
-            outcomes = [_failed(s, e) for s in chunk]
-        done(chunk, outcomes)
 
 
 # --------------------------------------------------------------------------------------------
@@ -372,8 +520,9 @@ def _collect(executor: cf.Executor, chunks: list[list[RunSpec]], done: Any, thre
 # --------------------------------------------------------------------------------------------
 
 
-def run_meta(outcome: RunOutcome) -> dict[str, Any]:
-    """The ``meta`` of a run's npz: resolved plant params, timing, controller, reference, seed."""
+def run_meta(outcome: Any) -> dict[str, Any]:
+    """The ``meta`` of a run's npz: resolved plant params, timing, controller, reference, seed,
+    and the run's content hash (:func:`fjr_mj.runhash.run_hash`)."""
     spec = outcome.spec
     res = outcome.result
     sim_meta = dict(res.meta) if res is not None else {}
@@ -394,51 +543,85 @@ def run_meta(outcome: RunOutcome) -> dict[str, Any]:
         "mc_sample": spec.mc_sample,
         "status": outcome.status,
         "reason": outcome.reason,
+        "run_hash": run_hash(spec),
     }
     return _jsonable(meta)
 
 
 def save_npz(outcome: RunOutcome, out_dir: str | Path) -> Path | None:
-    """Write ``<id>.npz`` (arrays of :data:`ARRAY_NAMES` plus ``meta``, a JSON string).
+    """Write ``<id>.npz`` atomically (arrays of :data:`ARRAY_NAMES` plus ``meta``, a JSON
+    string): a temporary file in ``out_dir``, renamed when complete.
 
     Returns:
-        The path, or None for a failed run (it has no arrays).
+        The path, or None for a run without arrays (failed or not run).
+
+    Raises:
+        OutputWriteError: the write failed (nothing is left under the final name).
     """
     res = outcome.result
     if res is None:
         return None
     path = Path(out_dir) / f"{outcome.id}.npz"
     arrays = {name: np.asarray(getattr(res, name), dtype=float) for name in ARRAY_NAMES}
-    np.savez(path, **arrays, meta=np.array(json.dumps(run_meta(outcome))))
-    return path
+    meta = np.array(json.dumps(run_meta(outcome)))
+    return atomic_write(path, lambda f: np.savez(f, **arrays, meta=meta))
 
 
-def summary(name: str, outcomes: Sequence[RunOutcome]) -> dict[str, Any]:
+class NpzResult:
+    """A run's arrays read from its npz on each access (nothing is kept): what the recording
+    is written from, so that it never holds more than one run's arrays at a time."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def _get(self, name: str) -> Any:
+        with np.load(self.path) as z:
+            return z[name]
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return json.loads(str(self._get("meta")))
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ARRAY_NAMES:
+            return self._get(name)
+        raise AttributeError(name)
+
+
+def load_npz_result(path: str | Path) -> NpzResult:
+    """A result-like view of ``<id>.npz`` (``t``, ``q_link``, ..., ``meta``), read lazily."""
+    return NpzResult(path)
+
+
+def _entry(item: Any) -> dict[str, Any]:
+    s = item.spec
+    entry: dict[str, Any] = {
+        "id": s.id,
+        "controller": s.controller_meta(),
+        "reference": s.reference.to_meta(),
+        "overrides": s.applied(),
+        "status": item.status,
+        "reason": item.reason,
+        "metrics": item.metrics,
+    }
+    if s.mc_sample is not None:
+        entry["mc_sample"] = s.mc_sample
+    return entry
+
+
+def summary(name: str, outcomes: Sequence[Any]) -> dict[str, Any]:
     """``{"scenario": name, "runs": [{"id", "controller", "reference", "overrides", "status",
-    "reason", "metrics"}]}``."""
-    runs = []
-    for o in outcomes:
-        s = o.spec
-        entry: dict[str, Any] = {
-            "id": s.id,
-            "controller": s.controller_meta(),
-            "reference": s.reference.to_meta(),
-            "overrides": s.applied(),
-            "status": o.status,
-            "reason": o.reason,
-            "metrics": o.metrics,
-        }
-        if s.mc_sample is not None:
-            entry["mc_sample"] = s.mc_sample
-        runs.append(entry)
-    return _jsonable({"scenario": name, "runs": runs})
+    "reason", "metrics"}]}`` of RunOutcomes or RunRecords."""
+    return _jsonable({"scenario": name, "runs": [_entry(o) for o in outcomes]})
 
 
-def write_summary(name: str, outcomes: Sequence[RunOutcome], out_dir: str | Path) -> Path:
-    """Write ``summary.json`` into out_dir."""
-    path = Path(out_dir) / "summary.json"
-    path.write_text(json.dumps(summary(name, outcomes), indent=2) + "\n", encoding="utf-8")
-    return path
+def _summary_text(name: str, outcomes: Sequence[Any]) -> str:
+    return json.dumps(summary(name, outcomes), indent=2) + "\n"
+
+
+def write_summary(name: str, outcomes: Sequence[Any], out_dir: str | Path) -> Path:
+    """Write ``summary.json`` into out_dir (atomically)."""
+    return atomic_write_text(Path(out_dir) / "summary.json", _summary_text(name, outcomes))
 
 
 # Columns of the terminal table: (header, metric key, format).
@@ -452,11 +635,22 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("tv_V", "voltage_tv_V", "{:.1f}"),
     ("defl_rad", "peak_deflection_rad", "{:.3f}"),
 )
+#: Characters of a reason shown in the table (the summary keeps it whole).
+REASON_WIDTH = 72
 
 
-def format_table(outcomes: Sequence[RunOutcome]) -> str:
-    """Plain aligned text: one row per run with id, status and the key metrics ('-' = None)."""
+def _one_line(text: str, width: int = REASON_WIDTH) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def format_table(outcomes: Sequence[Any]) -> str:
+    """Plain aligned text: one row per run with id, status, the key metrics ('-' = None) and,
+    where any run has one, a one-line reason."""
     header = ["id", "status"] + [h for h, _, _ in TABLE_COLUMNS]
+    with_reason = any(o.reason for o in outcomes)
+    if with_reason:
+        header.append("reason")
     rows = [header]
     for o in outcomes:
         m = o.metrics or {}
@@ -464,21 +658,34 @@ def format_table(outcomes: Sequence[RunOutcome]) -> str:
         for _, key, fmt in TABLE_COLUMNS:
             v = m.get(key)
             row.append("-" if v is None else fmt.format(v))
+        if with_reason:
+            row.append(_one_line(o.reason) if o.reason else "")
         rows.append(row)
+    n_num = len(TABLE_COLUMNS)
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
     lines = []
     for r in rows:
         cells = [r[0].ljust(widths[0]), r[1].ljust(widths[1])]
-        cells += [c.rjust(w) for c, w in zip(r[2:], widths[2:], strict=True)]
+        cells += [c.rjust(w) for c, w in zip(r[2 : 2 + n_num], widths[2 : 2 + n_num], strict=True)]
+        cells += r[2 + n_num :]
         lines.append("  ".join(cells).rstrip())
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
 
+def _write_recording(path: Path, name: str, runs: Sequence[tuple[str, Any]]) -> Path:
+    from fjr_mj.recording import write_recording
+
+    with atomic_path(path) as tmp:
+        write_recording(tmp, runs, scenario=name)
+    return path
+
+
 def write_outputs(
     name: str, outcomes: Sequence[RunOutcome], out_dir: str | Path, *, recording: bool = True
 ) -> Path:
-    """Write ``<id>.npz`` per run, ``summary.json`` and (unless disabled) ``recording.rrd``.
+    """Write ``<id>.npz`` per run, ``summary.json`` and (unless disabled) ``recording.rrd``,
+    each atomically, from outcomes held in memory (:func:`run_sweep` streams instead).
 
     Returns:
         The output folder (created when missing).
@@ -489,10 +696,329 @@ def write_outputs(
         save_npz(o, out)
     write_summary(name, outcomes, out)
     if recording:
-        from fjr_mj.recording import write_recording
-
-        write_recording(out / "recording.rrd", [(o.id, o.result) for o in outcomes], scenario=name)
+        _write_recording(out / "recording.rrd", name, [(o.id, o.result) for o in outcomes])
     return out
+
+
+def errors_log(failures: dict[str, list[str]]) -> str:
+    """``errors.log``: each distinct failure once (its traceback), with the runs it hit."""
+    parts = []
+    for tb, ids in failures.items():
+        head = tb.strip().splitlines()[-1] if tb.strip() else "?"
+        shown = ", ".join(ids[:20]) + (f", ... ({len(ids) - 20} more)" if len(ids) > 20 else "")
+        parts.append(f"=== {head}\nruns ({len(ids)}): {shown}\n\n{tb.rstrip()}\n")
+    return "\n".join(parts)
+
+
+def estimate_bytes(specs: Sequence[RunSpec], *, recording: bool = True) -> int:
+    """A generous estimate of what the outputs of ``specs`` take on disk: per run, its
+    samples × arrays of float64 plus meta (the npz), a summary entry, and about as much again
+    for the recording."""
+    total = 0
+    for s in specs:
+        samples = round(s.duration_s / s.control_dt_s) + 1
+        arrays = 8 * samples * (1 + (len(ARRAY_NAMES) - 1) * s.n_links)
+        npz = arrays + 16_384  # meta JSON, zip headers
+        total += npz + 4_096 + (arrays if recording else 0)
+    return total + 1_000_000
+
+
+# --------------------------------------------------------------------------------------------
+# Streaming sweeps: written as they finish, interruptible, resumable
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What the summary keeps of a run once its arrays are on disk."""
+
+    spec: RunSpec
+    status: str
+    reason: str | None
+    metrics: dict[str, Any] | None
+    hash: str
+
+    @property
+    def id(self) -> str:
+        return self.spec.id
+
+    @property
+    def failed(self) -> bool:
+        return self.status == FAILED
+
+    def journal_entry(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "hash": self.hash,
+            "status": self.status,
+            "reason": self.reason,
+            "metrics": self.metrics,
+        }
+
+
+class Interrupted(KeyboardInterrupt):
+    """A sweep stopped by SIGINT or SIGTERM; ``exit_status`` is 128 + the signal number."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread, once; inside
+    :meth:`deferred` (while a finished batch is written) the raise waits for the block's end."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.signum: int | None = None
+        self._raised = False
+        self._depth = 0
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if self.enabled:
+            for s in self.SIGNALS:
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old.clear()
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            return  # one stop is enough; the cleanup is short
+        self.signum = signum
+        if self._depth == 0:
+            self._raised = True
+            raise Interrupted(signum)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if self._depth == 0 and self.signum is not None and not self._raised:
+            self._raised = True
+            raise Interrupted(self.signum)
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        records: one RunRecord per spec, in order (``not run`` for those it did not reach).
+        state: ``done``; ``interrupted`` (``signum`` says by what); ``write_failed`` (writing
+            into the folder failed, ``error`` says how); ``executor_failed`` (the executor
+            broke: some runs are ``not run``).
+        kept: runs kept from the folder (``resume``) rather than simulated.
+        simulated: runs simulated this time (finished ones).
+        out_dir: the folder.
+        wall_s: seconds.
+    """
+
+    records: list[RunRecord]
+    state: str
+    out_dir: Path
+    kept: int = 0
+    simulated: int = 0
+    signum: int | None = None
+    error: str | None = None
+    wall_s: float = 0.0
+    failures: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def exit_status(self) -> int:
+        """0 when every run completed or diverged, 128 + signal when interrupted, 1 when a run
+        failed, a write failed or runs were left unrun."""
+        if self.state == "interrupted" and self.signum is not None:
+            return 128 + self.signum
+        if self.state != "done" or any(r.status in (FAILED, NOT_RUN) for r in self.records):
+            return 1
+        return 0
+
+
+#: Seconds between rewrites of summary.json while a sweep runs (and at its end).
+SUMMARY_INTERVAL_S = 1.0
+
+
+class _Writer:
+    """Writes each finished batch into the folder, keeps the summary entries."""
+
+    def __init__(
+        self, folder: OutputFolder, name: str, specs: list[RunSpec], hashes: list[str],
+        kept: dict[str, dict[str, Any]],
+    ) -> None:  # fmt: skip
+        self.folder, self.name = folder, name
+        self.position = {id(s): i for i, s in enumerate(specs)}
+        self.records: list[RunRecord] = []
+        for s, h in zip(specs, hashes, strict=True):
+            e = kept.get(s.id)
+            if e is not None:
+                self.records.append(RunRecord(s, e["status"], e.get("reason"), e.get("metrics"), h))
+            else:
+                self.records.append(RunRecord(s, NOT_RUN, "not run yet", None, h))
+        self.failures: dict[str, list[str]] = {}
+        self.simulated = 0
+        self._last_flush = 0.0
+
+    def add(self, outcomes: Sequence[RunOutcome]) -> None:
+        for o in outcomes:
+            i = self.position[id(o.spec)]
+            if o.result is not None:
+                save_npz(o, self.folder.path)
+            rec = RunRecord(o.spec, o.status, o.reason, _jsonable(o.metrics), self.records[i].hash)
+            if o.status != NOT_RUN:
+                self.folder.append_journal(rec.journal_entry())
+                self.simulated += 1
+            if o.failed:
+                self.failures.setdefault(o.traceback or f"{o.reason}\n", []).append(o.id)
+            self.records[i] = rec
+        if time.monotonic() - self._last_flush >= SUMMARY_INTERVAL_S:
+            self.flush()
+
+    def stop(self, reason: str) -> None:
+        """Every run not reached: ``not run`` with this reason."""
+        for i, r in enumerate(self.records):
+            if r.status == NOT_RUN and r.reason == "not run yet":
+                self.records[i] = RunRecord(r.spec, NOT_RUN, reason, None, r.hash)
+
+    def flush(self) -> None:
+        path = self.folder.path
+        if self.failures:
+            atomic_write_text(path / "errors.log", errors_log(self.failures))
+        write_summary(self.name, self.records, path)
+        self._last_flush = time.monotonic()
+
+
+def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
+    """(id, lazily read npz result, or None without arrays) per run, for the recording."""
+    done = (COMPLETED, DIVERGED)
+    return [(r.id, NpzResult(out / f"{r.id}.npz") if r.status in done else None) for r in records]
+
+
+def run_sweep(
+    name: str,
+    specs: Sequence[RunSpec],
+    out_dir: str | Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    batch_size: int | None = None,
+    nthread: int | None = None,
+    recording: bool = True,
+    progress: bool = True,
+    signals: bool = True,
+) -> SweepResult:
+    """Run a scenario's specs into ``out_dir``, writing every batch as it finishes.
+
+    Before anything runs, the folder is locked, its owner checked (:mod:`fjr_mj.outdir`), and
+    its room checked against :func:`estimate_bytes`. Then each finished batch's runs are
+    written (npz atomically, a journal line each) and dropped from memory; ``summary.json``
+    is rewritten atomically every :data:`SUMMARY_INTERVAL_S` and at the end, marking runs not
+    reached ``not run``; ``errors.log`` holds one traceback per distinct failure; the
+    recording is written at the end from the npz files.
+
+    Args:
+        name: the scenario's name.
+        specs: its runs.
+        out_dir: the folder (created).
+        resume: simulate only the runs missing, failed or not run, or whose hash changed.
+        overwrite: replace another scenario's outputs there.
+        executor, workers, batch_size, nthread: as :func:`iter_chunks`.
+        recording: write ``recording.rrd`` (only when every run was reached).
+        progress: a tqdm bar on a TTY.
+        signals: in the main thread, turn SIGINT and SIGTERM into a clean stop (finished
+            runs kept, the summary written) followed by ``state == "interrupted"``.
+
+    Returns:
+        A :class:`SweepResult` (interrupts and write failures are reported there, not raised).
+
+    Raises:
+        OutputError: the folder cannot be used (before anything ran).
+    """
+    t0 = time.perf_counter()
+    specs = list(specs)
+    hashes = [run_hash(s) for s in specs]
+    runs = [(s.id, h) for s, h in zip(specs, hashes, strict=True)]
+    outputs = {f"{s.id}.npz" for s in specs} | {"summary.json", "errors.log"}
+    if recording:
+        outputs.add("recording.rrd")
+    with OutputFolder(out_dir) as folder, _StopSignals(signals) as stop:
+        plan = folder.plan(name, runs, resume=resume, overwrite=overwrite)
+        todo = [s for s in specs if s.id not in plan.kept]
+        folder.check_writable(estimate_bytes(todo, recording=recording), plan.freed_bytes)
+        result = SweepResult([], "done", folder.path, kept=len(specs) - len(todo))
+        writer: _Writer | None = None
+        try:
+            with stop.deferred():
+                folder.apply(
+                    plan, name, runs, scenario_hash(name, runs), outputs | set(plan.remove)
+                )
+                writer = _Writer(folder, name, specs, hashes, plan.kept)
+                writer.flush()
+            bar = _progress(len(todo), progress)
+            try:
+                gen = iter_chunks(
+                    todo, executor=executor, workers=workers, batch_size=batch_size,
+                    nthread=nthread,
+                )  # fmt: skip
+                with contextlib.closing(gen):
+                    for outcomes in gen:
+                        with stop.deferred():
+                            writer.add(outcomes)
+                        if bar is not None:
+                            bar.update(len(outcomes))
+            finally:
+                if bar is not None:
+                    bar.close()
+        except Interrupted as e:
+            result.state, result.signum = "interrupted", e.signum
+        except KeyboardInterrupt:
+            result.state, result.signum = "interrupted", signal.SIGINT
+        except OutputWriteError as e:
+            result.state, result.error = "write_failed", str(e)
+        if writer is None:  # stopped before the folder was set up
+            result.records = [
+                RunRecord(s, NOT_RUN, "not run", None, h)
+                for s, h in zip(specs, hashes, strict=True)
+            ]
+            return result
+        if result.state == "interrupted":
+            writer.stop(f"not run: interrupted by {signal.Signals(result.signum).name}")
+        elif result.state == "write_failed":
+            writer.stop(f"not run: the sweep stopped ({result.error})")
+        elif any(r.status == NOT_RUN for r in writer.records):
+            result.state = "executor_failed"
+        try:
+            with stop.deferred():
+                writer.flush()
+            if recording and result.state == "done":
+                _write_recording(
+                    folder.path / "recording.rrd", name, _npz_runs(writer.records, folder.path)
+                )
+        except OutputWriteError as e:
+            if result.state in ("done", "executor_failed"):
+                result.state, result.error = "write_failed", str(e)
+        except Interrupted as e:  # while the recording was written: the runs are all kept
+            result.state, result.signum = "interrupted", e.signum
+        result.records = writer.records
+        result.simulated = writer.simulated
+        result.failures = writer.failures
+    result.wall_s = time.perf_counter() - t0
+    return result
 
 
 def run_scenario(
@@ -504,20 +1030,31 @@ def run_scenario(
     duration_s: float | None = None,
     recording: bool = True,
     progress: bool = True,
-) -> list[RunOutcome]:
+    resume: bool = False,
+    overwrite: bool = False,
+) -> list[Any]:
     """Load (a path or built-in name, or a parsed Scenario), expand, run, and optionally write.
 
     The Python face of ``fjr-mj run``: ``run_scenario("examples/step_pd", out_dir="out")``.
 
     Args:
         scenario: a file path, a built-in name, or a :class:`~fjr_mj.scenario.Scenario`.
-        out_dir: where to write the outputs (None: write nothing).
+        out_dir: where to write the outputs, as :func:`run_sweep` does (None: write nothing,
+            return every outcome with its arrays).
         workers, executor, progress: as :func:`run_all`.
         duration_s: override the scenario's duration (later impacts are dropped).
         recording: write ``recording.rrd`` with the other outputs.
+        resume, overwrite: as :func:`run_sweep`.
+
+    Returns:
+        Without ``out_dir``: one RunOutcome per run. With it: one :class:`RunRecord` per run
+        (status, reason, metrics; the arrays are in the npz files).
 
     Raises:
         ScenarioError: bad input (before anything runs).
+        OutputError: the folder cannot be used (before anything runs).
+        Interrupted: SIGINT or SIGTERM stopped it (the finished runs are written).
+        OutputWriteError: writing failed part way (what was written is kept).
     """
     from fjr_mj.scenario import Scenario, expand, load_scenario, with_duration
 
@@ -525,7 +1062,14 @@ def run_scenario(
     if duration_s is not None:
         scn = with_duration(scn, duration_s)
     specs = expand(scn)
-    outcomes = run_all(specs, executor=executor, workers=workers, progress=progress)
-    if out_dir is not None:
-        write_outputs(scn.resolved().name, outcomes, out_dir, recording=recording)
-    return outcomes
+    if out_dir is None:
+        return run_all(specs, executor=executor, workers=workers, progress=progress)
+    res = run_sweep(
+        scn.resolved().name, specs, out_dir, resume=resume, overwrite=overwrite,
+        executor=executor, workers=workers, recording=recording, progress=progress,
+    )  # fmt: skip
+    if res.state == "interrupted":
+        raise Interrupted(res.signum or signal.SIGINT)
+    if res.state == "write_failed":
+        raise OutputWriteError(Path(out_dir), OSError(res.error))
+    return res.records

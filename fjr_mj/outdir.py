@@ -1,0 +1,389 @@
+"""The ``--out`` folder of ``fjr-mj run``: atomic writes, a lock, a manifest, a journal.
+
+Every file is written to a temporary name in the folder (``.fjr_mj-tmp-*``), then renamed, so
+a reader sees either the old file or the new one, never part of one. The folder's own state
+lives in ``DIR/.fjr_mj/``:
+
+- ``lock``: held (``filelock``, an OS lock) by the one process writing into DIR;
+- ``manifest.json``: the scenario that owns DIR, its content hash, every run id with its run
+  hash, and the names of every file the scenario writes in DIR (only those are ever removed);
+- ``journal.jsonl``: one line per finished run (id, hash, status, reason, metrics), appended
+  as runs finish; ``--resume`` keeps the runs it records as completed or diverged whose hash
+  is unchanged and whose npz is there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from fjr_mj.errors import FjrError
+
+__all__ = [
+    "OutputError",
+    "OutputWriteError",
+    "atomic_write",
+    "atomic_write_text",
+    "atomic_path",
+    "OutputFolder",
+    "Plan",
+    "STATE_DIR",
+    "TMP_PREFIX",
+]
+
+STATE_DIR = ".fjr_mj"
+TMP_PREFIX = ".fjr_mj-tmp-"
+MANIFEST_FORMAT = 1
+#: Files a scenario writes in DIR besides one ``<id>.npz`` per run.
+FIXED_OUTPUTS = ("summary.json", "errors.log", "recording.rrd")
+DONE_STATUSES = ("completed", "diverged")
+
+
+class OutputError(FjrError):
+    """``--out`` cannot be used: not writable, too little room, owned by another scenario,
+    or another process is writing there (exit status 2, nothing simulated)."""
+
+
+class OutputWriteError(Exception):
+    """Writing into ``--out`` failed during the sweep (e.g. the disk filled up)."""
+
+    def __init__(self, path: str | Path, err: OSError) -> None:
+        self.path = Path(path)
+        self.errno = err.errno
+        self.strerror = err.strerror or str(err)
+        super().__init__(f"cannot write {self.path.name}: {self.strerror}")
+
+
+_UMASK: int | None = None
+
+
+def _file_mode() -> int:
+    global _UMASK
+    if _UMASK is None:
+        _UMASK = os.umask(0)
+        os.umask(_UMASK)
+    return 0o666 & ~_UMASK
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write; renamed onto ``path`` when the block ends
+    without an exception, removed otherwise. OSErrors become :class:`OutputWriteError`."""
+    path = Path(path)
+    suffix = "".join(path.suffixes[-1:])
+    try:
+        fd, tmp = tempfile.mkstemp(
+            prefix=f"{TMP_PREFIX}{path.stem}-", suffix=suffix, dir=path.parent
+        )
+        os.fchmod(fd, _file_mode())
+        os.close(fd)
+    except OSError as e:
+        raise OutputWriteError(path, e) from None
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        _unlink(tmp)
+        raise OutputWriteError(path, e) from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+
+
+def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    """Write ``path`` atomically: ``write(f)`` fills a temporary file, renamed when done."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            write(f)
+    return Path(path)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """:func:`atomic_write` of UTF-8 text."""
+    data = text.encode("utf-8")
+    return atomic_write(path, lambda f: f.write(data))
+
+
+def _unlink(path: str | Path) -> None:
+    with contextlib.suppress(OSError):
+        os.unlink(path)
+
+
+@dataclass
+class Plan:
+    """What :meth:`OutputFolder.plan` decided: the runs kept and the files to remove."""
+
+    kept: dict[str, dict[str, Any]] = field(default_factory=dict)
+    remove: list[str] = field(default_factory=list)
+    previous: str | None = None  # the scenario found there (None: none)
+    freed_bytes: int = 0
+
+
+class OutputFolder:
+    """An ``--out`` folder, locked for as long as it is open::
+
+    with OutputFolder("out") as folder:      # created; OutputError if locked by another
+        plan = folder.plan("name", runs, resume=True)
+        ...
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.state = self.path / STATE_DIR
+        self._lock: Any = None
+        self._journal: IO[str] | None = None
+
+    # -- opening ---------------------------------------------------------------------------
+
+    def __enter__(self) -> OutputFolder:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Create the folder, take its lock, remove temporary files a crash left behind.
+
+        Raises:
+            OutputError: it cannot be created or written, or another process holds the lock.
+        """
+        from filelock import FileLock, Timeout
+
+        where = f"--out {self.path}"
+        if self.path.exists() and not self.path.is_dir():
+            raise OutputError(f"{where}: exists and is not a folder")
+        try:
+            self.state.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"{where}: cannot create the folder: {e.strerror or e}") from None
+        lock = FileLock(str(self.state / "lock"), timeout=0)
+        try:
+            lock.acquire()
+        except Timeout:
+            raise OutputError(
+                f"{where}: another fjr-mj process is writing into this folder (its lock "
+                f"{self.state / 'lock'} is held); wait for it, or choose another --out"
+            ) from None
+        except OSError as e:
+            raise OutputError(f"{where}: cannot take its lock: {e.strerror or e}") from None
+        self._lock = lock
+        for p in list(self.path.glob(TMP_PREFIX + "*")) + list(self.state.glob(TMP_PREFIX + "*")):
+            _unlink(p)
+
+    def close(self) -> None:
+        """Close the journal and release the lock."""
+        if self._journal is not None:
+            with contextlib.suppress(OSError):
+                self._journal.close()
+            self._journal = None
+        if self._lock is not None:
+            with contextlib.suppress(OSError):
+                self._lock.release()
+            self._lock = None
+
+    # -- checks ----------------------------------------------------------------------------
+
+    def check_writable(self, need_bytes: int, freed_bytes: int = 0) -> None:
+        """Raise :class:`OutputError` unless a file can be written here and the disk has
+        ``need_bytes`` free (counting ``freed_bytes`` that will be removed first)."""
+        where = f"--out {self.path}"
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + "probe-", dir=self.path)
+            try:
+                os.write(fd, b"fjr_mj")
+            finally:
+                os.close(fd)
+                _unlink(tmp)
+        except OSError as e:
+            raise OutputError(f"{where}: cannot write here: {e.strerror or e}") from None
+        try:
+            free = shutil.disk_usage(self.path).free
+        except OSError:  # pragma: no cover - unknown: let the writes tell
+            return
+        if free + freed_bytes < need_bytes:
+            raise OutputError(
+                f"{where}: too little room: the outputs need about {_mb(need_bytes)}, "
+                f"{_mb(free + freed_bytes)} free"
+            )
+
+    # -- manifest --------------------------------------------------------------------------
+
+    def manifest(self) -> dict[str, Any] | None:
+        """The manifest, or None when there is none.
+
+        Raises:
+            OutputError: there is one but it cannot be read.
+        """
+        p = self.state / "manifest.json"
+        if not p.exists():
+            return None
+        try:
+            m = json.loads(p.read_text(encoding="utf-8"))
+            if not isinstance(m, dict) or not isinstance(m.get("scenario"), str):
+                raise ValueError("not a manifest object")
+            return m
+        except (OSError, ValueError) as e:
+            raise OutputError(
+                f"--out {self.path}: its manifest {p} is unreadable ({e}); choose another "
+                "--out, or remove the folder"
+            ) from None
+
+    def _listed(self, m: dict[str, Any]) -> list[str]:
+        names = [str(f) for f in m.get("files", [])]
+        return [n for n in names if _plain_name(n)]
+
+    def _unrecorded_outputs(self) -> list[str]:
+        found = [n for n in FIXED_OUTPUTS if (self.path / n).exists()]
+        found += sorted(p.name for p in self.path.glob("*.npz"))
+        return found
+
+    def plan(
+        self,
+        name: str,
+        runs: Sequence[tuple[str, str]],
+        *,
+        resume: bool = False,
+        overwrite: bool = False,
+    ) -> Plan:
+        """Decide, without changing anything, which runs are kept and which files go.
+
+        Args:
+            name: the scenario to write.
+            runs: its (run id, run hash) pairs.
+            resume: keep the finished runs of the same scenario whose hash is unchanged.
+            overwrite: replace another scenario's outputs (only the files its manifest lists).
+
+        Raises:
+            OutputError: the folder holds another scenario's outputs (or outputs no manifest
+                records) and ``overwrite`` is not set.
+        """
+        where = f"--out {self.path}"
+        m = self.manifest()
+        out = Plan()
+        if m is None:
+            found = self._unrecorded_outputs()
+            if found and not overwrite:
+                shown = ", ".join(found[:3]) + (
+                    f" and {len(found) - 3} more" if len(found) > 3 else ""
+                )
+                raise OutputError(
+                    f"{where}: holds outputs that no fjr-mj manifest records ({shown}); choose "
+                    "another --out, or add --overwrite to write over files of the same names"
+                )
+            return out
+        out.previous = m["scenario"]
+        listed = self._listed(m)
+        if m["scenario"] != name:
+            if not overwrite:
+                raise OutputError(
+                    f"{where}: holds the outputs of scenario {m['scenario']!r}, not {name!r}; "
+                    "choose another --out, or add --overwrite to replace them (it removes only "
+                    "the files that folder's manifest lists)"
+                )
+        elif resume:
+            hashes = dict(runs)
+            for rid, entry in self.journal().items():
+                if (
+                    hashes.get(rid) == entry.get("hash")
+                    and entry.get("status") in DONE_STATUSES
+                    and (self.path / f"{rid}.npz").is_file()
+                ):
+                    out.kept[rid] = entry
+        keep = {f"{rid}.npz" for rid in out.kept}
+        out.remove = [n for n in listed if n not in keep and (self.path / n).is_file()]
+        out.freed_bytes = sum(_size(self.path / n) for n in out.remove)
+        return out
+
+    def apply(
+        self,
+        plan: Plan,
+        name: str,
+        runs: Sequence[tuple[str, str]],
+        scenario_hash: str,
+        files: Iterable[str],
+    ) -> None:
+        """Remove what the plan removes, write the new manifest, restart the journal with the
+        kept runs.
+
+        Raises:
+            OutputWriteError: a write failed.
+        """
+        for n in plan.remove:
+            _unlink(self.path / n)
+        from fjr_mj import __version__
+
+        manifest = {
+            "format": MANIFEST_FORMAT,
+            "written_by": f"fjr_mj {__version__}",
+            "scenario": name,
+            "scenario_hash": scenario_hash,
+            "runs": [{"id": rid, "hash": h} for rid, h in runs],
+            "files": sorted(set(files)),
+        }
+        atomic_write_text(self.state / "manifest.json", json.dumps(manifest, indent=1) + "\n")
+        lines = "".join(json.dumps(e, allow_nan=False) + "\n" for e in plan.kept.values())
+        atomic_write_text(self.state / "journal.jsonl", lines)
+
+    # -- journal ---------------------------------------------------------------------------
+
+    def journal(self) -> dict[str, dict[str, Any]]:
+        """The last journal entry of each run id (lines that do not parse are skipped)."""
+        p = self.state / "journal.jsonl"
+        out: dict[str, dict[str, Any]] = {}
+        try:
+            text = p.read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            return out
+        for line in text.splitlines():
+            try:
+                e = json.loads(line)
+            except ValueError:
+                continue  # a line cut short by a crash
+            if isinstance(e, dict) and isinstance(e.get("id"), str):
+                out[e["id"]] = e
+        return out
+
+    def append_journal(self, entry: dict[str, Any]) -> None:
+        """Append one finished run to the journal (flushed at once).
+
+        Raises:
+            OutputWriteError: the write failed.
+        """
+        p = self.state / "journal.jsonl"
+        try:
+            if self._journal is None:
+                self._journal = open(p, "a", encoding="utf-8")
+            self._journal.write(json.dumps(entry, allow_nan=False) + "\n")
+            self._journal.flush()
+        except OSError as e:
+            raise OutputWriteError(p, e) from None
+
+
+def _plain_name(n: str) -> bool:
+    """A file name directly inside DIR (what a manifest may list; nothing else is removed)."""
+    return bool(n) and n not in (".", "..") and "/" not in n and "\\" not in n and "\0" not in n
+
+
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except OSError:
+        return 0
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.1f} MB" if n < 1e9 else f"{n / 1e9:.2f} GB"
+
+
+def is_disk_full(err: BaseException) -> bool:
+    """Whether an error is the disk (or quota) filling up."""
+    return getattr(err, "errno", None) in (errno.ENOSPC, errno.EDQUOT)
