@@ -13,8 +13,11 @@ Each task is one batch of runs (:func:`fjr_mj.sweep.run_batch`), sent through th
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import re
+import signal
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -77,6 +80,20 @@ def _import_distributed() -> Any:
 
 
 @contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while the block runs (main thread only): the worker processes started
+    then keep ignoring it, so that a Ctrl-C is handled by the sweep, which closes them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
 def open_executor(
     which: DaskExecutor, *, processes: bool = True
 ) -> Iterator[tuple[Any, int, int | None]]:
@@ -90,17 +107,19 @@ def open_executor(
     """
     distributed = _import_distributed()
     cluster = None
+    quiet = _Quiet()
     try:
         if which.local_workers is not None:
             n = which.local_workers
-            cluster = distributed.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=processes,
-                host="127.0.0.1",
-                dashboard_address=None,
-                silence_logs=True,
-            )
+            with _sigint_ignored():  # inherited: Ctrl-C reaches this process alone
+                cluster = distributed.LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=processes,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
             address = cluster.scheduler_address
         else:
             address = which.address
@@ -123,3 +142,21 @@ def open_executor(
         if cluster is not None:
             with contextlib.suppress(Exception):
                 cluster.close(timeout=10)
+        quiet.restore()
+
+
+class _Quiet:
+    """Dask's and tornado's loggers held at CRITICAL: cancelling the pending batches of an
+    interrupted sweep logs tracebacks of the cancellations themselves, and every failure
+    that matters reaches the sweep's summary anyway."""
+
+    NAMES = ("distributed", "tornado")
+
+    def __init__(self) -> None:
+        self._old = {n: logging.getLogger(n).level for n in self.NAMES}
+        for n in self.NAMES:
+            logging.getLogger(n).setLevel(logging.CRITICAL)
+
+    def restore(self) -> None:
+        for n, level in self._old.items():
+            logging.getLogger(n).setLevel(level)

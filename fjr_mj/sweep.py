@@ -23,6 +23,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import itertools
 import json
 import os
 import signal
@@ -411,19 +412,23 @@ def _on_pool(n: int, chunks: list[list[RunSpec]], threads: int) -> Iterator[list
     from fjr_mj.pool import WorkerDied, WorkerPool
 
     tasks: dict[int, tuple[list[RunSpec], int]] = {}
+    keys = itertools.count()
     with WorkerPool(n) as pool:
 
         def submit(chunk: list[RunSpec], attempt: int) -> None:
-            key = len(tasks)
+            key = next(keys)
             tasks[key] = (chunk, attempt)
             pool.submit(key, run_batch, chunk, nthread=threads)
 
         for c in chunks:
             submit(c, 1)
         for key, ok, value in pool.results():
-            chunk, attempt = tasks.pop(key)  # type: ignore[call-overload]
+            chunk, attempt = tasks.pop(key)  # type: ignore[arg-type]
             if ok:
-                yield _own(chunk, value)
+                outcomes = _own(chunk, value)
+                del value  # hold no batch while the next one runs
+                yield outcomes
+                del outcomes
                 continue
             tb = None if isinstance(value, WorkerDied) else getattr(value, "traceback", None)
             again, failed = _retry(chunk, attempt, str(value), tb)
@@ -458,8 +463,11 @@ def _on_executor(
                     again, outcomes = _retry(chunk, attempt, f"{type(e).__name__}: {e}", tb)
                     for c in again:
                         submit(c, attempt + 1)
+                del fut
                 if outcomes:
                     yield outcomes
+                del outcomes  # hold no batch while the next one runs
+            del done
     finally:
         for fut in futures:
             fut.cancel()
@@ -981,6 +989,7 @@ def run_sweep(
                             writer.add(outcomes)
                         if bar is not None:
                             bar.update(len(outcomes))
+                        del outcomes  # written: the parent keeps no arrays
             finally:
                 if bar is not None:
                     bar.close()

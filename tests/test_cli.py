@@ -133,6 +133,11 @@ def test_crashed_run_exits_1(tmp_path, capsys, monkeypatch):
     assert main(["run", str(scn), "--out", str(tmp_path / "o"), "--workers", "1"]) == 1
     err = capsys.readouterr().err
     assert "000-pd-30_10deg: FAILED (internal error): RuntimeError: internal" in err
+    # One traceback per distinct failure, in errors.log, none on the terminal.
+    assert "Traceback" not in err and "tracebacks: " in err
+    log = (tmp_path / "o" / "errors.log").read_text()
+    assert log.startswith("=== RuntimeError: internal\nruns (2): ")
+    assert log.count("=== ") == 1 and "Traceback (most recent call last)" in log
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert [r["status"] for r in summary["runs"]] == ["failed", "failed"]
 
