@@ -25,16 +25,37 @@ Target: closed loop ≤ 1.5× bare stepping.
 
 Per physics step, each is divided by the serial bare step. Targets: pd ≤ 0.65×, fl_hinf ≤ 0.9×
 (2 threads' limit: 0.5×).
+
+It then prints:
+
+3. Parent peak memory at two sweep sizes (:func:`measure_memory`): each size in a fresh
+   subprocess (so sizes do not contaminate each other), the growth of its peak RSS
+   (``ru_maxrss``) over the sweep, once streamed to a folder as ``fjr-mj run`` does
+   (:func:`fjr_mj.sweep.run_sweep`, npz and summary, no recording) and once held in memory
+   (:func:`fjr_mj.sweep.run_all`). Streamed, it stays flat; held, it grows with the runs.
+4. Runs/s of the pd Monte Carlo on each executor (:func:`measure_executors`): in this process,
+   a local pool of 2 processes, and a Dask LocalCluster of 2 processes on 127.0.0.1 (started
+   before the clock runs); outputs written as ``fjr-mj run`` writes them.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from typing import Any
 
-__all__ = ["measure", "measure_sweep", "main", "main_sweep"]
+__all__ = [
+    "measure",
+    "measure_sweep",
+    "measure_memory",
+    "measure_executors",
+    "main",
+    "main_sweep",
+]
 
 _PD = {"type": "pd", "kp": 40.0, "kd": 20.0}
 
@@ -171,6 +192,84 @@ def measure_sweep(
     }
 
 
+def _memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
+    """In a fresh process: peak RSS growth over one pd Monte Carlo of ``samples`` runs."""
+    import resource
+
+    from fjr_mj.scenario import expand
+    from fjr_mj.sweep import run_all, run_sweep
+
+    def peak_mb() -> float:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+    with tempfile.TemporaryDirectory(prefix="fjr_mj_bench_mem_") as tmp:
+        warm = expand(_monte_carlo(_PD, 2, 0.05))  # imports, plugin, first batch
+        run_sweep("warm", warm, os.path.join(tmp, "warm"), recording=False, progress=False)
+        specs = expand(_monte_carlo(_PD, samples, duration_s))
+        before = peak_mb()
+        if mode == "streamed":
+            res = run_sweep(
+                "bench", specs, os.path.join(tmp, "out"), recording=False, progress=False,
+                signals=False,
+            )  # fmt: skip
+            n = len(res.records)
+        else:
+            n = len(run_all(specs, progress=False))
+        return {"samples": n, "mode": mode, "peak_growth_MB": peak_mb() - before}
+
+
+def measure_memory(
+    sizes: tuple[int, ...] = (200, 1000), *, duration_s: float = 4.0
+) -> dict[str, dict[int, float]]:
+    """Parent peak RSS growth (MB) per sweep size, streamed and held: one subprocess each."""
+    out: dict[str, dict[int, float]] = {"streamed": {}, "held": {}}
+    for mode in out:
+        for n in sizes:
+            code = (
+                "import json, sys\nfrom fjr_mj.bench import _memory_probe\n"
+                f"print(json.dumps(_memory_probe({n}, {duration_s!r}, {mode!r})))"
+            )
+            proc = subprocess.run(
+                [sys.executable, "-c", code], capture_output=True, text=True, check=True
+            )
+            out[mode][n] = json.loads(proc.stdout.strip().splitlines()[-1])["peak_growth_MB"]
+    return out
+
+
+def measure_executors(
+    *, samples: int = 400, duration_s: float = 4.0, workers: int = 2, repeat: int = 1
+) -> dict[str, float]:
+    """Runs/s of the pd Monte Carlo written to a folder: in this process, a local pool, and a
+    Dask LocalCluster (omitted when Dask is not installed)."""
+    from fjr_mj.scenario import expand
+    from fjr_mj.sweep import run_sweep
+
+    specs = expand(_monte_carlo(_PD, samples, duration_s))
+    rates: dict[str, float] = {}
+
+    def timed(label: str, **kw: Any) -> None:
+        best = float("inf")
+        for _ in range(repeat):
+            with tempfile.TemporaryDirectory(prefix="fjr_mj_bench_ex_") as tmp:
+                t0 = time.perf_counter()
+                run_sweep("bench", specs, tmp, recording=False, progress=False, **kw)
+                best = min(best, time.perf_counter() - t0)
+        rates[label] = samples / best
+
+    timed("local, 1 process", workers=1)
+    timed(f"local pool, {workers} processes", workers=workers)
+    try:
+        from fjr_mj.executors import DaskExecutor, open_executor
+
+        with open_executor(DaskExecutor(local_workers=workers)) as (ex, n, threads):
+            timed(
+                f"Dask LocalCluster, {workers} processes", executor=ex, workers=n, nthread=threads
+            )
+    except ImportError:  # pragma: no cover - without the [dask] extra
+        pass
+    return rates
+
+
 def main(quick: bool = False) -> int:
     """Print the figures of :func:`measure` (``quick``: 2 s runs; a smoke check, not a target)."""
     r = measure(duration_s=2.0, repeat=1) if quick else measure()
@@ -212,4 +311,19 @@ def main_sweep(quick: bool = False) -> int:
         if target is not None:
             line += f"  (target <= {target}x)"
         print(line)
+    sizes, dur = ((20, 100), 1.0) if quick else ((200, 1000), r["duration_s"])
+    mem = measure_memory(sizes, duration_s=dur)
+    print(
+        f"parent peak memory growth over a pd Monte Carlo of {dur:g} s runs (MB, ru_maxrss, "
+        "one fresh process per figure):"
+    )
+    print(f"  {'runs':>28s}" + "".join(f"{n:>9d}" for n in sizes))
+    labels = {"streamed": "streamed (fjr-mj run)", "held": "held in memory (run_all)"}
+    for mode, label in labels.items():
+        print(f"  {label:28s}" + "".join(f"{mem[mode][n]:9.1f}" for n in sizes))
+    n_ex, d_ex = (50, 1.0) if quick else (400, r["duration_s"])
+    rates = measure_executors(samples=n_ex, duration_s=d_ex)
+    print(f"pd Monte Carlo, {n_ex} runs x {d_ex:g} s, npz and summary written, runs/s:")
+    for label, rate in rates.items():
+        print(f"  {label:36s}{rate:9.1f}")
     return 0

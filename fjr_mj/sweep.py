@@ -856,8 +856,10 @@ class SweepResult:
         return 0
 
 
-#: Seconds between rewrites of summary.json while a sweep runs (and at its end).
+#: Seconds between rewrites of summary.json while a sweep runs (at least; longer when one
+#: rewrite takes more than SUMMARY_SHARE of that), and once at its end.
 SUMMARY_INTERVAL_S = 1.0
+SUMMARY_SHARE = 0.05
 
 
 class _Writer:
@@ -879,6 +881,7 @@ class _Writer:
         self.failures: dict[str, list[str]] = {}
         self.simulated = 0
         self._last_flush = 0.0
+        self._interval = SUMMARY_INTERVAL_S
 
     def add(self, outcomes: Sequence[RunOutcome]) -> None:
         for o in outcomes:
@@ -892,7 +895,7 @@ class _Writer:
             if o.failed:
                 self.failures.setdefault(o.traceback or f"{o.reason}\n", []).append(o.id)
             self.records[i] = rec
-        if time.monotonic() - self._last_flush >= SUMMARY_INTERVAL_S:
+        if time.monotonic() - self._last_flush >= self._interval:
             self.flush()
 
     def stop(self, reason: str) -> None:
@@ -902,11 +905,14 @@ class _Writer:
                 self.records[i] = RunRecord(r.spec, NOT_RUN, reason, None, r.hash)
 
     def flush(self) -> None:
+        t0 = time.monotonic()
         path = self.folder.path
         if self.failures:
             atomic_write_text(path / "errors.log", errors_log(self.failures))
         write_summary(self.name, self.records, path)
         self._last_flush = time.monotonic()
+        # a huge sweep's summary takes a while to write: bound the share of time spent on it
+        self._interval = max(SUMMARY_INTERVAL_S, (self._last_flush - t0) / SUMMARY_SHARE)
 
 
 def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:

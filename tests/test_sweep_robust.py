@@ -173,6 +173,7 @@ def test_summary_is_written_as_runs_finish(tmp_path, monkeypatch):
 
     monkeypatch.setattr(sweep, "run_batch", peek)
     monkeypatch.setattr(sweep, "SUMMARY_INTERVAL_S", 0.0)
+    monkeypatch.setattr(sweep, "SUMMARY_SHARE", 1e9)  # rewritten after every batch
     run_sweep("robust", _specs(), tmp_path, batch_size=3, progress=False, recording=False)
     assert seen[0] == ["not run"] * 6
     assert seen[1] == ["completed"] * 3 + ["not run"] * 3
@@ -620,3 +621,13 @@ def test_outcome_type_is_unchanged():
     assert {f.name for f in dataclasses.fields(RunOutcome)} >= {"spec", "status", "result"}
     with pytest.raises(OutputError):
         OutputFolder(__file__).open()  # a file, not a folder
+
+
+@pytest.mark.slow
+def test_bench_memory_and_executor_figures_smoke():
+    from fjr_mj.bench import measure_executors, measure_memory
+
+    mem = measure_memory((4, 8), duration_s=0.05)
+    assert set(mem) == {"streamed", "held"} and all(set(v) == {4, 8} for v in mem.values())
+    rates = measure_executors(samples=4, duration_s=0.05)
+    assert len(rates) == 3 and all(v > 0 for v in rates.values())
