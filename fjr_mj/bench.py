@@ -30,9 +30,10 @@ It then prints:
 
 3. Parent peak memory at two sweep sizes (:func:`measure_memory`): each size in a fresh
    subprocess (so sizes do not contaminate each other), the growth of its peak RSS
-   (``ru_maxrss``) over the sweep, once streamed to a folder as ``fjr-mj run`` does
-   (:func:`fjr_mj.sweep.run_sweep`, npz and summary, no recording) and once held in memory
-   (:func:`fjr_mj.sweep.run_all`). Streamed, it stays flat; held, it grows with the runs.
+   (Linux ``VmHWM``, reset before the sweep) over the sweep, once streamed to a folder as
+   ``fjr-mj run`` does (:func:`fjr_mj.sweep.run_sweep`, npz and summary, no recording) and
+   once held in memory (:func:`fjr_mj.sweep.run_all`). Streamed, it stays flat; held, it
+   grows with the runs.
 4. Runs/s of the pd Monte Carlo on each executor (:func:`measure_executors`): in this process,
    a local pool of 2 processes, and a Dask LocalCluster of 2 processes on 127.0.0.1 (started
    before the clock runs); outputs written as ``fjr-mj run`` writes them.
@@ -192,21 +193,54 @@ def measure_sweep(
     }
 
 
+def _status_mb(key: str) -> float | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return None
+
+
+def _reset_peak() -> float:
+    """Start a new peak-RSS window; returns the RSS now, MB.
+
+    On Linux the high-water mark (``VmHWM``) is reset through ``/proc/self/clear_refs``.
+    ``ru_maxrss`` would not do: it starts at the RSS of the process that forked this one."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+    now = _status_mb("VmRSS")
+    if now is not None:
+        return now
+    import resource  # pragma: no cover - not Linux: the lifetime peak
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _peak_mb() -> float:
+    peak = _status_mb("VmHWM")
+    if peak is not None:
+        return peak
+    import resource  # pragma: no cover - not Linux
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def _memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
     """In a fresh process: peak RSS growth over one pd Monte Carlo of ``samples`` runs."""
-    import resource
-
     from fjr_mj.scenario import expand
     from fjr_mj.sweep import run_all, run_sweep
-
-    def peak_mb() -> float:
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
     with tempfile.TemporaryDirectory(prefix="fjr_mj_bench_mem_") as tmp:
         warm = expand(_monte_carlo(_PD, 2, 0.05))  # imports, plugin, first batch
         run_sweep("warm", warm, os.path.join(tmp, "warm"), recording=False, progress=False)
         specs = expand(_monte_carlo(_PD, samples, duration_s))
-        before = peak_mb()
+        before = _reset_peak()
         if mode == "streamed":
             res = run_sweep(
                 "bench", specs, os.path.join(tmp, "out"), recording=False, progress=False,
@@ -215,7 +249,7 @@ def _memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
             n = len(res.records)
         else:
             n = len(run_all(specs, progress=False))
-        return {"samples": n, "mode": mode, "peak_growth_MB": peak_mb() - before}
+        return {"samples": n, "mode": mode, "peak_growth_MB": _peak_mb() - before}
 
 
 def measure_memory(
@@ -314,7 +348,7 @@ def main_sweep(quick: bool = False) -> int:
     sizes, dur = ((20, 100), 1.0) if quick else ((200, 1000), r["duration_s"])
     mem = measure_memory(sizes, duration_s=dur)
     print(
-        f"parent peak memory growth over a pd Monte Carlo of {dur:g} s runs (MB, ru_maxrss, "
+        f"parent peak memory growth over a pd Monte Carlo of {dur:g} s runs (MB, peak RSS, "
         "one fresh process per figure):"
     )
     print(f"  {'runs':>28s}" + "".join(f"{n:>9d}" for n in sizes))

@@ -23,7 +23,7 @@ from collections import deque
 from collections.abc import Callable, Hashable, Iterator
 from typing import Any
 
-__all__ = ["WorkerDied", "TaskError", "WorkerPool"]
+__all__ = ["WorkerDied", "TaskError", "WorkerPool", "release_memory"]
 
 
 class WorkerDied(Exception):
@@ -47,6 +47,28 @@ class TaskError(Exception):
     def __init__(self, message: str, tb: str) -> None:
         super().__init__(message)
         self.traceback = tb
+
+
+_TRIM: Any = None
+
+
+def release_memory() -> None:
+    """Hand freed heap memory back to the OS (glibc's ``malloc_trim``; elsewhere nothing).
+
+    A long sweep frees each batch's arrays, but glibc keeps much of that heap mapped: without
+    this, a process's RSS creeps up by megabytes per batch although nothing is held."""
+    global _TRIM
+    if _TRIM is None:
+        _TRIM = False
+        if sys.platform.startswith("linux"):
+            try:
+                import ctypes
+
+                _TRIM = ctypes.CDLL(None).malloc_trim
+            except (OSError, AttributeError):  # not glibc (e.g. musl)
+                pass
+    if _TRIM:
+        _TRIM(0)
 
 
 def _die_with_parent() -> None:
@@ -87,6 +109,8 @@ def _worker(conn: Any, parent_pid: int) -> None:
         except Exception as e:  # the result does not pickle
             tb = "".join(traceback.format_exception(type(e), e, e.__traceback__))
             conn.send((False, (f"{type(e).__name__}: {e}", tb)))
+        del reply
+        release_memory()
 
 
 class _Slot:

@@ -46,6 +46,7 @@ from fjr_mj.outdir import (
     atomic_write,
     atomic_write_text,
 )
+from fjr_mj.pool import release_memory
 from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec, _jsonable
 
@@ -718,16 +719,21 @@ def errors_log(failures: dict[str, list[str]]) -> str:
     return "\n".join(parts)
 
 
+#: Bytes of recording.rrd per byte of a run's npz arrays (measured: about 4.8 with every run's
+#: series and its 3-D drawing at 50 Hz).
+RECORDING_FACTOR = 5
+
+
 def estimate_bytes(specs: Sequence[RunSpec], *, recording: bool = True) -> int:
     """A generous estimate of what the outputs of ``specs`` take on disk: per run, its
-    samples × arrays of float64 plus meta (the npz), a summary entry, and about as much again
-    for the recording."""
+    samples × arrays of float64 plus meta (the npz), a summary entry, and
+    :data:`RECORDING_FACTOR` times its arrays for the recording."""
     total = 0
     for s in specs:
         samples = round(s.duration_s / s.control_dt_s) + 1
         arrays = 8 * samples * (1 + (len(ARRAY_NAMES) - 1) * s.n_links)
         npz = arrays + 16_384  # meta JSON, zip headers
-        total += npz + 4_096 + (arrays if recording else 0)
+        total += npz + 4_096 + (RECORDING_FACTOR * arrays if recording else 0)
     return total + 1_000_000
 
 
@@ -996,6 +1002,7 @@ def run_sweep(
                         if bar is not None:
                             bar.update(len(outcomes))
                         del outcomes  # written: the parent keeps no arrays
+                        release_memory()
             finally:
                 if bar is not None:
                     bar.close()
