@@ -29,7 +29,7 @@ __all__ = ["ExecutorError", "DaskExecutor", "parse_executor", "open_executor"]
 _LOCAL = re.compile(r"^dask-local(?::(\d+))?$")
 _REMOTE = re.compile(r"^(tcp|tls)://[^\s/:]+:\d{1,5}$")
 #: Seconds to wait for a scheduler to answer, or a local cluster to start.
-CONNECT_TIMEOUT_S = 30
+CONNECT_TIMEOUT_S = 10
 
 
 class ExecutorError(FjrError):

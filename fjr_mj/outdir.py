@@ -66,10 +66,15 @@ _UMASK: int | None = None
 
 
 def _file_mode() -> int:
+    """0o666 less the umask: the mode ``open()`` would give (mkstemp's files are 0o600)."""
     global _UMASK
     if _UMASK is None:
-        _UMASK = os.umask(0)
-        os.umask(_UMASK)
+        try:  # Linux: read it without changing it
+            with open("/proc/self/status") as f:
+                _UMASK = next(int(ln.split()[1], 8) for ln in f if ln.startswith("Umask:"))
+        except (OSError, StopIteration, ValueError):
+            _UMASK = os.umask(0)
+            os.umask(_UMASK)
     return 0o666 & ~_UMASK
 
 
@@ -83,7 +88,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         fd, tmp = tempfile.mkstemp(
             prefix=f"{TMP_PREFIX}{path.stem}-", suffix=suffix, dir=path.parent
         )
-        os.fchmod(fd, _file_mode())
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, _file_mode())
         os.close(fd)
     except OSError as e:
         raise OutputWriteError(path, e) from None
