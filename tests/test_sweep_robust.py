@@ -563,7 +563,7 @@ def test_sigterm_to_the_parent_keeps_finished_runs(tmp_path, workers):
 
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupted_dask_local_cluster_leaves_no_worker(tmp_path, sig):
     pytest.importorskip("distributed")
     _interrupt(tmp_path, sig, to_group=True, where=["--executor", "dask-local:2"])
