@@ -719,7 +719,7 @@ class BatchSimulator:
                 "timestep": self.timestep_s,
                 "control_dt": self.control_dt_s,
                 "integrator": self.integrator,
-                "disturbances": [asdict(x) for x in dists],
+                "disturbances": [x.to_meta() for x in dists],
                 "params": self.plants[i].to_meta(),
             },
         )

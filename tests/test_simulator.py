@@ -375,7 +375,7 @@ def test_impact_acts_on_exactly_the_physics_steps_in_its_window(paper_table: Rob
         disturbances=[impact],
     )
     assert res.meta["disturbances"] == [
-        {"link": 1, "at_s": 0.1005, "torque_Nm": 2.0, "duration_s": 0.0025}
+        {"type": "impact", "link": 1, "at_s": 0.1005, "torque_Nm": 2.0, "duration_s": 0.0025}
     ]
     # Independent replay: step by step, qfrc_applied on steps j with j h in [0.1005, 0.103).
     model = build_model(paper_table)

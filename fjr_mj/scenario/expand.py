@@ -45,7 +45,8 @@ class RunSpec:
         initial_q_rad: link angles at t = 0, rad.
         disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses.
         duration_s, timestep_s, control_dt_s, integrator: timing.
-        seed: the scenario's seed.
+        seed: the seed that drew the Monte Carlo samples (``monte_carlo.seed``, else the
+            scenario's ``seed``).
     """
 
     id: str
@@ -227,7 +228,7 @@ def expand(scenario: Scenario) -> list[RunSpec]:
                             timestep_s=scenario.timestep_s,
                             control_dt_s=scenario.control_dt_s,
                             integrator=scenario.integrator,
-                            seed=scenario.seed,
+                            seed=res.mc_seed,
                         )
                     )
     return specs
