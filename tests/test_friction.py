@@ -279,3 +279,30 @@ def test_importing_the_control_maths_loads_the_plugin_without_the_mujoco_package
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("damping", [1.2, 0.0])
+def test_the_n_link_linearization_cancels_each_joints_own_friction(damping: float) -> None:
+    # The controllers' n-link jets (ChainJet) subtract f2 per motor from θ'' at V = 0: the
+    # friction's share of q^(r) = α + β V is M⁻¹ c (-f2_i(θ'_i) / J_i) per joint, with c = D
+    # (relative degree 3) or K (degree 4). Three joints, each its own friction.
+    from fjr_mj.controllers.feedback_linearization import ChainJet
+
+    values = {"joint.damping": damping, "friction[1].coulomb": 0.3, "friction[2].mu_k": 0.2,
+              "friction[3].alpha": 20.0, "friction[3].beta": 3.0}  # fmt: skip
+    on = preset("paper_sec6", 3).with_values(values)
+    off = on.with_values({"friction.coulomb": 0.0})
+    q = np.array([0.4, -0.3, 0.2])
+    dq = np.array([0.1, 0.2, -0.1])
+    theta = q + np.array([0.05, -0.02, 0.01])
+    dtheta = np.array([0.03, -0.2, 0.5])
+    ev_on = ChainJet(on).evaluate(q, dq, theta, dtheta)
+    ev_off = ChainJet(off).evaluate(q, dq, theta, dtheta)
+    c = np.array([j.damping if damping > 0 else j.stiffness for j in on.joints])
+    j_m = np.array([m.inertia for m in on.motors])
+    f2 = _f2(dtheta, on.frictions)
+    assert len(set(np.round(f2, 12))) == 3
+    expected = np.linalg.solve(ev_on.mass_matrix, c * (-f2 / j_m))
+    # the jets' finite differences are identical for both models (friction is not in T), so
+    # the difference is round-off of the solve: ~1e-15 of |α| ≲ 1e2
+    np.testing.assert_allclose(ev_on.alpha - ev_off.alpha, expected, rtol=1e-9, atol=1e-12)
