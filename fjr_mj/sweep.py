@@ -577,30 +577,12 @@ def save_npz(outcome: RunOutcome, out_dir: str | Path) -> Path | None:
     return atomic_write(path, lambda f: np.savez(f, **arrays, meta=meta))
 
 
-class NpzResult:
-    """A run's arrays read from its npz on each access (nothing is kept): what the recording
-    is written from, so that it never holds more than one run's arrays at a time."""
+def load_npz_result(path: str | Path) -> Any:
+    """A result-like view of ``<id>.npz`` (``t``, ``q_link``, ..., ``meta``), read lazily:
+    :class:`fjr_mj.recording.NpzRun`."""
+    from fjr_mj.recording import load_run
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-
-    def _get(self, name: str) -> Any:
-        with np.load(self.path) as z:
-            return z[name]
-
-    @property
-    def meta(self) -> dict[str, Any]:
-        return json.loads(str(self._get("meta")))
-
-    def __getattr__(self, name: str) -> Any:
-        if name in ARRAY_NAMES:
-            return self._get(name)
-        raise AttributeError(name)
-
-
-def load_npz_result(path: str | Path) -> NpzResult:
-    """A result-like view of ``<id>.npz`` (``t``, ``q_link``, ..., ``meta``), read lazily."""
-    return NpzResult(path)
+    return load_run(path)
 
 
 def _entry(item: Any) -> dict[str, Any]:
@@ -950,7 +932,9 @@ class _Writer:
 def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
     """(id, lazily read npz result, or None without arrays) per run, for the recording."""
     done = (COMPLETED, DIVERGED)
-    return [(r.id, NpzResult(out / f"{r.id}.npz") if r.status in done else None) for r in records]
+    return [
+        (r.id, load_npz_result(out / f"{r.id}.npz") if r.status in done else None) for r in records
+    ]
 
 
 def run_sweep(

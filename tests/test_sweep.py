@@ -178,3 +178,10 @@ def test_run_scenario_python_api(tmp_path):
     assert (tmp_path / "summary.json").exists()
     assert (tmp_path / f"{out[0].id}.npz").exists()
     assert not (tmp_path / "recording.rrd").exists()
+
+
+def test_the_recordings_npz_reader_knows_every_array_the_sweep_writes():
+    from fjr_mj.recording import NpzRun
+    from fjr_mj.sweep import ARRAY_NAMES
+
+    assert NpzRun.ARRAYS == ARRAY_NAMES
