@@ -33,6 +33,7 @@ import numpy as np
 
 from fjr_mj.errors import ParameterError
 from fjr_mj.friction import plugin_config
+from fjr_mj.numbers import is_finite
 from fjr_mj.params import RobotParams
 from fjr_mj.plugin import PLUGIN_NAME
 
@@ -76,12 +77,7 @@ def single_link_xml_path() -> Path:
 
 
 def _check_options(timestep_s: float, integrator: str) -> None:
-    if (
-        not isinstance(timestep_s, (int, float))
-        or isinstance(timestep_s, bool)
-        or not np.isfinite(timestep_s)
-        or not timestep_s > 0
-    ):
+    if not (is_finite(timestep_s) and timestep_s > 0):
         raise ParameterError(
             f"timestep_s: expected a positive number of seconds, got {timestep_s!r}"
         )

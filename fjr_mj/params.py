@@ -13,7 +13,6 @@ Single link (paper eq. 40 with the motor-side friction of eq. 11.c)::
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.errors import ParameterError
+from fjr_mj.numbers import finite
 
 __all__ = [
     "LinkParams",
@@ -44,8 +44,7 @@ def _check_finite(obj: Any, group: str) -> None:
         v = getattr(obj, f.name)
         if v is None:
             continue
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-            raise ParameterError(f"{group}.{f.name}: expected a finite number, got {v!r}")
+        finite(f"{group}.{f.name}", v)
 
 
 def _check_positive(obj: Any, group: str, names: tuple[str, ...]) -> None:
@@ -322,8 +321,7 @@ class RobotParams:
     def scaled(self, factors: Mapping[str, float]) -> RobotParams:
         """A copy with canonical names multiplied by factors (e.g. ``{"link.mass": 1.5}``)."""
         for k, s in factors.items():
-            if not isinstance(s, (int, float)) or isinstance(s, bool) or not math.isfinite(s):
-                raise ParameterError(f"scale of {k}: expected a finite number, got {s!r}")
+            finite(f"scale of {k}", s)
 
         def mul(s: float):
             def f(old: Any) -> Any:

@@ -46,6 +46,8 @@ from typing import Any
 
 import numpy as np
 
+from fjr_mj.numbers import is_finite
+
 __all__ = [
     "APPLICATION_ID",
     "MAX_SERIES_RUNS",
@@ -202,9 +204,7 @@ def _shade(color: Sequence[int], link: int, n: int) -> tuple[int, ...]:
 
 
 def _finite(x: Any) -> float | None:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-        return None
-    return float(x)
+    return float(x) if is_finite(x) else None
 
 
 class _Selector:

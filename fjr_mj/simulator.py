@@ -62,6 +62,7 @@ from fjr_mj.controllers.base import (
 from fjr_mj.controllers.chain import gravity_torque, spring_deflection_for_torque
 from fjr_mj.errors import ParameterError
 from fjr_mj.model import ModelIndex, build_model
+from fjr_mj.numbers import finite
 from fjr_mj.params import RobotParams
 
 __all__ = [
@@ -91,14 +92,7 @@ class RunStatus(str, enum.Enum):
     DIVERGED = "diverged"
 
 
-def _finite_number(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ParameterError(f"{name}: expected a finite number, got {value!r}")
-    if positive and not value > 0:
-        raise ParameterError(f"{name}: expected a positive number, got {value!r}")
-    if nonneg and not value >= 0:
-        raise ParameterError(f"{name}: expected a number >= 0, got {value!r}")
-    return float(value)
+_finite_number = finite
 
 
 @dataclass(frozen=True)
