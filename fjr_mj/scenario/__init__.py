@@ -14,7 +14,7 @@ reference target × sweep point × Monte Carlo sample::
       - {type: pd, kp: 20, kd: 5}       # `type` picks the law, the rest are its settings
       - {type: pd, label: soft, kp: 5}  # optional `label` names it in run ids and tables
     reference: {type: step, target_deg: [90, 180]}
-    initial: {q_link_deg: [0]}
+    initial: {q_link_deg: [0]}         # or {at_reference: true}: at rest at each run's set-point
     disturbances:
       - {type: impact, link: 1, at_s: 4.0, torque_Nm: 3.0, duration_s: 0.05}
     duration_s: 10
@@ -23,6 +23,7 @@ reference target × sweep point × Monte Carlo sample::
     integrator: RK4
     sweep: {scale: {link.mass: [0.5, 1.0, 1.5]}, set: {joint.stiffness: [3, 4]}}
     monte_carlo: {samples: 20, seed: 1, tolerances: {link.mass: 0.09}}
+    calibrate: {metric: peak_voltage_V, target: 60, on: {target_deg: 180}}  # fjr_mj.calibration
     seed: 0
 
 Reference targets (``target_deg`` of ``step`` and ``smooth_step``):
