@@ -75,6 +75,8 @@ __all__ = [
     "ChainJet",
     "ChainJetEvaluation",
     "f2_friction",
+    "flat_output_jet",
+    "paper_chain_rhs",
 ]
 
 
@@ -285,40 +287,10 @@ class SingleLinkFJR:
         return alpha, beta
 
     def flat_linearization(self, q: Any, dq: Any, theta: Any, dtheta: Any) -> tuple[Any, Any, Any]:
-        """(:meth:`flat_jet`, α, β) at state s in one pass (shared terms computed once)."""
-        a, b = self.flat_coefficients()
-        i, k, d, fv, mgl = self.inertia, self.stiffness, self.damping, self.fv, self.mgl
-        c1 = 1.0 - a * (d + fv) / i
-        ai = a / i
-        cq, sq = np.cos(q), np.sin(q)
-        uc = self.spring_torque(q, dq, theta, dtheta)
-        q2 = (uc - mgl * sq - fv * dq) / i  # ddq
-        k_w = k * (dtheta - dq)
-        mgl_cq = mgl * cq
-        mgl_cq_dq = mgl_cq * dq
-        q3_0 = (k_w - d * q2 - mgl_cq_dq - fv * q2) / i  # dddq_without_dtheta2
-        cq_q2 = cq * q2
-        sq_dq2 = sq * dq * dq
-        jet = np.array(
-            [
-                q + a * dq + b * theta,
-                dq + a * q2 + b * dtheta,
-                c1 * q2 + ai * (k_w - mgl_cq_dq),
-                c1 * q3_0 + ai * (-k * q2 - mgl * (cq_q2 - sq_dq2)),
-            ]
-        )
-        th2 = (0.0 - self.bm * dtheta - self.f2(dtheta) - uc) / self.motor_inertia  # at V = 0
-        q3 = q3_0 + d * th2 / i
-        k_mgl_cq = k + mgl_cq
-        alpha = (
-            c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq_dq2 - cq_q2)) / i
-            + ai * mgl * sq * dq * q2
-            - ai * k_mgl_cq * q3
-            + ai * mgl * (cq * dq**3 + 2.0 * sq * dq * q2)
-        )
-        # κ(q) G / J (flat_kappa with the cos q above).
-        kappa = c1 * k / i - c1 * (d + fv) * d / i**2 - a * k_mgl_cq * d / i**2
-        return jet, alpha, kappa * self.gain / self.motor_inertia
+        """(:meth:`flat_jet`, α, β) at state s in one pass (:func:`flat_output_jet` with the
+        measured friction f2(θ'))."""
+        jet, alpha, beta = flat_output_jet(self, q, dq, theta, dtheta, friction=self.f2(dtheta))
+        return np.array(jet), alpha, beta
 
     # --- 2. the paper's 4-chain ------------------------------------------------------------
     def paper_coefficients(self) -> PaperCoefficients:
@@ -361,18 +333,82 @@ class SingleLinkFJR:
     def paper_alpha_beta(self, x: np.ndarray, dtheta: Any) -> tuple[Any, float]:
         """(f_L + f_NL - (K/JI) f2(θ'), g) of eq. 42–45 at the chain state x (disturbance out)."""
         c = self.paper_coefficients()
-        x1, x2, x3, x4 = x
-        s1, c1 = np.sin(x1), np.cos(x1)
-        f = (
-            -c.a1N * x4
-            - c.a2N * x3
-            - c.a3N * x2
-            - c.b1N * s1
-            - c.b2N * x2 * c1
-            - c.b3N * (x3 * c1 - x2 * x2 * s1)
-            - c.f2 * self.f2(dtheta)
-        )
-        return f, c.g
+        return paper_chain_rhs(c, x) - c.f2 * self.f2(dtheta), c.g
+
+
+def _sin_cos(q: Any) -> tuple[Any, Any]:
+    """(sin q, cos q) of a float, an array or a TaylorPoly (its exact truncated series)."""
+    if hasattr(q, "sin"):
+        return q.sin(), q.cos()
+    return np.sin(q), np.cos(q)
+
+
+def paper_chain_rhs(c: PaperCoefficients, x: Any, *, linear: bool = True) -> Any:
+    """f_L + f_NL of eq. 43 at the chain state x = [x1, x2, x3, x4] (``linear=False``: f_NL only).
+
+    f_L = −a1N x4 − a2N x3 − a3N x2, f_NL = −b1N sin x1 − b2N x2 cos x1 −
+    b3N (x3 cos x1 − x2² sin x1). The paper's chain written once, for floats, arrays (the
+    controllers) or :class:`~fjr_mj.controllers.polynomial.TaylorPoly` (the games' fields).
+    """
+    x1, x2, x3, x4 = x[0], x[1], x[2], x[3]
+    s1, c1 = _sin_cos(x1)
+    if not linear:
+        return -c.b1N * s1 - c.b2N * x2 * c1 - c.b3N * (x3 * c1 - x2 * x2 * s1)
+    return (
+        -c.a1N * x4
+        - c.a2N * x3
+        - c.a3N * x2
+        - c.b1N * s1
+        - c.b2N * x2 * c1
+        - c.b3N * (x3 * c1 - x2 * x2 * s1)
+    )
+
+
+def flat_output_jet(
+    model: SingleLinkFJR, q: Any, dq: Any, theta: Any, dtheta: Any, *, friction: Any = 0.0
+) -> tuple[list[Any], Any, Any]:
+    """([y, y', y'', y'''], α, β) of the flat output y = q + a q' + b θ, y'''' = α + β V.
+
+    The closed forms (module docstring, docs/design.md §4) written once, for floats, arrays
+    (m states elementwise) or :class:`~fjr_mj.controllers.polynomial.TaylorPoly` (exact
+    truncated arithmetic, sin q and cos q expanded exactly). ``friction`` is the motor
+    friction f2(θ') (it enters through θ'' only: matched, cancelled by V); the games' series
+    leave it out (0). With D = 0: y = q, the jet is Spong's.
+
+    Returns:
+        The jet rows (none depends on V), α(s) (at V = 0) and β(s) = κ(q) G / J.
+    """
+    a, b = model.flat_coefficients()
+    i, k, d, fv, mgl = model.inertia, model.stiffness, model.damping, model.fv, model.mgl
+    c1 = 1.0 - a * (d + fv) / i
+    ai = a / i
+    sq, cq = _sin_cos(q)
+    uc = k * (theta - q) + d * (dtheta - dq)
+    q2 = (uc - mgl * sq - fv * dq) / i  # ddq
+    k_w = k * (dtheta - dq)
+    mgl_cq = mgl * cq
+    mgl_cq_dq = mgl_cq * dq
+    q3_0 = (k_w - d * q2 - mgl_cq_dq - fv * q2) / i  # dddq_without_dtheta2
+    cq_q2 = cq * q2
+    sq_dq2 = sq * dq * dq
+    jet = [
+        q + a * dq + b * theta,
+        dq + a * q2 + b * dtheta,
+        c1 * q2 + ai * (k_w - mgl_cq_dq),
+        c1 * q3_0 + ai * (-k * q2 - mgl * (cq_q2 - sq_dq2)),
+    ]
+    th2 = (0.0 - model.bm * dtheta - friction - uc) / model.motor_inertia  # at V = 0
+    q3 = q3_0 + d * th2 / i
+    k_mgl_cq = k + mgl_cq
+    alpha = (
+        c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq_dq2 - cq_q2)) / i
+        + ai * mgl * sq * dq * q2
+        - ai * k_mgl_cq * q3
+        + ai * mgl * (cq * dq**3 + 2.0 * sq * dq * q2)
+    )
+    # κ(q) G / J (flat_kappa with the cos q above).
+    kappa = c1 * k / i - c1 * (d + fv) * d / i**2 - a * k_mgl_cq * d / i**2
+    return jet, alpha, kappa * model.gain / model.motor_inertia
 
 
 def table_v_coefficients(params: RobotParams) -> dict[str, float]:

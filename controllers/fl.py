@@ -1,32 +1,15 @@
 """Feedback-linearizing controller ``fl``: a linearization plus a linear outer loop, any n.
 
-Per joint the linearized output y obeys y^(r) = α(s) + β(s) V; the law is
+Per joint the linearized output obeys y^(r) = α(s) + β(s) V
+(:mod:`fjr_mj.controllers.linearization`); the law is
 
     V = β⁻¹ (v - α),        v = y_d^(r) - Σ_{i<r} k_i (y^(i) - y_d^(i))
 
-with the gains k from the outer-loop design (:mod:`fjr_mj.controllers.outer`). Settings:
-
-- ``linearization: exact`` — exact for D ≥ 0. ``exact_form: auto`` picks the closed-form flat
-  output y = q + a q' + b θ (r = 4) for one link and the MjModel jet method for n links (output
-  q; r = 4 for D = 0, r = 3 for D > 0). ``flat`` / ``jet`` force one of them (``jet`` works for
-  n = 1 too, ``flat`` only for n = 1).
-- ``linearization: paper`` — the paper's 4-chain (eq. 41–46) with the D-terms left out as
-  disturbance and q''' taken without its D θ'' term (this breaks the algebraic loop through
-  the held voltage; see :mod:`fjr_mj.controllers.feedback_linearization`). Single link only.
-
-Reference: with ``feedforward: true`` (default) the reference's derivatives enter y_d^(i);
-a set-point (a step: no derivatives) gives y_d^(i) = 0 for i ≥ 1. For the flat output with
-D > 0, y_d = q_d + a q_d' + b θ_d needs the motor trajectory θ_d that makes q ≡ q_d; it obeys
-the stable zero dynamics D(θ_d' - q_d') + K(θ_d - q_d) = I q_d'' + mgl sin q_d + fv q_d'
-(rate K/D), which the controller integrates whenever the reference carries derivatives (a
-Taylor step between calls, third-order accurate: its θ_d⁽⁴⁾ leaves out I q_d⁽⁵⁾/D); its
-y_d'''' does not need q_d^(5) (its coefficient a + b I/D vanishes). For a set-point θ_d is
-the static q_d + mgl sin q_d / K.
-
-The model is always the nominal one (the constructor's params); the voltage is held by the
-simulator over the control interval (no internal use of it, except by ``paper_jerk: held``).
-In a batch every simulation carries the same number of reference derivatives, so whether
-the zero dynamics run is decided for the whole batch.
+with the gains k from the outer-loop design (:mod:`fjr_mj.controllers.outer`).
+``linearization: exact`` (``exact_form`` auto: the flat output for one link, the MjModel jets
+for n) or ``paper`` (the paper's 4-chain, one link). With ``feedforward: true`` (default) the
+reference's derivatives enter y_d^(i). The model is always the nominal one; derivations in
+docs/design.md §4.
 """
 
 from __future__ import annotations
@@ -45,14 +28,21 @@ from fjr_mj.controllers.base import (
     ReferenceSample,
 )
 from fjr_mj.controllers.feedback_linearization import ChainJet, SingleLinkFJR, _solve
+from fjr_mj.controllers.linearization import (
+    EXACT_FORMS,
+    LINEARIZATION_KINDS,
+    FlatOutput,
+    Linearization,
+    make_linearization,
+)
 from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import RobotParams
 
 __all__ = ["FLSettings", "FLController"]
 
-_LINEARIZATIONS = ("exact", "paper")
-_FORMS = ("auto", "flat", "jet")
+_LINEARIZATIONS = LINEARIZATION_KINDS
+_FORMS = EXACT_FORMS
 
 
 @dataclass(frozen=True)
@@ -137,36 +127,18 @@ class FLController(BatchControllerBase):
         n = nominal.n_links
         self.n = n
         s = settings
-        self._single: SingleLinkFJR | None = None
-        self._jet: ChainJet | None = None
-        if s.linearization == "paper":
-            if n != 1:
-                raise ParameterError(
-                    f"fl.linearization 'paper': the paper's 4-chain (eq. 41-46) is derived for a "
-                    f"single link, got {n} links; use linearization 'exact'"
-                )
-            self._single = SingleLinkFJR.from_params(nominal)
-            self.form = "paper"
-            self.order = 4
-        else:
-            form = s.exact_form
-            if form == "auto":
-                form = "flat" if n == 1 else "jet"
-            if form == "flat":
-                if n != 1:
-                    raise ParameterError(
-                        f"fl.exact_form 'flat': the closed-form flat output is for one link, got "
-                        f"{n} links; use 'jet' or 'auto'"
-                    )
-                self._single = SingleLinkFJR.from_params(nominal)
-                self._single.flat_coefficients()
-                if s.singular_margin > 0:
-                    self._single.check_flat_regular(s.singular_margin)
-                self.order = 4
-            else:
-                self._jet = ChainJet(nominal)
-                self.order = self._jet.order
-            self.form = form
+        self.lin: Linearization = make_linearization(
+            nominal,
+            s.linearization,
+            exact_form=s.exact_form,
+            feedforward=s.feedforward,
+            singular_margin=s.singular_margin,
+            paper_jerk=s.paper_jerk,
+        )
+        self.form = self.lin.form
+        self.order = self.lin.order
+        self._single: SingleLinkFJR | None = self.lin.single
+        self._jet: ChainJet | None = self.lin.chain_jet
         self._integral = s.outer.integral
         self._held = self.form == "paper" and s.paper_jerk == "held"
         self.gains = chain_gains(s.outer, self.order + (1 if self._integral else 0))
@@ -175,11 +147,7 @@ class FLController(BatchControllerBase):
     # -- protocol ---------------------------------------------------------------------------
     def _reset_rows(self) -> None:
         shape = self._shape
-        # Flat output with D > 0: per row the θ_d of the zero dynamics (None: static θ_d) and
-        # its derivatives 0..4 at the last call (m, 5).
-        self._theta_f: np.ndarray | None = None
-        self._theta_f_jet: np.ndarray | None = None
-        self._t_last: float | None = None
+        self.lin.reset_batch(self.nsim)
         # Integral outer loop: ∫(q - q_d) per row (trapezoid rule) and the last sample.
         self._int_e = np.zeros(shape)
         self._int_t: float | None = None
@@ -203,11 +171,10 @@ class FLController(BatchControllerBase):
                 [p.real, p.imag] for p in np.linalg.eigvals(closed_chain(self.gains))
             ],
         }
-        if self.form == "flat" and self._single is not None:
-            a, b = self._single.flat_coefficients()
-            out["flat_output"] = {"a": a, "b": b}
-        if self.form == "paper" and self._single is not None:
-            out["paper_coefficients"] = vars(self._single.paper_coefficients()).copy()
+        lin = self.lin.info()
+        for key in ("flat_output", "paper_coefficients"):
+            if key in lin:
+                out[key] = lin[key]
         return out
 
     @property
@@ -270,21 +237,7 @@ class FLController(BatchControllerBase):
             )
 
     def _evaluate(self, meas: BatchMeasurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._jet is not None:
-            ev = self._jet.evaluate_batch(meas.q, meas.dq, meas.theta, meas.dtheta)
-            return ev.jet, ev.alpha, ev.beta
-        p = self._single
-        assert p is not None
-        s = (meas.q[:, 0], meas.dq[:, 0], meas.theta[:, 0], meas.dtheta[:, 0])
-        if self.form == "paper":
-            x = p.paper_state(*s)  # (4, m)
-            if self._held:
-                # The trap: the true q-jerk with the D θ'' of the voltage held since last sample.
-                x[3] += p.damping * p.ddtheta(*s, self._v_held[:, 0]) / p.inertia
-            f, g = p.paper_alpha_beta(x, s[3])
-            return x.T[:, :, None], f[:, None], np.full((x.shape[1], 1, 1), g)
-        jet, alpha, beta = p.flat_linearization(*s)
-        return jet.T[:, :, None], alpha[:, None], beta[:, None, None]
+        return self.lin.evaluate(meas, self._v_held if self._held else None)
 
     def _integral_term(self, meas: BatchMeasurement, ref: BatchReference, e: np.ndarray) -> Any:
         """Σ k_i e^(i) + k_I ∫e with the integral taken of the link error q - q_d, (m, n).
@@ -302,81 +255,13 @@ class FLController(BatchControllerBase):
         self._int_t, self._int_last_e = meas.t, eq
         k_i, k = self.gains[0], self.gains[1:].copy()
         scale: Any = 1.0
-        if self.form == "flat" and self._single is not None:
-            p = self._single
-            a, b = p.flat_coefficients()
-            if b != 0.0:
-                c0 = p.stiffness + b * (p.stiffness + p.mgl * np.cos(ref.q))
-                scale = c0 / p.stiffness
-                k[0] -= k_i * p.damping / p.stiffness
+        if isinstance(self.lin, FlatOutput):
+            scale, d_over_k = self.lin.link_error_map(ref.q)
+            k[0] -= k_i * d_over_k
         return _gain_row(k, e) + k_i * scale * self._int_e
 
-    def _ref_jet(self, ref: BatchReference, upto: int) -> np.ndarray:
-        """(m, upto + 1, n) rows q_d, q_d', ... (zeros without feedforward or derivatives)."""
-        q = ref.q
-        out = np.zeros((q.shape[0], upto + 1, q.shape[1]))
-        out[:, 0] = q
-        if self.settings.feedforward:
-            d = ref.derivatives[:, :upto]
-            out[:, 1 : 1 + d.shape[1]] = d
-        return out
-
     def _desired(self, ref: BatchReference, t: float) -> np.ndarray:
-        r = self.order
-        if self.form != "flat":
-            return self._ref_jet(ref, r)
-        p = self._single
-        assert p is not None
-        a, b = p.flat_coefficients()
-        qd = self._ref_jet(ref, 4)[:, :, 0]  # (m, 5)
-        has_derivs = self.settings.feedforward and ref.derivatives.shape[1] > 0
-        shifted = np.zeros_like(qd)  # rows q_d', ..., q_d'''', 0
-        shifted[:, :4] = qd[:, 1:]
-        if b == 0.0:
-            return (qd + a * shifted)[:, :, None]
-        if not has_derivs:
-            self._theta_f = None
-            y = np.zeros_like(qd)
-            y[:, 0] = qd[:, 0] + b * p.static_theta(qd[:, 0])
-            return y[:, :, None]
-        th = self._advance_theta(p, qd, t)
-        # y_d^(k) = q_d^(k) + a q_d^(k+1) + b θ_d^(k); the q_d^(5) terms of k = 4 cancel.
-        y = qd + a * shifted + b * th
-        return y[:, :, None]
-
-    def _advance_theta(self, p: SingleLinkFJR, qd: np.ndarray, t: float) -> np.ndarray:
-        """θ_d and its derivatives 1..4 (without the q_d^(5) part) from the zero dynamics,
-        (m, 5) for the rows' reference jets qd (m, 5)."""
-        if self._theta_f is None or self._t_last is None:
-            self._theta_f = p.static_theta(qd[:, 0])
-        else:
-            dt = t - self._t_last
-            j = self._theta_f_jet
-            assert j is not None
-            self._theta_f = (
-                j[:, 0]
-                + dt * j[:, 1]
-                + dt**2 / 2 * j[:, 2]
-                + dt**3 / 6 * j[:, 3]
-                + dt**4 / 24 * j[:, 4]
-            )
-        self._t_last = t
-        i, k, d, fv, mgl = p.inertia, p.stiffness, p.damping, p.fv, p.mgl
-        q0, q1, q2, q3, q4 = qd.T
-        s, c = np.sin(q0), np.cos(q0)
-        # D(θ' - q') + K(θ - q) = I q'' + mgl sin q + fv q' and its derivatives.
-        g0 = i * q2 + mgl * s + fv * q1
-        g1 = i * q3 + mgl * c * q1 + fv * q2
-        g2 = i * q4 + mgl * (c * q2 - s * q1 * q1) + fv * q3
-        g3 = mgl * (c * q3 - 3.0 * s * q1 * q2 - c * q1**3) + fv * q4  # + I q_d^(5), dropped
-        th = np.empty_like(qd)
-        th[:, 0] = self._theta_f
-        th[:, 1] = q1 + (g0 - k * (th[:, 0] - q0)) / d
-        th[:, 2] = q2 + (g1 - k * (th[:, 1] - q1)) / d
-        th[:, 3] = q3 + (g2 - k * (th[:, 2] - q2)) / d
-        th[:, 4] = q4 + (g3 - k * (th[:, 3] - q3)) / d
-        self._theta_f_jet = th
-        return th
+        return self.lin.desired(ref, t)
 
 
 def _gain_row(k: np.ndarray, e: np.ndarray) -> np.ndarray:

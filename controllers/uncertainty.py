@@ -63,7 +63,12 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.controllers.chain import link_torque_poly, mass_matrix_poly, solve_series
-from fjr_mj.controllers.feedback_linearization import PaperCoefficients, SingleLinkFJR
+from fjr_mj.controllers.feedback_linearization import (
+    PaperCoefficients,
+    SingleLinkFJR,
+    flat_output_jet,
+    paper_chain_rhs,
+)
 from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import TOLERANCES, RobotParams, parse_name
@@ -306,16 +311,9 @@ def _chain_x(e: TaylorPoly, q_d: float) -> list[TaylorPoly]:
 
 
 def chain_rhs(c: PaperCoefficients, x: Sequence[TaylorPoly], *, linear: bool = True) -> TaylorPoly:
-    """f_L + f_NL of eq. 43 (``linear=False``: f_NL only), a 1-output polynomial.
-
-    f_L = −a1N x4 − a2N x3 − a3N x2,
-    f_NL = −b1N sin x1 − b2N x2 cos x1 − b3N (x3 cos x1 − x2² sin x1).
-    """
-    s, co = x[0].sin(), x[0].cos()
-    out = -c.b1N * s - c.b2N * x[1] * co - c.b3N * (x[2] * co - x[1] ** 2 * s)
-    if linear:
-        out = out - c.a1N * x[3] - c.a2N * x[2] - c.a3N * x[1]
-    return out
+    """f_L + f_NL of eq. 43 (``linear=False``: f_NL only), a 1-output polynomial
+    (:func:`~fjr_mj.controllers.feedback_linearization.paper_chain_rhs` on polynomials)."""
+    return paper_chain_rhs(c, x, linear=linear)
 
 
 @dataclass(frozen=True)
@@ -407,53 +405,6 @@ def chain_fields(
 
 # ----------------------------------------------------------------------------------------------
 # The exact (flat-output) chain of one link
-
-
-def _sin_cos(q: Any) -> tuple[Any, Any]:
-    if isinstance(q, TaylorPoly):
-        return q.sin(), q.cos()
-    return math.sin(q), math.cos(q)
-
-
-def flat_output_jet(
-    model: SingleLinkFJR, q: Any, dq: Any, theta: Any, dtheta: Any
-) -> tuple[list[Any], Any, Any]:
-    """([y, y', y'', y'''], α, β) of the flat output y = q + a q' + b θ, y'''' = α + β V.
-
-    The closed forms of :meth:`SingleLinkFJR.flat_jet` and :meth:`SingleLinkFJR.flat_alpha_beta`
-    written once for floats or :class:`TaylorPoly` arguments (exact truncated arithmetic: sin q,
-    cos q expanded exactly), with the motor friction f2(θ') left out (it enters through θ''
-    only, is matched and cancelled by V). With D = 0: y = q, the jet is Spong's.
-
-    Args:
-        model: the single link (its own a, b).
-        q, dq, theta, dtheta: the physical state s (absolute values; rad, rad/s).
-
-    Returns:
-        The jet rows (none depends on V), α(s) (V = 0) and β(s) = κ(q) G / J.
-    """
-    a, b = model.flat_coefficients()
-    i, k, d, fv, mgl = model.inertia, model.stiffness, model.damping, model.fv, model.mgl
-    jm, bm, gain = model.motor_inertia, model.bm, model.gain
-    c1 = 1.0 - a * (d + fv) / i
-    sq, cq = _sin_cos(q)
-    uc = k * (theta - q) + d * (dtheta - dq)
-    q2 = (uc - mgl * sq - fv * dq) / i
-    th2 = (-bm * dtheta - uc) / jm  # θ'' at V = 0, friction out
-    q3_0 = (k * (dtheta - dq) - (d + fv) * q2 - mgl * cq * dq) / i
-    q3 = q3_0 + d * th2 / i
-    y0 = q + a * dq + b * theta
-    y1 = dq + a * q2 + b * dtheta
-    y2 = c1 * q2 + (a / i) * (k * (dtheta - dq) - mgl * cq * dq)
-    y3 = c1 * q3_0 + (a / i) * (-k * q2 - mgl * (cq * q2 - sq * dq * dq))
-    y4 = (
-        c1 * (k * (th2 - q2) - (d + fv) * q3 + mgl * (sq * dq * dq - cq * q2)) / i
-        + (a / i) * mgl * sq * dq * q2
-        - (a / i) * (k + mgl * cq) * q3
-        + (a / i) * mgl * (cq * dq * dq * dq + 2.0 * sq * dq * q2)
-    )
-    kappa = c1 * k / i - c1 * (d + fv) * d / i**2 - a * (k + mgl * cq) * d / i**2
-    return [y0, y1, y2, y3], y4, kappa * gain / jm
 
 
 def invert_series(
