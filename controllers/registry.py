@@ -101,12 +101,8 @@ _register_fl_lqr()
 
 def _register_hinf() -> None:
     # The Taylor-series nonlinear H-infinity controllers (paper §4-6).
-    from fjr_mj.controllers.hinf import (
-        FLHinfController,
-        FLHinfSettings,
-        NLHinfController,
-        NLHinfSettings,
-    )
+    from fjr_mj.controllers.fl_hinf import FLHinfController, FLHinfSettings
+    from fjr_mj.controllers.nl_hinf import NLHinfController, NLHinfSettings
 
     register(
         ControllerType(

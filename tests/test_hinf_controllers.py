@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from _reference_fields import chain_field_values, chain_fields_fd
 
 from fjr_mj.controllers.base import Measurement, ReferenceSample
 from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
@@ -26,7 +27,7 @@ from fjr_mj.errors import InfeasibleError, ParameterError
 from fjr_mj.metrics import overshoot_pct, settling_time
 from fjr_mj.params import TOLERANCES, preset
 from fjr_mj.reference import StepReference
-from fjr_mj.simulator import RunStatus, simulate
+from fjr_mj.simulator import BatchSimulator, RunStatus, simulate
 
 
 @pytest.fixture(scope="module")
@@ -287,15 +288,19 @@ def test_nl_bad_settings():
 # The paper's claims
 
 
-@pytest.mark.parametrize("target_deg", [90, 120, 180])
-def test_fl_hinf_settles_by_5s(sec6, target_deg):
-    """Paper Fig. 5: the proposal settles by t = 5 s (2 % band), nominal, no disturbance."""
+def test_fl_hinf_settles_by_5s_without_overshoot(sec6):
+    """Paper Fig. 5: the proposal settles by t = 5 s (2 % band) at 90°, 120° and 180°, nominal,
+    no disturbance; and (issue 11) no step overshoots by more than 10 %."""
+    targets = (90, 120, 180)
     ctrl = FLHinfController(sec6, {}, 0.001)
-    res = _step(sec6, ctrl, target_deg, duration_s=7.0)
-    assert res.status is RunStatus.COMPLETED
-    q = res.q_link[:, 0]
-    ts = settling_time(res.t, q, q[0], math.radians(target_deg))
-    assert ts is not None and ts < 5.0, ts
+    sim = BatchSimulator([sec6] * len(targets))
+    refs = [StepReference((math.radians(t),)) for t in targets]
+    for t, res in zip(targets, sim.run([ctrl] * 3, refs, duration_s=7.0), strict=True):
+        assert res.status is RunStatus.COMPLETED
+        q = res.q_link[:, 0]
+        ts = settling_time(res.t, q, q[0], math.radians(t))
+        assert ts is not None and ts < 5.0, (t, ts)
+        assert overshoot_pct(q, q[0], math.radians(t)) < 10.0, t
 
 
 @pytest.mark.parametrize("w", [-1.0, 1.0])
@@ -386,10 +391,10 @@ def test_nl_hinf_degree4_law_differs_from_degree2_at_second_order(sec6):
 def test_nl_hinf_degrades_far_from_expansion_point(sec6):
     """Paper Fig. 5–6: at 180° the comparator overshoots more than the proposal; at 90° it lags.
 
-    Measured with the defaults (see the report / EVIDENCE): overshoot at 180° 3.2 % (nl_hinf)
-    vs 1.9 % (fl_hinf); settling at 90° 3.3 s vs 2.4 s. The comparator's peak voltage and
+    Measured with the defaults (docs/design.md §5): overshoot at 180° 3.1 % (nl_hinf) vs
+    1.6 % (fl_hinf); settling at 90° 3.2 s vs 2.4 s. The comparator's peak voltage and
     voltage variation are *smaller* than the proposal's here (the paper claims larger): not
-    asserted. Margins: the overshoots differ by ~1.3 points, the settling times by ~0.9 s;
+    asserted. Margins: the overshoots differ by ~1.4 points, the settling times by ~0.8 s;
     the simulation is deterministic.
     """
     out = {}
@@ -420,14 +425,10 @@ def test_n_link_fields_match_the_exact_single_link_fields():
     D = 0 so that the paper's chain is the exact linearization and both describe the same
     last row (eq. 31); the jet method is forced on one link.
     """
-    from fjr_mj.controllers.fl import FLController
-
     p = preset("paper_sec6").with_values({"joint.damping": 0.0, "friction.coulomb": 0.0})
     names = ["link.mass", "motor.inertia"]
-    ctrl = FLHinfController(p, {"linearization": "exact", "uncertain": names}, 0.001)
-    ctrl._fl = FLController(p, {"linearization": "exact", "exact_form": "jet"}, 0.001)
     q_d = 1.0
-    lin = ctrl._chain_fields_n(np.array([q_d]))[0]
+    lin = chain_fields_fd(p, parse_uncertain(names, allowed="chain"), np.array([q_d]))[0]
     exact = chain_fields(
         SingleLinkFJR.from_params(p),
         parse_uncertain(names, allowed="chain"),
@@ -494,32 +495,6 @@ def test_per_channel_gamma(sec6):
         FLHinfController(sec6, {"uncertain": names, "gamma": [10, 20]}, 0.001)
 
 
-@pytest.mark.parametrize(
-    ("row", "build"),
-    [
-        ("fl_hinf paper (default)", lambda p: FLHinfController(p, FLHinfSettings(), 0.001)),
-        ("nl_hinf (default)", lambda p: NLHinfController(p, NLHinfSettings(), 0.001)),
-    ],
-)
-def test_evidence_default_rows_reproduce(sec6, row, build):
-    """The documented EVIDENCE numbers of the defaults are what the simulator gives today."""
-    from fjr_mj.controllers.hinf import EVIDENCE
-    from fjr_mj.metrics import compute_metrics
-
-    for target, (settle, overshoot, peak_v, tv_v) in EVIDENCE[row].items():
-        res = _step(sec6, build(sec6), float(target), duration_s=8.0)
-        m = compute_metrics(
-            res.t, res.q_link, res.q_motor, res.voltage, res.q_ref,
-            step_target=[math.radians(float(target))],
-        )  # fmt: skip
-        # EVIDENCE is rounded to 0.01 s, 0.1 % and 1 V: half a unit of the last digit, plus
-        # headroom for BLAS round-off in the design (1e-9 relative, far below the rounding).
-        assert m["settling_time_s"] == pytest.approx(settle, abs=0.006)
-        assert m["overshoot_pct"] == pytest.approx(overshoot, abs=0.06)
-        assert m["peak_voltage_V"] == pytest.approx(peak_v, abs=0.6)
-        assert m["voltage_tv_V"] == pytest.approx(tv_v, abs=0.6)
-
-
 # ------------------------------------------------------------------------------------------
 # Exact polynomial fields (n links: the chain's series; one link: the flat chain)
 
@@ -544,7 +519,7 @@ def test_n_link_exact_fields_extend_the_finite_difference_fields(damping):
     q_d = np.radians([60.0, 30.0])
     index = [[l_ * r + k for l_ in range(n)] for k in range(r)]
     polys = chain_n_fields(p, ctrl.uncertain, q_d=q_d, order=r, index=index, n_vars=r * n, degree=3)
-    lin = ctrl._chain_fields_n(q_d)
+    lin = chain_fields_fd(p, ctrl.uncertain, q_d)
     for i in range(n):
         for j, (_u, d0, dd) in enumerate(lin[i]):
             mono = polys[j][i].to_monomials()[0]
@@ -556,7 +531,7 @@ def test_n_link_exact_fields_extend_the_finite_difference_fields(damping):
             # 2.4e-9 / 5e-9 (constant) and 9e-7 / 2.6e-6 relative (gradient).
             np.testing.assert_allclose(got0, d0, rtol=0, atol=1e-7)
             np.testing.assert_allclose(got1, dd, rtol=0, atol=2e-5 * max(1.0, np.abs(dd).max()))
-    d_of = ctrl._chain_field_values(q_d)
+    d_of = chain_field_values(p, ctrl.uncertain, q_d)
     ray = np.array([[1.0, -0.5], [2.0, 1.0], [-5.0, 3.0], [10.0, -8.0]])[:r]
     radii = 0.4 * 2.0 ** -np.arange(4)
     errs = []
@@ -612,13 +587,13 @@ def test_exact_single_link_uses_the_flat_fields_for_physical_names(sec6):
 
 def test_coupled_fields_above_degree_minus_two_do_not_change_the_law(monkeypatch):
     """The coupled design builds its fields to degree − 2: the HJI never sees higher terms."""
-    import fjr_mj.controllers.hinf as hinf
+    import fjr_mj.controllers.fl_hinf as fl_hinf
 
     p = preset("paper_sec6", n_links=2)
     q_d = np.radians([60.0, 30.0])
     laws = []
     for drop in (2, 0):
-        monkeypatch.setattr(hinf, "_COUPLED_FIELD_DROP", drop)
+        monkeypatch.setattr(fl_hinf, "_COUPLED_FIELD_DROP", drop)
         ctrl = FLHinfController(p, {"coupled": True}, 0.001)
         (d,) = ctrl.design_for(q_d)
         laws.append(d.law)

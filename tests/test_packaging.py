@@ -37,6 +37,11 @@ def _run(code: str) -> str:
             "fl",
             "lqr",
             "uncertainty",
+            "linearization",
+            "integral",
+            "hinf_game",
+            "fl_hinf",
+            "nl_hinf",
             "hinf",
         )
         if (ROOT / "controllers" / f"{m}.py").exists()

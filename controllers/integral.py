@@ -1,0 +1,201 @@
+"""Integral action of the H∞ laws: the state e_I, what it integrates, and its anti-windup.
+
+The games of ``fl_hinf`` and ``nl_hinf`` carry e_I as their last state with penalty q6 e_I
+(eq. 32). What e_I integrates (setting ``integral``; evidence in docs/design.md §5):
+
+- ``model`` (default): the link error the nominal model does not predict, e_I' = q − q̂,
+  q̂ the link angle of the nominal closed loop (the same law with e_I = 0) run alongside the
+  plant from the same initial state and reference (:class:`NominalLoop`, one link: the
+  nominal plant of eq. 40 with its friction; :class:`ChainLoop`, n links: the exact output
+  chain). On the nominal plant e_I stays ~0, so a step's transient winds nothing up; on a
+  perturbed plant q − q̂ settles to the constant offset, which e_I removes from any start.
+- ``error``: the link error, e_I' = q − q_d (the plain integral; a step's transient winds it).
+- ``band``: q − q_d only while |q − q_d| < ``integral_band_deg`` (the former default, kept to
+  compare: a transient that never enters the band leaves e_I = 0 and the steady error stays).
+
+Anti-windup in every mode: |e_I| ≤ ``integral_limit`` (the state's own bound), and, when the
+nominal model has a ``motor.voltage_limit``, conditional integration: e_I holds where the last
+command saturated and integrating would push it further (the nominal loop of ``model`` is
+saturated at the same limit, so its prediction includes the drive's saturation).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fjr_mj.controllers.base import BatchMeasurement
+from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+from fjr_mj.params import RobotParams
+
+__all__ = ["INTEGRAL_MODES", "IntegralState", "NominalLoop", "ChainLoop", "voltage_limits"]
+
+INTEGRAL_MODES = ("model", "error", "band")
+
+#: Largest RK4 step of the nominal loop, s (the default control period: h |λ| ≈ 0.03 for the
+#: fastest mode, −(fv + D)/I ≈ −32 s⁻¹, so one RK4 step per interval is exact to ~1e-9).
+NOMINAL_STEP_S = 1e-3
+
+
+def voltage_limits(params: RobotParams) -> np.ndarray:
+    """Per motor the nominal model's voltage limit, V (inf where none is set), (n,)."""
+    return np.array(
+        [math.inf if m.voltage_limit is None else float(m.voltage_limit) for m in params.motors]
+    )
+
+
+class IntegralState:
+    """e_I per row and joint: the rectangle rule at the control rate, with anti-windup.
+
+    Args:
+        n: joints. limit: |e_I| bound, rad s. voltage_limit: (n,) per motor (inf: none).
+        band: (mode ``band``) integrate only while |integrand| < band, rad.
+    """
+
+    def __init__(
+        self, n: int, limit: float, voltage_limit: np.ndarray, band: float = math.inf
+    ) -> None:
+        self.n, self.limit, self.band = n, float(limit), float(band)
+        self.voltage_limit = np.asarray(voltage_limit, dtype=float).reshape(n)
+        self.conditional = bool(np.isfinite(self.voltage_limit).any())
+        self.reset_batch(1)
+
+    def reset_batch(self, nsim: int) -> None:
+        self.value = np.zeros((nsim, self.n))
+        self._t: float | None = None
+        self._v_last: np.ndarray | None = None
+
+    def update(
+        self, t: float, integrand: np.ndarray, dv_de: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Advance to time t with the rows' integrands (nsim, n); the integrals (nsim, n).
+
+        ``dv_de`` (nsim, n): the sign of ∂V/∂e_I per row and joint (the law's linear gain on
+        e_I through β), for conditional integration on saturation.
+        """
+        if self._t is not None:
+            dt = t - self._t if t > self._t else 0.0
+            x = integrand
+            if self.band != math.inf:
+                x = x * (np.abs(x) < self.band)
+            if self.conditional and self._v_last is not None and dv_de is not None:
+                v = self._v_last
+                push = (np.abs(v) >= self.voltage_limit) & (v * dv_de * x > 0.0)
+                x = np.where(push, 0.0, x)
+            # np.clip's values, without its Python-level overhead.
+            self.value = np.minimum(np.maximum(self.value + dt * x, -self.limit), self.limit)
+        self._t = t
+        return self.value
+
+    def record(self, v: np.ndarray) -> None:
+        """The command of this step (nsim, n), before the motors' saturation."""
+        if self.conditional:
+            self._v_last = np.array(v, dtype=float)
+
+
+class NominalLoop:
+    """The nominal single-link plant in closed loop with the law without its integral, per row.
+
+    Eq. 40 with the motor friction (the model of :class:`SingleLinkFJR`), RK4 with the voltage
+    held over each control interval (steps of at most :data:`NOMINAL_STEP_S`), the voltage
+    clipped at the nominal limit. It starts at the first measured state; the controller calls
+    :meth:`advance` each control step and :meth:`hold` with the law's voltage at the
+    returned state.
+    """
+
+    def __init__(self, model: SingleLinkFJR, voltage_limit: float = math.inf) -> None:
+        self.model = model
+        self.voltage_limit = float(voltage_limit)
+        m = model
+        fc, mu_k, alpha, beta = m.friction
+        self._c = (
+            m.stiffness, m.damping, m.mgl, m.fv, 1.0 / m.inertia, 1.0 / m.motor_inertia,
+            m.gain, m.bm, fc * mu_k, fc * (1.0 - mu_k), alpha, beta,
+        )  # fmt: skip
+        self.reset_batch(1)
+
+    def reset_batch(self, nsim: int) -> None:
+        self.state: tuple[np.ndarray, ...] | None = None  # q, q', θ, θ' (nsim,) each
+        self._t: float | None = None
+        self._v = np.zeros(nsim)
+
+    def _rhs(self, s: tuple[np.ndarray, ...], v: np.ndarray) -> tuple[np.ndarray, ...]:
+        k, d, mgl, fv, inv_i, inv_j, gain, bm, f_kin, f_static, alpha, beta = self._c
+        q, dq, th, dth = s
+        uc = k * (th - q) + d * (dth - dq)
+        # Feeny–Moon f2(θ') = fc (mu_k + (1 − mu_k) sech(β θ')) tanh(α θ') (paper eq. 9).
+        f2 = (f_kin + f_static / np.cosh(beta * dth)) * np.tanh(alpha * dth)
+        ddq = (uc - mgl * np.sin(q) - fv * dq) * inv_i
+        ddth = (gain * v - bm * dth - f2 - uc) * inv_j
+        return dq, ddq, dth, ddth
+
+    def advance(self, t: float, meas: BatchMeasurement) -> BatchMeasurement:
+        """The nominal loop's state at time t (from the measured one at the first call)."""
+        if self.state is None or self._t is None:
+            self.state = tuple(
+                np.array(x[:, 0], dtype=float) for x in (meas.q, meas.dq, meas.theta, meas.dtheta)
+            )
+        elif t > self._t:
+            steps = max(1, math.ceil((t - self._t) / NOMINAL_STEP_S - 1e-9))
+            h = (t - self._t) / steps
+            s, v = self.state, self._v
+            for _ in range(steps):
+                k1 = self._rhs(s, v)
+                k2 = self._rhs(tuple(x + (0.5 * h) * y for x, y in zip(s, k1, strict=True)), v)
+                k3 = self._rhs(tuple(x + (0.5 * h) * y for x, y in zip(s, k2, strict=True)), v)
+                k4 = self._rhs(tuple(x + h * y for x, y in zip(s, k3, strict=True)), v)
+                s = tuple(
+                    x + (h / 6.0) * (a + 2.0 * b + 2.0 * c + e)
+                    for x, a, b, c, e in zip(s, k1, k2, k3, k4, strict=True)
+                )
+            self.state = s
+        self._t = t
+        s = self.state
+        return BatchMeasurement(t, s[0][:, None], s[1][:, None], s[2][:, None], s[3][:, None])
+
+    def hold(self, v: np.ndarray) -> None:
+        """The voltage (nsim,) the nominal loop holds until the next call."""
+        lim = self.voltage_limit
+        self._v = np.minimum(np.maximum(v, -lim), lim) if lim != math.inf else np.array(v)
+
+
+class ChainLoop:
+    """The nominal n-link output chain e^(r) = u in closed loop with the law without its
+    integral, per row (exact for the jets' linearization of the nominal plant, which makes
+    the output error obey the chain; the drive's saturation is not modelled).
+
+    The chain with the input held over an interval h is advanced exactly:
+    e_k(t + h) = Σ_{j ≥ k} e_j h^(j−k)/(j−k)! + u h^(r−k)/(r−k)!.
+    """
+
+    def __init__(self, order: int) -> None:
+        self.order = order
+        self.reset_batch(1)
+
+    def reset_batch(self, nsim: int) -> None:
+        self.state: np.ndarray | None = None  # (nsim, r, n)
+        self._t: float | None = None
+        self._u: np.ndarray | None = None
+
+    def advance(self, t: float, err: np.ndarray) -> np.ndarray:
+        """The chain's error jet (nsim, r, n) at time t (the measured one at the first call)."""
+        r = self.order
+        if self.state is None or self._t is None or self._u is None:
+            self.state = np.array(err, dtype=float)
+        elif t > self._t:
+            h = t - self._t
+            e, u = self.state, self._u
+            new = np.empty_like(e)
+            for k in range(r):
+                acc = u * (h ** (r - k) / math.factorial(r - k))
+                for j in range(r - 1, k - 1, -1):
+                    acc = acc + e[:, j] * (h ** (j - k) / math.factorial(j - k))
+                new[:, k] = acc
+            self.state = new
+        self._t = t
+        return self.state
+
+    def hold(self, u: np.ndarray) -> None:
+        """The chain input (nsim, n) held until the next call."""
+        self._u = np.array(u, dtype=float)
