@@ -350,7 +350,7 @@ class FLHinfController(BatchControllerBase):
             "fields_model": self._fields_model(),
             "default_note": (
                 "one link: 'paper' linearization with f_L kept in A (eq. 46) meets the 5 s claim "
-                "on paper_sec6; cancelling f_L too (drift 'chain') does not (see evidence)"
+                "on paper_sec6; cancelling f_L too (drift 'chain') does not (docs/design.md §5)"
             ),
             "designs": [d.to_meta() for ds in list(self._designs.values())[:6] for d in ds],
         }

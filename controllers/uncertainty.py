@@ -42,7 +42,7 @@ The models covered:
   series, the motor side linear; the physical state as a series in the output jet z
   (:func:`chain_polynomials`; θ' = 0 on the zero dynamics for D > 0) and the same eq. 31
   difference at the same z, now a polynomial of the design degree (it was affine, by finite
-  differences; that model stays in ``fl_hinf`` as the tests' reference).
+  differences; that model stays in tests/_reference_fields.py as their reference).
 * :func:`plant_fields` — the nonlinear single-link plant itself (eq. 40) in the state
   [q − q_d, q', θ − θ_d, θ'] with the holding voltage V_hold(q_d) as feed-forward (the
   comparator ``nl_hinf``); Δ(G V) is taken at V = V_hold (the feedback part left out). The

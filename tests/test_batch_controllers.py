@@ -35,8 +35,8 @@ DT = 1e-3
 NSTEP = 50
 NSIM = 5
 
-# (type, links, settings): every type and form.
-CASES: dict[str, tuple[str, int, dict[str, Any]]] = {
+# (type, links, settings[, nominal overrides]): every type and form.
+CASES: dict[str, tuple[Any, ...]] = {
     "pd": ("pd", 1, {}),
     "pd_no_gravity_compensation": ("pd", 1, {"gravity_compensation": False}),
     "pd_2_links": ("pd", 2, {}),
@@ -65,6 +65,18 @@ CASES: dict[str, tuple[str, int, dict[str, Any]]] = {
     "fl_hinf_2_links_coupled": ("fl_hinf", 2, {"coupled": True}),
     "nl_hinf": ("nl_hinf", 1, {}),
     "nl_hinf_no_friction_cancel": ("nl_hinf", 1, {"cancel_friction": False}),
+    # The integral modes, and conditional integration under a nominal voltage limit (4th item:
+    # overrides of the nominal parameters).
+    "fl_hinf_band": ("fl_hinf", 1, {"integral": "band"}),
+    "fl_hinf_2_links_error": ("fl_hinf", 2, {"integral": "error"}),
+    "fl_hinf_voltage_limit": ("fl_hinf", 1, {}, {"motor.voltage_limit": 20.0}),
+    "fl_hinf_error_voltage_limit": (
+        "fl_hinf",
+        1,
+        {"integral": "error"},
+        {"motor.voltage_limit": 20.0},
+    ),
+    "nl_hinf_voltage_limit": ("nl_hinf", 1, {}, {"motor.voltage_limit": 20.0}),
 }
 
 # Set-points (deg) of the rows at link 1 (link 2: half of it): rows 0 and 1 share one; row 2
@@ -75,10 +87,10 @@ SETPOINTS_DEG = np.array([60.0, 60.0, 60.1, 90.0, -30.0])
 def _steps(n: int, k_derivs: int, seed: int = 0) -> list[tuple[Any, ...]]:
     """Per step (t, q, dq, θ, θ', q_d, q_d derivatives (nsim, k, n)), seeded.
 
-    States near the set-points (a few degrees to ~10 deg off, so that the integral states'
-    bands are entered and left), motor angles a spring deflection of order g/K ahead, rates of
-    order 1 rad/s, each a random walk; from step 25 row 4 switches to 120 deg and row 3 drifts
-    by 0.1 deg per step (across design cells). Step 10 comes twice.
+    States near the set-points (a few degrees to ~10 deg off, so that the 10 deg band of
+    ``integral: band`` is entered and left), motor angles a spring deflection of order g/K
+    ahead, rates of order 1 rad/s, each a random walk; from step 25 row 4 switches to 120 deg
+    and row 3 drifts by 0.1 deg per step (across design cells). Step 10 comes twice.
     """
     rng = np.random.default_rng(seed)
     scale = np.linspace(1.0, 0.5, n)
@@ -104,8 +116,9 @@ def _steps(n: int, k_derivs: int, seed: int = 0) -> list[tuple[Any, ...]]:
 
 
 def _build(name: str) -> Any:
-    kind, n, settings = CASES[name]
-    return build_controller(kind, preset("paper_sec6", n_links=n), DT, settings)
+    kind, n, settings, *overrides = CASES[name]
+    nominal = preset("paper_sec6", n_links=n).with_values(overrides[0] if overrides else {})
+    return build_controller(kind, nominal, DT, settings)
 
 
 def _run_batch(ctrl: Any, steps: list, *, scribble: bool = True) -> np.ndarray:
@@ -177,6 +190,7 @@ def test_batch_rows_equal_the_scalar_controller(name: str, k_derivs: int) -> Non
         "fl_exact_jet_2_links_integral",
         "fl_hinf",
         "fl_hinf_2_links_coupled",
+        "fl_hinf_voltage_limit",
         "nl_hinf",
     ],
 )
