@@ -157,7 +157,7 @@ VERDICTS = (HOLDS, PARTLY, FAILS, NOT_MEASURED)
 #: The file of what ran (top level of DIR).
 INFO_FILE = "reproduction.json"
 #: Settings named in each verdict's "measured with ...", where the controller has them.
-SHOWN_SETTINGS = ("r", "gamma", "degree", "q6", "integral_band_deg", "integral_limit")
+SHOWN_SETTINGS = ("r", "gamma", "degree", "q6", "integral", "integral_band_deg", "integral_limit")
 
 
 # --------------------------------------------------------------------------------------------
@@ -949,6 +949,9 @@ def _as_run(rs: RunSet, labels: Sequence[str]) -> str:
             continue
         items = []
         for k in SHOWN_SETTINGS:
+            # the band matters only to the integral mode that uses it
+            if k == "integral_band_deg" and run.settings.get("integral", "band") != "band":
+                continue
             if k in run.settings and run.settings[k] is not None:
                 v = run.settings[k]
                 v = v[0] if isinstance(v, list) and len(v) == 1 else v
