@@ -52,8 +52,9 @@ class FLSettings:
     Attributes:
         linearization: ``exact`` or ``paper``.
         outer: the outer loop, a mapping (``{type: poles, poles: [...]}``, ``{type: lqr, q, r}``,
-            ``{type: hinf, gamma, q, r, bw}``) or :class:`OuterLoopSettings`; default four (or
-            r) repeated poles at -4 rad/s.
+            ``{type: hinf, gamma, q, r, bw}``) or :class:`OuterLoopSettings`; default r (the
+            relative degree) repeated poles at :data:`~fjr_mj.controllers.outer.DEFAULT_POLE`
+            (-6 rad/s).
         exact_form: ``auto``, ``flat`` (single-link flat output) or ``jet`` (MjModel jets).
         feedforward: use the reference's derivatives (True) or treat every sample as a
             set-point (False).

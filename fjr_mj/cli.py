@@ -423,7 +423,6 @@ def _report_runs(records: Sequence[Any], status: str, label: str) -> None:
 
 def _settings_text(cls: type) -> str:
     """``kp=20.0, kd=5.0, ...``: the defaults as they would be written in YAML (JSON flow)."""
-    from fjr_mj.scenario import jsonable as _jsonable
 
     parts = []
     for f in dataclasses.fields(cls):
@@ -434,8 +433,23 @@ def _settings_text(cls: type) -> str:
         else:
             parts.append(f"{f.name} (required)")
             continue
-        parts.append(f"{f.name}={json.dumps(_jsonable(value))}")
+        parts.append(f"{f.name}={_default_text(value)}")
     return ", ".join(parts) or "(none)"
+
+
+def _default_text(value: Any) -> str:
+    """A default as YAML would hold it; the outer loop's unset poles as what they mean."""
+    from fjr_mj.controllers.outer import DEFAULT_POLE, OuterLoopSettings
+    from fjr_mj.scenario import jsonable as _jsonable
+
+    data = _jsonable(value)
+    if isinstance(value, OuterLoopSettings) and isinstance(data, dict):
+        # what the loop does with poles unset, instead of a bare null
+        shown = {k: v for k, v in data.items() if v is not None or k == "poles"}
+        if shown.get("poles") is None:
+            shown["poles"] = f"<relative degree> x {DEFAULT_POLE:g} rad/s"
+        return json.dumps(shown)
+    return json.dumps(data)
 
 
 def _scenario_description(name: str) -> str:
