@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest
@@ -211,9 +210,7 @@ def test_coupled_equals_stacked_decoupled(sec6):
             fields.append(DisturbanceField(fl.param, stack(col), o + 3))
     g = [TaylorPoly.constant(np.eye(8)[3], 8, deg), TaylorPoly.constant(np.eye(8)[7], 8, deg)]
     h = stack([5 * E[0], E[1], 5 * E[4], E[5]])
-    t0 = time.perf_counter()
-    cpl = design_game(f, g, fields, h, r=1e-3, gamma=3.0, degree=deg)
-    assert time.perf_counter() - t0 < 30
+    cpl = design_game(f, g, fields, h, r=1e-3, gamma=3.0, degree=deg)  # cost: bench hji
     pts = np.random.default_rng(1).uniform(-0.3, 0.3, (10, 8))
     for p in pts:
         want = [dec[0].law(p[:4])[0], dec[1].law(p[4:])[0]]
@@ -446,16 +443,19 @@ def test_n_link_fields_match_the_exact_single_link_fields():
         np.testing.assert_allclose(dd[:, 0], want1, atol=2e-5)
 
 
-def test_three_link_coupled_degree4_designs_in_seconds():
+def test_three_link_coupled_degree4_design_is_a_stabilising_hji_solution():
+    # (its cost, ~0.3 s on 2 shared cores, is the HJI benchmark's business, not a test's)
     p = preset("paper_sec6", n_links=3)
     ctrl = FLHinfController(p, {"coupled": True}, 0.001)
-    t0 = time.perf_counter()
     (d,) = ctrl.design_for(np.radians([60, 30, 20]))
-    wall = time.perf_counter() - t0
     assert d.solution.game.n == 12 and d.solution.degree == 4
     assert np.all(d.solution.closed_loop_eigenvalues.real < 0)
-    # Measured 0.3 s (HJI 0.15 s) on 2 shared cores; 20 s is "seconds" with a wide margin.
-    assert wall < 20.0
+    # the degree-4 value function solves the HJI to its Taylor order: along a direction the
+    # residual starts at degree 5, so doubling x multiplies it by ≈ 2⁵ = 32 (measured 31.6,
+    # 30.6 from 1e-2 to 4e-2; a wrong degree-3 or -4 term would give 8 or 16)
+    x = np.random.default_rng(3).uniform(-1e-2, 1e-2, 12)
+    r1, r2 = (abs(float(np.atleast_1d(d.solution.residual(s * x))[0])) for s in (1.0, 2.0))
+    assert 24.0 < r2 / r1 < 40.0
 
 
 def test_per_channel_gamma(sec6):
