@@ -43,3 +43,26 @@ def paper_table_frictionless() -> RobotParams:
 def step_reference() -> type[StepReference]:
     """The StepReference class: ``step_reference([np.pi / 2])``."""
     return StepReference
+
+
+# The longest cases of the default run, kept to `pytest -m slow` (CI's second step runs them)
+# so that the README's `pytest` stays near 90 s on 2 cores: each entry is a test id prefix.
+SLOW_IN_DEFAULT_RUN = (
+    "tests/test_scenario_files.py::test_scenario_file[paper/fig05_07_matched.yaml]",
+    "tests/test_integral.py::test_constant_mismatch_is_removed_from_a_start_outside_any_band",
+    "tests/test_hinf_controllers.py::test_nl_hinf_degrades_far_from_expansion_point",
+    "tests/test_fl.py::test_paper_mode_with_coupling_damping_tracks_poorly",
+    "tests/test_fl.py::test_exact_loop_stable_under_20_percent_errors_sec6",
+    "tests/test_fl.py::test_hinf_and_lqr_outer_loops",
+    "tests/test_sweep_robust.py::test_sigint_to_the_group_then_resume_equals_an_uninterrupted_run",
+    "tests/test_calibration.py::test_every_controller_hits_the_target_within_the_tolerance",
+    "tests/test_simulator.py::test_single_link_matches_independent_ode[friction_on_impact_1ms]",
+    "tests/test_linear.py::test_measured_frequency_response",
+)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.nodeid.startswith(SLOW_IN_DEFAULT_RUN):
+            item.add_marker(pytest.mark.slow)
