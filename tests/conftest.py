@@ -58,6 +58,12 @@ SLOW_IN_DEFAULT_RUN = (
     "tests/test_calibration.py::test_every_controller_hits_the_target_within_the_tolerance",
     "tests/test_simulator.py::test_single_link_matches_independent_ode[friction_on_impact_1ms]",
     "tests/test_linear.py::test_measured_frequency_response",
+    # the quick reproduction fixture (~10 s); test_reproduction_committed.py renders and
+    # re-judges the committed report in the default run
+    "tests/test_reproduce.py::test_output_layout",
+    "tests/test_reproduce.py::test_every_claim_row_is_measured_with_finite_numbers",
+    "tests/test_reproduce.py::test_a_row_regenerated_from_summary_matches_what_reproduce_wrote",
+    "tests/test_reproduce.py::test_markdown_tables_are_read_from_the_runs",
 )
 
 
