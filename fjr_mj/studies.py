@@ -1,4 +1,4 @@
-"""Studies of the H∞ laws' settings (issue 11): the integrator trade-off and the γ study.
+"""Studies of the H∞ laws' settings: the integrator trade-off and the γ study.
 
 Each study runs every closed loop it needs as one :class:`~fjr_mj.simulator.BatchSimulator`
 batch (deterministic: the same arguments give the same rows) on preset ``paper_sec6``, one
@@ -57,8 +57,8 @@ ROBUST_CASES: tuple[tuple[str, float], ...] = (
 )
 #: Step targets of the robustness cases, deg.
 ROBUST_TARGETS_DEG: tuple[float, ...] = (90.0, 160.0)
-#: The targets of issue 11: settle (2 %) within this, s; residual below this at the end, deg;
-#: overshoot at most this, %.
+#: The targets the defaults are held to: settle (2 %) within this, s; residual below this at
+#: the end, deg; overshoot at most this, %.
 TARGETS: dict[str, float] = {"settling_s": 5.0, "residual_deg": 0.5, "overshoot_pct": 10.0}
 
 #: The integral settings compared by default: the former band, the plain integral of the link
@@ -480,7 +480,14 @@ def plot_integrator_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | Path
                 textcoords="offset points", fontsize=7, color="green", ha="center",
             )  # fmt: skip
     law = rows[0]["law"] if rows else ""
-    fig.suptitle(f"{law}: integral state trade-off (paper_sec6; dashed: issue 11 targets)")
+    fig.suptitle(f"{law}: integral state trade-off (paper_sec6; dashed: the targets)")
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    """Lay out, write (creating the folder) and close a figure of this module."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -523,9 +530,4 @@ def plot_gamma_study(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Pat
     axes[-1].set_xlabel("γ")
     law = rows[0]["law"] if rows else ""
     fig.suptitle(f"{law}: γ study, degree 2 against degree 4 (paper_sec6)")
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, path)
