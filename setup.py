@@ -55,4 +55,9 @@ def _extensions() -> list[Extension]:
     ]
 
 
-setup(ext_modules=_extensions())
+# An editable install (`pip install -e .`) as a link tree rather than setuptools' default import
+# hook: the hook is invisible to static type checkers (mypy, pyright), which then cannot find
+# fjr_mj.controllers (mapped from the top-level controllers/ folder). The link tree is plain
+# files on a static path. A new module file appears in it at the next `pip install -e .`.
+# `--config-settings editable_mode=...` on pip's command line still chooses another mode.
+setup(ext_modules=_extensions(), options={"editable_wheel": {"mode": "strict"}})

@@ -18,9 +18,20 @@ The workflow from Python::
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Any
 
-from fjr_mj import plugin as _plugin
+# pyproject maps fjr_mj.controllers, fjr_mj.models and fjr_mj.scenarios from the top-level
+# controllers/, models/ and scenarios/ folders. When Python finds this package in a source
+# checkout rather than through the install (the checkout's root first on sys.path, as with
+# `python -m pytest` run there), look for those subpackages at the root too.
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if not os.path.isdir(os.path.join(os.path.dirname(__file__), "controllers")) and os.path.isfile(
+    os.path.join(_ROOT, "controllers", "__init__.py")
+):
+    __path__.append(_ROOT)  # type: ignore[name-defined]  # noqa: F821 (the package's own path)
+
+from fjr_mj import plugin as _plugin  # noqa: E402 (after the path above)
 
 __version__ = "0.1.0"
 

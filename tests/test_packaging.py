@@ -121,3 +121,67 @@ def test_python_dash_m_runs_the_cli() -> None:
         [sys.executable, "-m", "fjr_mj", "--version"], capture_output=True, text=True, cwd="/"
     )
     assert out.returncode == 0 and out.stdout.startswith("fjr-mj ")
+
+
+def _static_import_roots() -> list[Path]:
+    """Where a static type checker looks for installed packages: each site-packages folder and
+    the folders its ``.pth`` files name (their ``import`` lines are code, which checkers skip)."""
+    import site
+
+    roots: list[Path] = []
+    for sp in [*site.getsitepackages(), site.getusersitepackages()]:
+        sp_path = Path(sp)
+        if not sp_path.is_dir():
+            continue
+        roots.append(sp_path)
+        for pth in sorted(sp_path.glob("*.pth")):
+            for line in pth.read_text(encoding="utf-8").splitlines():
+                line = line.strip()
+                if line and not line.startswith(("#", "import ", "import\t")):
+                    roots.append((sp_path / line).resolve())
+    return roots
+
+
+def test_type_checkers_find_the_installed_package() -> None:
+    # mypy and pyright do not run setuptools' editable import hook: the controllers must be on a
+    # static path (the editable install is a link tree, setup.py; a plain install copies them)
+    roots = _static_import_roots()
+    found = [r for r in roots if (r / "fjr_mj" / "controllers" / "pd.py").is_file()]
+    assert found, "no static path holds fjr_mj/controllers: type checkers cannot see them"
+    assert (found[0] / "fjr_mj" / "__init__.py").is_file()
+
+
+@pytest.mark.slow
+def test_mypy_resolves_the_public_names(tmp_path: Path) -> None:
+    # a user's script outside the checkout, as a user would type-check it; the deliberate
+    # wrong assignment proves mypy saw the real class (an unresolved import would be Any)
+    import mypy.api as mypy  # a dev dependency: absent, the test fails rather than skips
+    snippet = tmp_path / "user.py"
+    snippet.write_text(
+        "from fjr_mj.controllers.pd import PDController\n"
+        "from fjr_mj import load_scenario\n"
+        "wrong: int = PDController\n",
+        encoding="utf-8",
+    )
+    out, err, _rc = mypy.run(
+        ["--follow-imports=silent", "--no-incremental", "--cache-dir=/dev/null", str(snippet)]
+    )
+    assert "import-not-found" not in out and "import-untyped" not in out, out
+    assert 'expression has type "type[PDController]"' in out, out
+
+
+def test_a_source_checkout_first_on_sys_path_still_finds_the_mapped_subpackages() -> None:
+    # `python -m pytest` from the checkout's root puts the root first on sys.path: Python then
+    # finds fjr_mj/ there, which has no controllers/ (pyproject maps it from the top level)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import fjr_mj, fjr_mj.controllers.pd, "
+        "fjr_mj.models, fjr_mj.scenarios; print(fjr_mj.__file__); "
+        "print(fjr_mj.controllers.pd.__file__)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(ROOT)], capture_output=True, text=True, cwd="/"
+    )
+    assert out.returncode == 0, out.stderr
+    pkg, pd = out.stdout.split()
+    assert Path(pkg).resolve() == ROOT / "fjr_mj" / "__init__.py"
+    assert Path(pd).resolve() == ROOT / "controllers" / "pd.py"
