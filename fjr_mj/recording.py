@@ -122,9 +122,10 @@ class NpzRun:
         "q_ref",
     )
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, status: str | None = None) -> None:
         self.path = Path(path)
         self._meta: dict[str, Any] | None = None
+        self._status = status  # known to the caller (a sweep's summary): no read for it
 
     def __getattr__(self, name: str) -> np.ndarray:
         if name in NpzRun.ARRAYS:
@@ -146,6 +147,8 @@ class NpzRun:
 
     @property
     def status(self) -> str:
+        if self._status is not None:
+            return self._status
         return str(self.meta.get("status", "completed"))
 
     @property
@@ -156,8 +159,9 @@ class NpzRun:
         return f"NpzRun({str(self.path)!r})"
 
 
-def load_run(npz_path: str | Path) -> NpzRun:
-    """The run of an npz written by :func:`fjr_mj.sweep.save_npz`, its arrays read on demand.
+def load_run(npz_path: str | Path, status: str | None = None) -> NpzRun:
+    """The run of an npz written by :func:`fjr_mj.sweep.save_npz`, its arrays read on demand
+    (``status``: the run's status when the caller knows it, else read from the file's meta).
 
     Raises:
         FileNotFoundError: no such file.
@@ -165,7 +169,7 @@ def load_run(npz_path: str | Path) -> NpzRun:
     path = Path(npz_path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such npz")
-    return NpzRun(path)
+    return NpzRun(path, status)
 
 
 # --------------------------------------------------------------------------------------------
@@ -406,6 +410,7 @@ def log_run(
         static=True,
     )
 
+    # strips as one (samples, points, 3) array: rerun's numpy path, not a Python loop per strip
     def send(path: str, style: Any, columns: Any) -> None:
         # static style once, then the per-sample geometry in one send_columns call
         rec.log(f"{base}/robot/{path}", style, static=True)
@@ -414,12 +419,12 @@ def log_run(
     send(
         "links",
         rr.LineStrips3D.from_fields(colors=[col], radii=[0.012]),
-        rr.LineStrips3D.columns(strips=list(pts)).partition([1] * m),
+        rr.LineStrips3D.columns(strips=pts).partition([1] * m),
     )
     send(
         "reference",
         rr.LineStrips3D.from_fields(colors=[_REF_COLOR], radii=[0.006]),
-        rr.LineStrips3D.columns(strips=list(ref_pts)).partition([1] * m),
+        rr.LineStrips3D.columns(strips=ref_pts).partition([1] * m),
     )
     send(
         "joints",
@@ -438,7 +443,7 @@ def log_run(
     send(
         "motors",
         rr.LineStrips3D.from_fields(colors=[_MOTOR_COLOR], radii=[0.008]),
-        rr.LineStrips3D.columns(strips=list(ticks)).partition([n] * m),
+        rr.LineStrips3D.columns(strips=ticks).partition([n] * m),
     )
 
 

@@ -536,7 +536,6 @@ class BatchSimulator:
         v_lo, v_hi = self._v_lo, self._v_hi
         saturate = bool(np.isfinite(v_hi).any())
         a2_max, v2_max = ANGLE_BOUND_RAD**2, SPEED_BOUND_RAD_S**2
-        check_state = _state_checker(qpos, qvel, nsim)
         if warn_flat.size <= 64:  # any() over a memoryview: ~10x cheaper than ndarray.any()
             warn_mv = memoryview(warn_flat)
 
@@ -547,19 +546,21 @@ class BatchSimulator:
         step = b.step
         alive = np.ones(nsim, dtype=bool)
         ids_alive: np.ndarray | None = None  # None: every simulation
+        dead: np.ndarray | None = None  # the diverged simulations (None: none)
         taken = np.full(nsim, N, dtype=np.intp)
         reasons: list[str | None] = [None] * nsim
         ev_steps = [e for e, _ in events]
         n_events, next_event = len(events), 0
 
         def kill(sims: Any, k_taken: int, why: Any) -> None:
-            nonlocal ids_alive
+            nonlocal ids_alive, dead
             for i in np.atleast_1d(sims).tolist():
                 if alive[i]:
                     alive[i] = False
                     taken[i] = k_taken
                     reasons[i] = why(i) if callable(why) else why
             ids_alive = np.flatnonzero(alive).astype(np.int32)
+            dead = np.flatnonzero(~alive)
 
         # The binding's own call, skipping the wrapper's id validation (ids_alive is built
         # here: sorted, unique, int32) — a few µs per control step, as much as a small
@@ -592,23 +593,33 @@ class BatchSimulator:
             pos_log[:, :, n:],
             vel_log[:, :, n:],
             vcmd,
-            vcmd[:, 0],
+            pos_log.reshape(N, -1),  # the same rows, flat (views: the logs are contiguous)
+            vel_log.reshape(N, -1),
+            vcmd.reshape(N, -1),
             strict=True,
         )
-        zeros_n = np.zeros(n)
+        zeros_u = np.zeros(nsim * n)
         uk_shape = (nsim, n)
         # dead rows may hold inf (outputs are checked below); MuJoCo's warnings become reasons
         with np.errstate(all="ignore"), quiet_mujoco():
-            for k, (t, pk, vk, ql, dql, qm, dqm, uk, u0) in enumerate(rows):
-                bad = check_state(a2_max, v2_max)
-                if bad is not None:
-                    new = [i for i in bad if alive[i]]
-                    if new:
-                        kill(new, k, lambda i, t=t: self._state_reason(i, t))
-                    if not alive.any():
-                        break
+            for k, (t, pk, vk, ql, dql, qm, dqm, uk, pf, vf, uf) in enumerate(rows):
                 qpos.take(pos_idx, axis=1, out=pk)
                 qvel.take(vel_idx, axis=1, out=vk)
+                if dead is not None:  # diverged simulations: zeros, out of every check below
+                    pk[dead] = 0.0
+                    vk[dead] = 0.0
+                # The sum of squares over every simulation bounds each one's: one dot product
+                # per array passes the whole batch (NaN fails the comparison, inf exceeds it);
+                # only when it does not are the simulations checked one by one.
+                if not (pf.dot(pf) <= a2_max and vf.dot(vf) <= v2_max):
+                    new = [i for i in _out_of_bounds(pk, vk, a2_max, v2_max) if alive[i]]
+                    if new:
+                        kill(new, k, lambda i, t=t: self._state_reason(i, t))
+                        if dead is not None:
+                            pk[dead] = 0.0
+                            vk[dead] = 0.0
+                    if not alive.any():
+                        break
                 meas = BatchMeasurement(t, ql, dql, qm, dqm)
                 ref = refs.at(k)
                 for ctrl, ids in groups:
@@ -627,14 +638,11 @@ class BatchSimulator:
                         if u.shape != (len(ids), n):
                             raise _output_error(n, len(ids), u)
                         uk[ids] = u
-                # 0 * x is 0 for every finite x and NaN for NaN or ±inf: one dot product checks a
-                # row's n commands at once (and, unlike a sum, cannot overflow on finite values).
-                if nsim == 1:
-                    if u0.dot(zeros_n) != 0.0:
-                        kill(0, k, f"NaN or inf in controller output at t={t:.6g} s: {u0.tolist()}")
-                        break
-                else:
-                    # (not a matrix-vector product: BLAS may skip the zeros and lose a NaN)
+                # 0 * x is 0 for every finite x and NaN for NaN or ±inf: one dot product of two
+                # vectors checks every command at once (unlike a sum, it cannot overflow on
+                # finite values; and not a matrix-vector product, which BLAS may shortcut on
+                # zeros and so lose a NaN).
+                if uf.dot(zeros_u) != 0.0:
                     new_bad = ~np.isfinite(uk).all(axis=1) & alive
                     if new_bad.any():
                         kill(
@@ -777,27 +785,12 @@ def _output_error(n: int, rows: int, u: Any) -> ParameterError:
     return ParameterError(f"controller output: expected {n} voltages{each}, got {u!r}")
 
 
-def _state_checker(qpos: np.ndarray, qvel: np.ndarray, nsim: int) -> Any:
-    """check(a2_max, v2_max) -> None, or the simulations whose state is out of bounds or not
-    finite (NaN fails every comparison)."""
-    if nsim == 1:
-        # math.hypot over a memoryview (Python floats, no numpy call): NaN for a NaN, inf for an
-        # inf, so one comparison per vector checks NaN, inf and the bound at once.
-        hypot, qf, vf = math.hypot, memoryview(qpos[0]), memoryview(qvel[0])
-        a_max, v_max = ANGLE_BOUND_RAD, SPEED_BOUND_RAD_S
-
-        def check_one(a2_max: float, v2_max: float) -> list[int] | None:
-            return None if hypot(*qf) <= a_max and hypot(*vf) <= v_max else [0]
-
-        return check_one
-
-    def check_many(a2_max: float, v2_max: float) -> list[int] | None:
-        a2 = np.einsum("ij,ij->i", qpos, qpos)
-        v2 = np.einsum("ij,ij->i", qvel, qvel)
-        ok = (a2 <= a2_max) & (v2 <= v2_max)
-        return None if ok.all() else np.flatnonzero(~ok).tolist()
-
-    return check_many
+def _out_of_bounds(pos: np.ndarray, vel: np.ndarray, a2_max: float, v2_max: float) -> list[int]:
+    """The rows (simulations) of ``pos``, ``vel`` (nsim, 2n) whose squared norm exceeds the
+    bound or is not finite (NaN fails every comparison)."""
+    a2 = np.einsum("ij,ij->i", pos, pos)
+    v2 = np.einsum("ij,ij->i", vel, vel)
+    return np.flatnonzero(~((a2 <= a2_max) & (v2 <= v2_max))).tolist()
 
 
 def _merged_events(

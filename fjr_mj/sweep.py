@@ -23,6 +23,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import io
 import itertools
 import json
 import os
@@ -530,9 +531,10 @@ def run_all(
 # --------------------------------------------------------------------------------------------
 
 
-def run_meta(outcome: Any) -> dict[str, Any]:
+def run_meta(outcome: Any, hash_: str | None = None) -> dict[str, Any]:
     """The ``meta`` of a run's npz: resolved plant params, timing, controller, reference, seed,
-    and the run's content hash (:func:`fjr_mj.runhash.run_hash`)."""
+    and the run's content hash (:func:`fjr_mj.runhash.run_hash`; ``hash_`` when the caller
+    already computed it)."""
     spec = outcome.spec
     res = outcome.result
     sim_meta = dict(res.meta) if res is not None else {}
@@ -554,14 +556,15 @@ def run_meta(outcome: Any) -> dict[str, Any]:
         "mc_sample": spec.mc_sample,
         "status": outcome.status,
         "reason": outcome.reason,
-        "run_hash": run_hash(spec),
+        "run_hash": run_hash(spec) if hash_ is None else hash_,
     }
     return _jsonable(meta)
 
 
-def save_npz(outcome: RunOutcome, out_dir: str | Path) -> Path | None:
+def save_npz(outcome: RunOutcome, out_dir: str | Path, hash_: str | None = None) -> Path | None:
     """Write ``<id>.npz`` atomically (arrays of :data:`ARRAY_NAMES` plus ``meta``, a JSON
-    string): a temporary file in ``out_dir``, renamed when complete.
+    string): a temporary file in ``out_dir``, renamed when complete. ``hash_``: the run's
+    hash, when the caller already has it.
 
     Returns:
         The path, or None for a run without arrays (failed or not run).
@@ -574,8 +577,12 @@ def save_npz(outcome: RunOutcome, out_dir: str | Path) -> Path | None:
         return None
     path = Path(out_dir) / f"{outcome.id}.npz"
     arrays = {name: np.asarray(getattr(res, name), dtype=float) for name in ARRAY_NAMES}
-    meta = np.array(json.dumps(run_meta(outcome)))
-    return atomic_write(path, lambda f: np.savez(f, **arrays, meta=meta))
+    meta = np.array(json.dumps(run_meta(outcome, hash_)))
+    # zipfile seeks back over every member's header: in memory, then one write (~4x cheaper
+    # than np.savez into the file itself; an npz is a few hundred kB)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays, meta=meta)
+    return atomic_write(path, lambda f: f.write(buf.getbuffer()))
 
 
 def load_npz_result(path: str | Path) -> Any:
@@ -610,6 +617,20 @@ def summary(name: str, outcomes: Sequence[Any]) -> dict[str, Any]:
 
 def _summary_text(name: str, outcomes: Sequence[Any]) -> str:
     return json.dumps(summary(name, outcomes), indent=2) + "\n"
+
+
+def _entry_text(item: Any) -> str:
+    """One run's entry as it appears inside :func:`_summary_text` (indented to its depth)."""
+    text = json.dumps(_jsonable(_entry(item)), indent=2)
+    return "    " + text.replace("\n", "\n    ")
+
+
+def _summary_from_entries(name: str, entries: Sequence[str]) -> str:
+    """:func:`_summary_text` assembled from :func:`_entry_text` of each run (the same text)."""
+    head = '{\n  "scenario": ' + json.dumps(_jsonable(name)) + ',\n  "runs": '
+    if not entries:
+        return head + "[]\n}\n"
+    return head + "[\n" + ",\n".join(entries) + "\n  ]\n}\n"
 
 
 def write_summary(name: str, outcomes: Sequence[Any], out_dir: str | Path) -> Path:
@@ -897,19 +918,25 @@ class _Writer:
         self.simulated = 0
         self._last_flush = 0.0
         self._interval = SUMMARY_INTERVAL_S
+        # each run's summary entry, as text: a rewrite of summary.json joins them
+        self._texts: list[str | None] = [None] * len(self.records)
+
+    def _set(self, i: int, rec: RunRecord) -> None:
+        self.records[i] = rec
+        self._texts[i] = None
 
     def add(self, outcomes: Sequence[RunOutcome]) -> None:
         for o in outcomes:
             i = self.position[id(o.spec)]
             if o.result is not None:
-                save_npz(o, self.folder.path)
+                save_npz(o, self.folder.path, self.records[i].hash)
             rec = RunRecord(o.spec, o.status, o.reason, _jsonable(o.metrics), self.records[i].hash)
             if o.status != NOT_RUN:
                 self.folder.append_journal(rec.journal_entry())
                 self.simulated += 1
             if o.failed:
                 self.failures.setdefault(o.traceback or f"{o.reason}\n", []).append(o.id)
-            self.records[i] = rec
+            self._set(i, rec)
         if time.monotonic() - self._last_flush >= self._interval:
             self.flush()
 
@@ -917,14 +944,18 @@ class _Writer:
         """Every run not reached: ``not run`` with this reason."""
         for i, r in enumerate(self.records):
             if r.status == NOT_RUN and r.reason == "not run yet":
-                self.records[i] = RunRecord(r.spec, NOT_RUN, reason, None, r.hash)
+                self._set(i, RunRecord(r.spec, NOT_RUN, reason, None, r.hash))
 
     def flush(self) -> None:
         t0 = time.monotonic()
         path = self.folder.path
         if self.failures:
             atomic_write_text(path / "errors.log", errors_log(self.failures))
-        write_summary(self.name, self.records, path)
+        texts = self._texts
+        for i, t in enumerate(texts):
+            if t is None:
+                texts[i] = _entry_text(self.records[i])
+        atomic_write_text(path / "summary.json", _summary_from_entries(self.name, texts))  # type: ignore[arg-type]
         self._last_flush = time.monotonic()
         # a huge sweep's summary takes a while to write: bound the share of time spent on it
         self._interval = max(SUMMARY_INTERVAL_S, (self._last_flush - t0) / SUMMARY_SHARE)
@@ -932,9 +963,12 @@ class _Writer:
 
 def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
     """(id, lazily read npz result, or None without arrays) per run, for the recording."""
+    from fjr_mj.recording import load_run
+
     done = (COMPLETED, DIVERGED)
     return [
-        (r.id, load_npz_result(out / f"{r.id}.npz") if r.status in done else None) for r in records
+        (r.id, load_run(out / f"{r.id}.npz", r.status) if r.status in done else None)
+        for r in records
     ]
 
 

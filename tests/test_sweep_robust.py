@@ -118,18 +118,21 @@ def test_crash_mid_write_leaves_no_partial_file(tmp_path):
 
 def test_npz_crash_mid_savez_is_invisible(tmp_path, monkeypatch):
     (o,) = run_all(_specs()[:1], progress=False)
-    real = np.savez
+    real = sweep.atomic_write
 
-    def crash(f, **arrays):
-        real(f, **arrays)
-        f.truncate(100)  # as if cut short
-        raise OSError(errno.ENOSPC, "No space left on device")
+    def crashing(path, write):
+        def cut_short(f):
+            write(f)
+            f.truncate(100)  # as if the disk filled in the middle of the file
+            raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(np, "savez", crash)
+        return real(path, cut_short)
+
+    monkeypatch.setattr(sweep, "atomic_write", crashing)
     with pytest.raises(sweep.OutputWriteError, match="No space left on device"):
         save_npz(o, tmp_path)
     assert list(tmp_path.iterdir()) == []
-    monkeypatch.setattr(np, "savez", real)
+    monkeypatch.setattr(sweep, "atomic_write", real)
     path = save_npz(o, tmp_path)
     with np.load(path) as z:
         assert set(z.files) == set(ARRAY_NAMES) | {"meta"}
@@ -454,16 +457,20 @@ def test_no_room_exits_2_before_simulating(tmp_path, capsys, monkeypatch):
 def test_disk_full_during_the_sweep_exits_1_and_keeps_what_was_written(
     tmp_path, capsys, monkeypatch
 ):
-    real, calls = np.savez, []
+    real, calls = sweep.atomic_write, []
 
-    def filling(f, **arrays):
+    def filling(path, write):
         calls.append(1)
-        if len(calls) >= 3:
+        if len(calls) < 3:
+            return real(path, write)
+
+        def partial(f):
             f.write(b"PK partial")
             raise OSError(errno.ENOSPC, "No space left on device")
-        return real(f, **arrays)
 
-    monkeypatch.setattr(np, "savez", filling)
+        return real(path, partial)
+
+    monkeypatch.setattr(sweep, "atomic_write", filling)  # the npz writes
     out = tmp_path / "o"
     scn = _scn(tmp_path)
     args = ["run", scn, "--out", str(out), "--quiet", "--batch-size", "1"]
@@ -477,7 +484,7 @@ def test_disk_full_during_the_sweep_exits_1_and_keeps_what_was_written(
         with np.load(p) as z:
             assert z["t"].shape == (100,)
     assert not list(out.glob(TMP_PREFIX + "*"))
-    monkeypatch.setattr(np, "savez", real)
+    monkeypatch.setattr(sweep, "atomic_write", real)
     assert main(args + ["--resume"]) == 0
     fresh = tmp_path / "fresh"
     assert main(["run", scn, "--out", str(fresh), "--quiet"]) == 0
@@ -631,3 +638,15 @@ def test_bench_memory_and_executor_figures_smoke():
     assert set(mem) == {"streamed", "held"} and all(set(v) == {4, 8} for v in mem.values())
     rates = measure_executors(samples=4, duration_s=0.05)
     assert len(rates) == 3 and all(v > 0 for v in rates.values())
+
+
+def test_the_summary_rewritten_from_cached_entries_is_the_summary(tmp_path):
+    # the sweep's writer rewrites summary.json from each run's entry text, cached: the file must
+    # be exactly what summary() of the same runs dumps (for none, one and several runs)
+    outcomes = run_all(_specs()[:3], progress=False)
+    for k in (0, 1, 3):
+        texts = [sweep._entry_text(o) for o in outcomes[:k]]
+        assert sweep._summary_from_entries("scn", texts) == sweep._summary_text(
+            "scn", outcomes[:k]
+        )
+    json.loads(sweep._summary_from_entries("scn", [sweep._entry_text(outcomes[0])]))
