@@ -37,6 +37,7 @@ from fjr_mj.controllers.linearization import (
 )
 from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain
 from fjr_mj.errors import ParameterError
+from fjr_mj.numbers import finite
 from fjr_mj.params import RobotParams
 
 __all__ = ["FLSettings", "FLController"]
@@ -90,9 +91,7 @@ class FLSettings:
             raise ParameterError(
                 f"fl.feedforward: expected true or false, got {self.feedforward!r}"
             )
-        m = self.singular_margin
-        if not (isinstance(m, (int, float)) and not isinstance(m, bool) and 0 <= m < 1):
-            raise ParameterError(f"fl.singular_margin: expected a number in [0, 1), got {m!r}")
+        finite("fl.singular_margin", self.singular_margin, nonneg=True, below=1)
         try:
             outer = OuterLoopSettings.from_mapping(self.outer)
         except ParameterError as e:

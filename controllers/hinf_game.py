@@ -26,6 +26,7 @@ from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.controllers.riccati import gamma_min
 from fjr_mj.controllers.uncertainty import DisturbanceField, UncertainParameter
 from fjr_mj.errors import InfeasibleError, ParameterError
+from fjr_mj.numbers import finite, finite_tuple
 
 __all__ = [
     "PolynomialLaw",
@@ -390,20 +391,10 @@ def _penalty(
 # Helpers
 
 
-def _positive(setting: str, value: Any, *, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or not (value >= 0 if allow_zero else value > 0):
-        want = "a number >= 0" if allow_zero else "a positive number"
-        raise ParameterError(f"{setting}: expected {want}, got {value!r}")
-    return float(value)
-
-
 def _gamma(setting: str, value: Any) -> float | tuple[float, ...]:
     if isinstance(value, (list, tuple)):
-        if not value:
-            raise ParameterError(f"{setting}: expected a positive number or a list of them, got []")
-        return tuple(_positive(f"{setting}[{i}]", v) for i, v in enumerate(value))
-    return _positive(setting, value)
+        return finite_tuple(setting, value, positive=True)
+    return finite(setting, value, positive=True)
 
 
 def _degree(setting: str, value: Any) -> int:
@@ -515,20 +506,20 @@ class GameSettings:
         _degree(f"{name}.degree", self.degree)
         object.__setattr__(self, "gamma", _gamma(f"{name}.gamma", self.gamma))
         for key in ("q1", "q2", "q6"):
-            _positive(f"{name}.{key}", getattr(self, key), allow_zero=True)
+            finite(f"{name}.{key}", getattr(self, key), nonneg=True)
         if self.q1 == 0 and self.q2 == 0 and self.q6 == 0:
             raise ParameterError(
                 f"{name}.q1, q2, q6: expected at least one positive weight, got all 0"
             )
-        _positive(f"{name}.r", self.r)
-        _positive(f"{name}.design_grid_deg", self.design_grid_deg)
+        finite(f"{name}.r", self.r, positive=True)
+        finite(f"{name}.design_grid_deg", self.design_grid_deg, positive=True)
         if self.integral not in INTEGRAL_MODES:
             raise ParameterError(
                 f"{name}.integral: expected one of {', '.join(INTEGRAL_MODES)}, got "
                 f"{self.integral!r}"
             )
-        _positive(f"{name}.integral_limit", self.integral_limit)
-        _positive(f"{name}.integral_band_deg", self.integral_band_deg)
+        finite(f"{name}.integral_limit", self.integral_limit, positive=True)
+        finite(f"{name}.integral_band_deg", self.integral_band_deg, positive=True)
 
     def weights_meta(self) -> dict[str, Any]:
         """The game's weights and integral settings, JSON-ready (for info())."""

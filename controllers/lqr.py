@@ -35,23 +35,10 @@ from fjr_mj.controllers.chain import (
     spring_deflection_for_torque,
 )
 from fjr_mj.errors import ParameterError
+from fjr_mj.numbers import finite_tuple
 from fjr_mj.params import RobotParams
 
 __all__ = ["LQRSettings", "LQRController", "linearize_at_rest", "link_mass_matrix"]
-
-
-def _tuple(name: str, value: Any) -> tuple[float, ...]:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = (value,)
-    try:
-        out = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{name}: expected a number or a list of numbers, got {value!r}"
-        ) from None
-    if not out or not all(np.isfinite(out)):
-        raise ParameterError(f"{name}: expected finite numbers, got {value!r}")
-    return out
 
 
 @dataclass(frozen=True)
@@ -70,11 +57,11 @@ class LQRSettings:
     friction_slope: bool = False
 
     def __post_init__(self) -> None:
-        q = _tuple("lqr.q", self.q)
+        q = finite_tuple("lqr.q", self.q)
         if any(not v >= 0 for v in q):
             raise ParameterError(f"lqr.q: expected weights >= 0, got {list(q)}")
         object.__setattr__(self, "q", q)
-        r = _tuple("lqr.r", self.r)
+        r = finite_tuple("lqr.r", self.r)
         if any(not v > 0 for v in r):
             raise ParameterError(f"lqr.r: expected positive weights, got {list(r)}")
         object.__setattr__(self, "r", r)

@@ -19,7 +19,7 @@ Three designs of the gain row k = [k_0, ..., k_{r-1}]:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +27,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from fjr_mj.errors import InfeasibleError, ParameterError
+from fjr_mj.numbers import finite, finite_tuple
 
 __all__ = [
     "OuterLoopSettings",
@@ -47,20 +48,6 @@ _KEYS = {
     "lqr": ("type", "q", "r", "integral"),
     "hinf": ("type", "gamma", "q", "r", "bw", "integral"),
 }
-
-
-def _floats(name: str, value: Any) -> tuple[float, ...]:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value]
-    try:
-        out = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{name}: expected a number or a list of numbers, got {value!r}"
-        ) from None
-    if not all(np.isfinite(out)):
-        raise ParameterError(f"{name}: expected finite numbers, got {value!r}")
-    return out
 
 
 @dataclass(frozen=True)
@@ -118,20 +105,19 @@ class OuterLoopSettings:
                     f"outer.poles: complex poles must come in conjugate pairs, got {list(poles)}"
                 )
             object.__setattr__(self, "poles", poles)
-        q = _floats("outer.q", self.q)
-        if not q or any(not v >= 0 for v in q) or not any(v > 0 for v in q):
+        q = finite_tuple("outer.q", self.q)
+        if any(not v >= 0 for v in q) or not any(v > 0 for v in q):
             raise ParameterError(f"outer.q: expected weights >= 0, not all zero, got {self.q!r}")
         object.__setattr__(self, "q", q)
-        if not (isinstance(self.r, (int, float)) and not isinstance(self.r, bool) and self.r > 0):
-            raise ParameterError(f"outer.r: expected a positive weight, got {self.r!r}")
+        finite("outer.r", self.r, positive=True, what="weight")
         if self.type == "hinf":
-            g = self.gamma
-            if not (isinstance(g, (int, float)) and not isinstance(g, bool) and g > 0):
+            if self.gamma is None:
                 raise ParameterError(
-                    f"outer.gamma: expected a positive attenuation level for type 'hinf', got {g!r}"
+                    "outer.gamma: expected a positive attenuation level for type 'hinf', got None"
                 )
+            finite("outer.gamma", self.gamma, positive=True, what="attenuation level")
         if self.bw is not None:
-            object.__setattr__(self, "bw", _floats("outer.bw", self.bw))
+            object.__setattr__(self, "bw", finite_tuple("outer.bw", self.bw))
 
     @classmethod
     def from_mapping(cls, value: Mapping[str, Any] | OuterLoopSettings | None) -> OuterLoopSettings:
@@ -157,10 +143,11 @@ class OuterLoopSettings:
                 f"valid keys: {', '.join(_KEYS[kind])}"
             )
         kw = dict(value)
-        if "poles" in kw and kw["poles"] is not None:
-            kw["poles"] = (
-                tuple(kw["poles"]) if not isinstance(kw["poles"], (int, float)) else (kw["poles"],)
-            )
+        poles = kw.get("poles")
+        if poles is not None:
+            # one pole (a number or an "a+bj" string) or a list of them
+            many = isinstance(poles, Iterable) and not isinstance(poles, (str, bytes))
+            kw["poles"] = tuple(poles) if many else (poles,)
         return cls(**kw)
 
     def to_meta(self) -> dict[str, Any]:

@@ -55,7 +55,6 @@ elsewhere (an integral-of-error state, when present, is last and carries no dist
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -71,6 +70,7 @@ from fjr_mj.controllers.feedback_linearization import (
 )
 from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.errors import ParameterError
+from fjr_mj.numbers import finite
 from fjr_mj.params import TOLERANCES, RobotParams, parse_name
 
 __all__ = [
@@ -157,12 +157,6 @@ class UncertainParameter:
         return {"name": self.name, "alpha": self.alpha, "form": self.form}
 
 
-def _number(setting: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(f"{setting}: expected a finite number, got {value!r}")
-    return float(value)
-
-
 def parse_uncertain(
     spec: Sequence[Any] | None,
     *,
@@ -215,8 +209,7 @@ def parse_uncertain(
             name = entry["name"]
             if not isinstance(name, str):
                 raise ParameterError(f"{where}.name: expected a parameter name, got {name!r}")
-            if entry.get("alpha") is not None:
-                alpha = _number(f"{where}.alpha", entry["alpha"])
+            alpha = entry.get("alpha")  # checked below, with the bounds of its form
             form = entry.get("form")
         else:
             raise ParameterError(
@@ -259,20 +252,18 @@ def parse_uncertain(
                 raise ParameterError(
                     f"{where}.form: {name!r} is a bounded signal (form 'bound'), got {form!r}"
                 )
-            if not alpha > 0:
-                raise ParameterError(f"{where}.alpha: expected a positive bound, got {alpha!r}")
+            alpha = finite(f"{where}.alpha", alpha, positive=True, what="bound")
         else:
             if form not in _FORMS:
                 raise ParameterError(
                     f"{where}.form: expected one of {', '.join(_FORMS)}, got {form!r}"
                 )
-            if not 0 < alpha < 1:
-                raise ParameterError(
-                    f"{where}.alpha: expected a relative deviation in (0, 1), got {alpha!r}"
-                )
+            alpha = finite(
+                f"{where}.alpha", alpha, positive=True, below=1, what="relative deviation"
+            )
         if any(u.name == name for u in out):
             raise ParameterError(f"{where}: {name!r} is listed twice")
-        out.append(UncertainParameter(name=name, alpha=float(alpha), form=form))
+        out.append(UncertainParameter(name=name, alpha=alpha, form=form))
     return tuple(out)
 
 

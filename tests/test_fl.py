@@ -360,6 +360,57 @@ def test_settings_validation(settings, match) -> None:
         build_controller("fl", preset("paper_sec6"), 1e-3, settings)
 
 
+@pytest.mark.parametrize(
+    ("settings", "match"),
+    [
+        *[
+            ({"singular_margin": bad}, r"fl.singular_margin: expected a finite number in \[0, 1\)")
+            for bad in (True, "0.1", math.nan, math.inf)
+        ],
+        ({"singular_margin": 1}, r"fl.singular_margin: expected a number in \[0, 1\), got 1"),
+        ({"singular_margin": -0.1}, r"fl.singular_margin: expected a number in \[0, 1\)"),
+        *[
+            ({"outer": {"type": "lqr", "r": bad}}, r"fl.outer.r: expected a finite weight > 0, got")
+            for bad in (True, "1e-3", math.nan, math.inf)
+        ],
+        ({"outer": {"type": "lqr", "r": -1}}, r"fl.outer.r: expected a positive weight, got -1"),
+        *[
+            (
+                {"outer": {"type": "hinf", "gamma": bad}},
+                r"fl.outer.gamma: expected a finite attenuation level > 0, got",
+            )
+            for bad in (True, "2", math.nan, math.inf)
+        ],
+        (
+            {"outer": {"type": "hinf", "gamma": 0}},
+            r"fl.outer.gamma: expected a positive attenuation level, got 0",
+        ),
+        ({"outer": {"type": "lqr", "q": "1"}}, r"fl.outer.q: expected a finite number or a"),
+        ({"outer": {"type": "lqr", "q": []}}, r"fl.outer.q: expected a finite number or a"),
+        ({"outer": {"type": "lqr", "q": [1, True]}}, r"fl.outer.q\[1\]: expected a finite"),
+        ({"outer": {"type": "lqr", "q": [1, math.nan]}}, r"fl.outer.q\[1\]: expected a finite"),
+        ({"outer": {"type": "lqr", "q": [1, -1]}}, r"fl.outer.q: expected weights >= 0"),
+        (
+            {"outer": {"type": "hinf", "gamma": 1, "bw": [0, 0, 0, math.inf]}},
+            r"fl.outer.bw\[3\]: expected a finite number, got inf",
+        ),
+        ({"outer": {"poles": [True] * 4}}, r"fl.outer.poles: expected poles with negative real"),
+        ({"outer": {"poles": ["x"] * 4}}, r"fl.outer.poles: expected a list of numbers"),
+        ({"outer": {"poles": [math.nan] * 4}}, r"fl.outer.poles: expected poles with negative"),
+        ({"outer": {"poles": [-math.inf] * 4}}, r"fl.outer.poles: expected poles with negative"),
+        ({"outer": {"poles": "-1"}}, r"outer.poles: expected 4 poles .*got 1: \[\(-1\+0j\)\]"),
+    ],
+)
+def test_bad_numbers_name_the_setting(settings, match) -> None:
+    with pytest.raises(ParameterError, match=match):
+        build_controller("fl", preset("paper_sec6"), 1e-3, settings)
+
+
+def test_one_pole_may_be_given_as_a_number_or_a_string() -> None:
+    for pole in (-5, -5.0, "-5", [-5]):
+        assert OuterLoopSettings.from_mapping({"poles": pole}).poles == (-5 + 0j,)
+
+
 def test_paper_mode_is_single_link_only() -> None:
     with pytest.raises(ParameterError, match="derived for a single link, got 2 links"):
         build_controller("fl", preset("paper_sec6", 2), 1e-3, {"linearization": "paper"})

@@ -276,6 +276,36 @@ def test_bad_settings(kw, match):
         FLHinfSettings(**kw)
 
 
+_GAME_NUMBERS = ("r", "design_grid_deg", "integral_limit", "integral_band_deg")
+
+
+@pytest.mark.parametrize("law", [FLHinfSettings, NLHinfSettings])
+@pytest.mark.parametrize("bad", [True, "1", None, math.nan, math.inf])
+def test_game_numbers_that_are_no_numbers_name_the_setting(law, bad):
+    name = law.law
+    for key in _GAME_NUMBERS + ("gamma",):
+        with pytest.raises(ParameterError, match=rf"^{name}.{key}: expected a finite number > 0"):
+            law(**{key: bad})
+    for key in ("q1", "q2", "q6"):
+        with pytest.raises(ParameterError, match=rf"^{name}.{key}: expected a finite number >= 0"):
+            law(**{key: bad})
+    with pytest.raises(ParameterError, match=rf"^{name}.gamma\[1\]: expected a finite number"):
+        law(gamma=[1, bad])
+
+
+@pytest.mark.parametrize("law", [FLHinfSettings, NLHinfSettings])
+def test_game_numbers_out_of_range_name_the_setting(law):
+    name = law.law
+    for key in _GAME_NUMBERS + ("gamma",):
+        with pytest.raises(ParameterError, match=rf"^{name}.{key}: expected a positive number"):
+            law(**{key: 0})
+    for key in ("q1", "q2", "q6"):
+        with pytest.raises(ParameterError, match=rf"^{name}.{key}: expected a number >= 0, got -1"):
+            law(**{key: -1})
+    with pytest.raises(ParameterError, match=rf"^{name}.gamma: expected a finite number > 0 or"):
+        law(gamma=[])
+
+
 def test_nl_bad_settings():
     with pytest.raises(ParameterError, match="coefficient of the paper's linearized chain"):
         NLHinfSettings(uncertain=["a1N"])

@@ -109,6 +109,26 @@ def test_settings_validation(settings, match) -> None:
         build_controller("lqr", preset("paper_sec6"), 1e-3, settings)
 
 
+@pytest.mark.parametrize(
+    ("settings", "match"),
+    [
+        *[
+            ({key: bad}, rf"lqr.{key}: expected a finite number or a non-empty list of them, got")
+            for key in ("q", "r")
+            for bad in (True, "1", math.nan, math.inf, [])
+        ],
+        ({"q": [1, 1, True, 1]}, r"lqr.q\[2\]: expected a finite number, got True"),
+        ({"q": [1, 1, "1", 1]}, r"lqr.q\[2\]: expected a finite number, got '1'"),
+        ({"q": [1, math.nan, 1, 1]}, r"lqr.q\[1\]: expected a finite number, got nan"),
+        ({"r": [math.inf]}, r"lqr.r\[0\]: expected a finite number, got inf"),
+        ({"r": -0.1}, r"lqr.r: expected positive weights, got \[-0.1\]"),
+    ],
+)
+def test_bad_numbers_name_the_setting(settings, match) -> None:
+    with pytest.raises(ParameterError, match=match):
+        LQRSettings(**settings)
+
+
 def test_friction_slope_matches_mujoco_finite_differences() -> None:
     """``friction_slope``: the θ' column of A against central differences of the MuJoCo plant
     with the Feeny–Moon friction on (its slope at rest is fc α for any μk, β)."""

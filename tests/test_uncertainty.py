@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -99,6 +101,20 @@ def test_alpha_defaults_and_overrides():
 def test_bad_uncertain_settings(spec, match):
     with pytest.raises(ParameterError, match=match):
         parse_uncertain(spec, allowed="chain")
+
+
+@pytest.mark.parametrize("bad", [True, "0.1", math.nan, math.inf, 0, 1, -0.2])
+def test_bad_alpha_names_the_entry_and_the_range(bad):
+    with pytest.raises(
+        ParameterError, match=r"^uncertain\[1\].alpha: expected a (finite )?relative deviation in"
+    ):
+        parse_uncertain(["a1N", {"name": "link.mass", "alpha": bad}], allowed="chain")
+
+
+@pytest.mark.parametrize("bad", [True, "0.1", math.nan, math.inf, 0, -0.2])
+def test_bad_signal_bound_names_the_entry(bad):
+    with pytest.raises(ParameterError, match=r"^uncertain\[0\].alpha: expected a (finite )?"):
+        parse_uncertain([{"name": "w7", "alpha": bad}], allowed="chain")
 
 
 def test_plant_rejects_chain_coefficients():
