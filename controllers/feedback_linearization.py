@@ -77,6 +77,7 @@ __all__ = [
     "f2_friction",
     "flat_output_jet",
     "paper_chain_rhs",
+    "solve_stacked",
 ]
 
 
@@ -453,7 +454,7 @@ _D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
 _NODES = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
 
 
-def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def solve_stacked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x with a x = b for stacks a (m, n, n), b (m, n) (one LAPACK solve per row)."""
     return np.linalg.solve(a, b[..., None])[..., 0]
 
@@ -585,7 +586,7 @@ class ChainJet:
             self._mj.mj_fullM(self.model, self.data, self._full)
             mass[i] = self._full[ix]
         uc = self.k * (theta - q) + self.d * (dtheta - dq)
-        q2 = _solve(mass, uc - bias)
+        q2 = solve_stacked(mass, uc - bias)
         f2 = f2_friction(dtheta, *self._fr)
         th2_0 = (-self.bm * dtheta - f2 - uc) / self.j  # θ'' at V = 0
         dth2_dv = self.g / self.j
@@ -593,14 +594,14 @@ class ChainJet:
         h = self._h(jet2)
         t1 = _D1 @ self._along(jet2, h) / h[:, None]  # dT/dt with q''' = 0
         if self.order == 3:
-            alpha = _solve(mass, self.k * (dtheta - dq) + self.d * (th2_0 - q2) - t1)
+            alpha = solve_stacked(mass, self.k * (dtheta - dq) + self.d * (th2_0 - q2) - t1)
             beta = np.linalg.solve(mass, np.broadcast_to(np.diag(self.d * dth2_dv), mass.shape))
             return ChainJetEvaluation(3, np.stack(jet2, axis=1), alpha, beta, mass)
-        q3 = _solve(mass, self.k * (dtheta - dq) - t1)
+        q3 = solve_stacked(mass, self.k * (dtheta - dq) - t1)
         jet3 = [q, dq, q2, q3]
         h = self._h(jet3)
         t2 = _D2 @ self._along(jet3, h) / (h * h)[:, None]  # d²T/dt² with q'''' = 0
-        alpha = _solve(mass, self.k * (th2_0 - q2) - t2)
+        alpha = solve_stacked(mass, self.k * (th2_0 - q2) - t2)
         beta = np.linalg.solve(mass, np.broadcast_to(np.diag(self.k * dth2_dv), mass.shape))
         return ChainJetEvaluation(4, np.stack(jet3, axis=1), alpha, beta, mass)
 

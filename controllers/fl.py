@@ -27,7 +27,7 @@ from fjr_mj.controllers.base import (
     Measurement,
     ReferenceSample,
 )
-from fjr_mj.controllers.feedback_linearization import ChainJet, SingleLinkFJR, _solve
+from fjr_mj.controllers.feedback_linearization import ChainJet, SingleLinkFJR, solve_stacked
 from fjr_mj.controllers.linearization import (
     EXACT_FORMS,
     LINEARIZATION_KINDS,
@@ -223,7 +223,7 @@ class FLController(BatchControllerBase):
         if self.n == 1:
             out = (v - alpha) / beta[:, 0]
         else:
-            out = _solve(beta, v - alpha)
+            out = solve_stacked(beta, v - alpha)
         if self._held:
             self._v_held = out.copy()
         return out

@@ -23,21 +23,21 @@ from fjr_mj.controllers.base import (
     BatchReference,
     RowGroups,
 )
-from fjr_mj.controllers.feedback_linearization import _solve
+from fjr_mj.controllers.feedback_linearization import solve_stacked
 from fjr_mj.controllers.hinf_game import (
     GameDesign,
     GameSettings,
     RowLaws,
-    _check_gamma_length,
-    _link_keys,
-    _penalty,
-    _settings,
-    _stacked,
-    _targets,
-    _unit_column,
-    _with_integral,
+    as_settings,
     chain_drift,
+    check_gamma_length,
     design_game,
+    design_targets_rad,
+    game_penalty,
+    rowwise_dot,
+    set_point_keys,
+    unit_column,
+    with_integral_row,
 )
 from fjr_mj.controllers.integral import ChainLoop, IntegralState, NominalLoop, voltage_limits
 from fjr_mj.controllers.linearization import Linearization, make_linearization
@@ -121,7 +121,7 @@ class FLHinfController(BatchControllerBase):
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
-        s = _settings(FLHinfSettings, settings)
+        s = as_settings(FLHinfSettings, settings)
         self.settings = s
         self.params = nominal
         self.control_dt = float(control_dt)
@@ -144,7 +144,7 @@ class FLHinfController(BatchControllerBase):
                     f"fl_hinf.uncertain: {bad} are coefficients of the single-link chain; for "
                     f"{self.n} links give physical names such as 'link.mass'"
                 )
-        _check_gamma_length("fl_hinf.gamma", s.gamma, self.uncertain)
+        check_gamma_length("fl_hinf.gamma", s.gamma, self.uncertain)
         self.lin: Linearization = make_linearization(nominal, self.linearization, setting="fl_hinf")
         self.order = self.lin.order
         self.integral = s.q6 > 0
@@ -165,7 +165,7 @@ class FLHinfController(BatchControllerBase):
                 self._loop = NominalLoop(self._single, float(vlim[0]))
             else:
                 self._loop = ChainLoop(self.order)
-        for tgt in _targets(s.design_targets_deg, self.n, "fl_hinf.design_targets_deg"):
+        for tgt in design_targets_rad(s.design_targets_deg, self.n, "fl_hinf.design_targets_deg"):
             self.design_for(tgt)
         self.reset()
 
@@ -196,7 +196,7 @@ class FLHinfController(BatchControllerBase):
         last = -c.a1N * e[3] - c.a2N * e[2] - c.a3N * e[1] if keep else None
         f = chain_drift(e, 4, last)
         if self.integral:
-            f = _with_integral(f, 4)
+            f = with_integral_row(f, 4)
         # Voltage applied at u = 0 (for the Δg V term of g / physical uncertainties).
         v0 = (-1.0 / c.g) * chain_rhs(c, x, linear=not keep)
         if self.lin.form == "flat":
@@ -210,14 +210,14 @@ class FLHinfController(BatchControllerBase):
             fields = chain_fields(
                 m, self.uncertain, q_d=q_d, n_state=n, degree=deg, voltage=v0, params=self.params
             )
-        h = _penalty(e, s.q1, s.q2, s.q6, 4 if self.integral else None)
+        h = game_penalty(e, s.q1, s.q2, s.q6, 4 if self.integral else None)
         info = {
             "q_d_deg": math.degrees(q_d),
             "drift": self._drift,
             "fields_model": self._fields_model(),
         }
         return design_game(
-            f, [_unit_column(n, 3, deg)], fields, h, r=s.r, gamma=s.gamma, degree=deg, info=info
+            f, [unit_column(n, 3, deg)], fields, h, r=s.r, gamma=s.gamma, degree=deg, info=info
         )
 
     def _fields_model(self) -> str:
@@ -247,7 +247,7 @@ class FLHinfController(BatchControllerBase):
                 e = variables(ns, deg)
                 f = chain_drift(e, r, None)
                 if self.integral:
-                    f = _with_integral(f, r)
+                    f = with_integral_row(f, r)
                 # Exact series of the chain in link i's own jet (the other links held at 0).
                 index = [[k if l_ == i else None for l_ in range(self.n)] for k in range(r)]
                 polys = chain_n_fields(
@@ -259,7 +259,7 @@ class FLHinfController(BatchControllerBase):
                     rows: list[TaylorPoly | float] = [0.0] * ns
                     rows[r - 1] = d[i]
                     fields.append(DisturbanceField(u, stack(rows), r - 1))
-                h = _penalty(e, s.q1, s.q2, s.q6, r if self.integral else None)
+                h = game_penalty(e, s.q1, s.q2, s.q6, r if self.integral else None)
                 info = {
                     "link": i + 1,
                     "q_d_deg": math.degrees(float(q_d[i])),
@@ -268,7 +268,7 @@ class FLHinfController(BatchControllerBase):
                 out.append(
                     design_game(
                         f,
-                        [_unit_column(ns, r - 1, deg)],
+                        [unit_column(ns, r - 1, deg)],
                         fields,
                         h,
                         r=s.r,
@@ -311,7 +311,7 @@ class FLHinfController(BatchControllerBase):
             hrows += [s.q1 * e[o], s.q2 * e[o + 1]]
             if self.integral:
                 hrows.append(s.q6 * e[o + r])
-        g = [_unit_column(N, i * ns + r - 1, deg) for i in range(self.n)]
+        g = [unit_column(N, i * ns + r - 1, deg) for i in range(self.n)]
         gam = s.gamma
         if isinstance(gam, tuple):
             gam = tuple(gam) * self.n
@@ -328,7 +328,7 @@ class FLHinfController(BatchControllerBase):
         self._integ.reset_batch(self.nsim)
         if self._loop is not None:
             self._loop.reset_batch(self.nsim)
-        self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
+        self._groups = RowGroups(set_point_keys(math.radians(self.settings.design_grid_deg)))
         # Per law (one per link, or the coupled one) the rows' laws, refreshed on new cells;
         # per row and joint the law's linear gain on e_I (for conditional integration).
         self._row_laws: list[RowLaws] = []
@@ -392,9 +392,9 @@ class FLHinfController(BatchControllerBase):
         v = u + yd[:, self.order]
         if self.n == 1:
             if self._fL is not None:  # f_L(e) stays in the loop (eq. 46)
-                v += _stacked(err[:, 1:4, 0], self._fL)[:, None]
+                v += rowwise_dot(err[:, 1:4, 0], self._fL)[:, None]
             return (v - alpha) / beta[:, 0]
-        return _solve(beta, v - alpha)
+        return solve_stacked(beta, v - alpha)
 
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         lin = self.lin

@@ -35,6 +35,14 @@ __all__ = [
     "GameSettings",
     "design_game",
     "chain_drift",
+    "as_settings",
+    "check_gamma_length",
+    "design_targets_rad",
+    "game_penalty",
+    "rowwise_dot",
+    "set_point_keys",
+    "unit_column",
+    "with_integral_row",
 ]
 
 
@@ -312,7 +320,7 @@ class GameDesign:
         }
 
 
-def _with_integral(f: TaylorPoly, n_core: int) -> TaylorPoly:
+def with_integral_row(f: TaylorPoly, n_core: int) -> TaylorPoly:
     """Append the integrator row e_I' = e1 to a drift of ``n_core`` rows (``n_core + 1`` vars)."""
     e = variables(f.n_vars, f.degree)
     return stack([f[i] for i in range(n_core)] + [e[0]])
@@ -372,15 +380,17 @@ def chain_drift(e: TaylorPoly, order: int, last_row: TaylorPoly | None) -> Taylo
     return stack(rows)
 
 
-def _unit_column(n: int, row: int, degree: int) -> TaylorPoly:
+def unit_column(n: int, row: int, degree: int) -> TaylorPoly:
+    """The constant column e_row of an ``n``-variable game (a control or disturbance input)."""
     v = np.zeros(n)
     v[row] = 1.0
     return TaylorPoly.constant(v, n, degree)
 
 
-def _penalty(
+def game_penalty(
     e: TaylorPoly, q1: float, q2: float, q6: float, integral_index: int | None
 ) -> TaylorPoly:
+    """The penalty output h = [q1 e1, q2 e2, q6 e_I] (eq. 32; no e_I row without integral)."""
     rows = [q1 * e[0], q2 * e[1]]
     if integral_index is not None:
         rows.append(q6 * e[integral_index])
@@ -403,13 +413,15 @@ def _degree(setting: str, value: Any) -> int:
     return value
 
 
-def _settings(cls: type, settings: Any) -> Any:
+def as_settings(cls: type, settings: Any) -> Any:
+    """``settings`` if it is a ``cls`` already, else ``cls(**settings)`` (validated)."""
     if isinstance(settings, cls):
         return settings
     return cls(**dict(settings))
 
 
-def _targets(value: Any, n: int, setting: str) -> list[np.ndarray]:
+def design_targets_rad(value: Any, n: int, setting: str) -> list[np.ndarray]:
+    """The ``design_targets_deg`` setting as set-points in rad, ``n`` angles each ([] for None)."""
     if value is None:
         return []
     out = []
@@ -421,9 +433,10 @@ def _targets(value: Any, n: int, setting: str) -> list[np.ndarray]:
     return out
 
 
-def _check_gamma_length(
+def check_gamma_length(
     setting: str, gamma: float | tuple[float, ...], uncertain: Sequence[UncertainParameter]
 ) -> None:
+    """ParameterError unless γ is one number or one per uncertain parameter."""
     if isinstance(gamma, tuple) and len(gamma) != len(uncertain):
         raise ParameterError(
             f"{setting}: expected one number or one per uncertain parameter "
@@ -431,7 +444,7 @@ def _check_gamma_length(
         )
 
 
-def _link_keys(grid: float) -> Any:
+def set_point_keys(grid: float) -> Any:
     """Design keys of set-points q_d (nsim, n): their indices on a grid of ``grid`` rad."""
 
     def keys(q_d: np.ndarray) -> np.ndarray:
@@ -440,7 +453,7 @@ def _link_keys(grid: float) -> Any:
     return keys
 
 
-def _stacked(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+def rowwise_dot(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Σ_j rows[:, j] v[j] per row, (m,), summed in the same order for any number of rows
     (a stack of one-row products on a C-ordered array)."""
     return (np.ascontiguousarray(rows)[:, None, :] @ v)[:, 0]

@@ -28,14 +28,14 @@ from fjr_mj.controllers.hinf_game import (
     GameDesign,
     GameSettings,
     RowLaws,
-    _check_gamma_length,
-    _link_keys,
-    _penalty,
-    _settings,
-    _targets,
-    _unit_column,
-    _with_integral,
+    as_settings,
+    check_gamma_length,
     design_game,
+    design_targets_rad,
+    game_penalty,
+    set_point_keys,
+    unit_column,
+    with_integral_row,
 )
 from fjr_mj.controllers.integral import IntegralState, NominalLoop, voltage_limits
 from fjr_mj.controllers.polynomial import variables
@@ -89,7 +89,7 @@ class NLHinfController(BatchControllerBase):
     """
 
     def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
-        s = _settings(NLHinfSettings, settings)
+        s = as_settings(NLHinfSettings, settings)
         if nominal.n_links != 1:
             raise ParameterError(
                 f"nl_hinf: the comparator is built for one link (paper §6.1), got {nominal.n_links}"
@@ -100,7 +100,7 @@ class NLHinfController(BatchControllerBase):
         self.n = 1
         self.model = SingleLinkFJR.from_params(nominal)
         self.uncertain = parse_uncertain(s.uncertain, allowed="plant", setting="nl_hinf.uncertain")
-        _check_gamma_length("nl_hinf.gamma", s.gamma, self.uncertain)
+        check_gamma_length("nl_hinf.gamma", s.gamma, self.uncertain)
         self.integral = s.q6 > 0
         self.n_state = 4 + (1 if self.integral else 0)
         self._designs: dict[int, GameDesign] = {}
@@ -112,7 +112,7 @@ class NLHinfController(BatchControllerBase):
             if self.integral and s.integral == "model"
             else None
         )
-        for tgt in _targets(s.design_targets_deg, 1, "nl_hinf.design_targets_deg"):
+        for tgt in design_targets_rad(s.design_targets_deg, 1, "nl_hinf.design_targets_deg"):
             self.design_for(float(tgt[0]))
         self.reset()
 
@@ -134,12 +134,12 @@ class NLHinfController(BatchControllerBase):
         th_d, v_hold = m.static_theta(q_d), m.holding_voltage(q_d)
         f = plant_rhs(m, e, q_d=q_d, theta_d=th_d, v=v_hold)
         if self.integral:
-            f = _with_integral(f, 4)
+            f = with_integral_row(f, 4)
         # f(0) = 0 up to round-off of sin(q_d): zero the constant term exactly.
         f.coef[:, 0] = 0.0
-        gcol = _unit_column(n, 3, deg) * (m.gain / m.motor_inertia)
+        gcol = unit_column(n, 3, deg) * (m.gain / m.motor_inertia)
         fields = plant_fields(self.params, self.uncertain, q_d=q_d, n_state=n, degree=deg)
-        h = _penalty(e, s.q1, s.q2, s.q6, 4 if self.integral else None)
+        h = game_penalty(e, s.q1, s.q2, s.q6, 4 if self.integral else None)
         info = {"q_d_deg": math.degrees(q_d), "theta_d": th_d, "v_hold": v_hold}
         return design_game(f, [gcol], fields, h, r=s.r, gamma=s.gamma, degree=deg, info=info)
 
@@ -147,7 +147,7 @@ class NLHinfController(BatchControllerBase):
         self._integ.reset_batch(self.nsim)
         if self._loop is not None:
             self._loop.reset_batch(self.nsim)
-        self._groups = RowGroups(_link_keys(math.radians(self.settings.design_grid_deg)))
+        self._groups = RowGroups(set_point_keys(math.radians(self.settings.design_grid_deg)))
         self._row_laws: RowLaws | None = None
         self._k_int = np.zeros(self._shape)
         self._theta_d = np.zeros(self.nsim)

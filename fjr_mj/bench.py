@@ -53,6 +53,7 @@ __all__ = [
     "measure",
     "measure_sweep",
     "measure_memory",
+    "memory_probe",
     "measure_executors",
     "main",
     "main_sweep",
@@ -231,7 +232,7 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
+def memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
     """In a fresh process: peak RSS growth over one pd Monte Carlo of ``samples`` runs."""
     from fjr_mj.scenario import expand
     from fjr_mj.sweep import run_all, run_sweep
@@ -260,8 +261,8 @@ def measure_memory(
     for mode in out:
         for n in sizes:
             code = (
-                "import json, sys\nfrom fjr_mj.bench import _memory_probe\n"
-                f"print(json.dumps(_memory_probe({n}, {duration_s!r}, {mode!r})))"
+                "import json, sys\nfrom fjr_mj.bench import memory_probe\n"
+                f"print(json.dumps(memory_probe({n}, {duration_s!r}, {mode!r})))"
             )
             proc = subprocess.run(
                 [sys.executable, "-c", code], capture_output=True, text=True, check=True

@@ -75,6 +75,9 @@ __all__ = [
     "bode_figure",
     "PNG_MAGIC",
     "ANALYSIS_FILE",
+    "agg_pyplot",
+    "line_colors",
+    "save_figure",
 ]
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -615,7 +618,8 @@ def poles_zeros_hz(run: RunData) -> dict[str, list[float]]:
 # --------------------------------------------------------------------------------------------
 
 
-def _plt():
+def agg_pyplot() -> Any:
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -628,8 +632,9 @@ def _style(ctrls: Sequence[str], name: str) -> Any:
     return _STYLES[ctrls.index(name) % len(_STYLES)] if name in ctrls else "-"
 
 
-def _colors(n: int) -> list[Any]:
-    plt = _plt()
+def line_colors(n: int) -> list[Any]:
+    """``n`` line colours of the report's figures (matplotlib's tab10, repeating)."""
+    plt = agg_pyplot()
     cmap = plt.get_cmap("tab10")
     return [cmap(i % 10) for i in range(max(n, 1))]
 
@@ -735,10 +740,11 @@ class _Panel:
                                  color=c)  # fmt: skip
 
 
-def _save(fig: Any, path: Path) -> Path:
+def save_figure(fig: Any, path: Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (creating its folder), close it, return ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
+    agg_pyplot().close(fig)
     return path
 
 
@@ -769,13 +775,13 @@ def steps_figure(
     """Link angle (deg) or tracking error q_ref − q (deg) against time, one axes per link,
     every run (paper Fig. 5, 6). Colour = target, line style = controller (first solid,
     second dashed); each axes' title lists that link's targets."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     tgts = list(targets) if targets is not None else rs.targets()
     runs = [r for r in _plotted(rs.runs) if r.controller in ctrls]
     runs = [r for r in runs if r.target_deg is None or r.target_deg in tgts]
     keys = _keys_of(runs)
-    cols = _colors(len(keys))
+    cols = line_colors(len(keys))
     n = rs.n_links()
     fig, axes = plt.subplots(n, 1, figsize=(8, 4.5 if n == 1 else 2.6 * n + 0.8), sharex=True,
                              squeeze=False)  # fmt: skip
@@ -812,7 +818,7 @@ def steps_figure(
 
 def plot_steps(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`steps_figure` written to ``path`` (PNG)."""
-    return _save(steps_figure(rs, **kw), Path(path))
+    return save_figure(steps_figure(rs, **kw), Path(path))
 
 
 def voltage_figure(
@@ -826,12 +832,12 @@ def voltage_figure(
     """Motor voltage (V) against time (paper Fig. 7): one row per controller (their ranges
     differ by orders of magnitude), or with ``overlay`` one row (the paper's layout); one
     column per link."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     tgts = list(targets) if targets is not None else rs.targets()
     plotted = [r for r in _plotted(rs.runs) if r.target_deg is None or r.target_deg in tgts]
     keys = _keys_of(plotted)
-    cols, ctrl_cols = _colors(len(keys)), _colors(len(ctrls))
+    cols, ctrl_cols = line_colors(len(keys)), line_colors(len(ctrls))
     rows, n = (1 if overlay else max(len(ctrls), 1)), rs.n_links()
     fig, axes = plt.subplots(rows, n, figsize=(8 if n == 1 else 5.5 * n, 2.2 * rows + 1.0),
                              sharex=True, squeeze=False)  # fmt: skip
@@ -868,15 +874,15 @@ def voltage_figure(
 
 def plot_voltage(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`voltage_figure` written to ``path`` (PNG)."""
-    return _save(voltage_figure(rs, **kw), Path(path))
+    return save_figure(voltage_figure(rs, **kw), Path(path))
 
 
 def impacts_figure(rs: RunSet, *, title: str | None = None) -> Any:
     """Link angle and tracking error (deg) of every link with the impacts shaded, one column
     per target (paper Fig. 8)."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls, keys = rs.controllers(), rs.target_keys() or [None]  # type: ignore[list-item]
-    cols = _colors(len(ctrls))
+    cols = line_colors(len(ctrls))
     n = rs.n_links()
     fig, axes = plt.subplots(2 * n, len(keys), figsize=(4.2 * len(keys) + 1.5, 3.0 * n + 3.0),
                              sharex=True, squeeze=False)  # fmt: skip
@@ -928,7 +934,7 @@ def impacts_figure(rs: RunSet, *, title: str | None = None) -> Any:
 
 def plot_impacts(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`impacts_figure` written to ``path`` (PNG)."""
-    return _save(impacts_figure(rs, **kw), Path(path))
+    return save_figure(impacts_figure(rs, **kw), Path(path))
 
 
 def sweep_figure(
@@ -936,7 +942,7 @@ def sweep_figure(
 ) -> Any:
     """Robustness overlays (paper Fig. 10–12): link angle (deg) per sweep point or Monte Carlo
     sample, one row per controller and link, one column per target."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     keys = rs.target_keys() or [None]  # type: ignore[list-item]
     n = rs.n_links()
@@ -946,7 +952,7 @@ def sweep_figure(
         lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
         if lab not in labels:
             labels.append(lab)
-    cols = _colors(len(labels))
+    cols = line_colors(len(labels))
     rows = len(ctrls) * n
     fig, axes = plt.subplots(
         rows, len(keys), figsize=(4.0 * len(keys) + 1.5, 2.3 * rows + 0.8),
@@ -990,7 +996,7 @@ def sweep_figure(
 
 def plot_sweep(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`sweep_figure` written to ``path`` (PNG)."""
-    return _save(sweep_figure(rs, **kw), Path(path))
+    return save_figure(sweep_figure(rs, **kw), Path(path))
 
 
 def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) -> Any:
@@ -998,12 +1004,12 @@ def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) 
     measured q_ref → q_link (markers; fitted from ``settle_s``, see
     :func:`frequency_response`), theory of the linearized loop (four repeated poles, solid
     black) and the loop linearised by python-control (dashed), per controller."""
-    plt = _plt()
+    plt = agg_pyplot()
     n = rs.n_links()
     fig, axes = plt.subplots(2, n, figsize=(8 if n == 1 else 5.5 * n, 6.5), sharex=True,
                              squeeze=False)  # fmt: skip
     ctrls = rs.controllers()
-    cols = _colors(len(ctrls))
+    cols = line_colors(len(ctrls))
     notes: list[str] = []
     for k in range(n):
         am, ap = axes[0, k], axes[1, k]
@@ -1064,7 +1070,7 @@ def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) 
 
 def plot_bode(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`bode_figure` written to ``path`` (PNG)."""
-    return _save(bode_figure(rs, **kw), Path(path))
+    return save_figure(bode_figure(rs, **kw), Path(path))
 
 
 _KINDS = ("bode", "monte_carlo", "sweep", "impacts", "link_angle", "tracking_error", "voltage")
@@ -1103,7 +1109,7 @@ def write_report(
     rs = load_runs(run_dir)
     out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
     name = prefix or _safe(rs.scenario)
-    return [_save(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
+    return [save_figure(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
 
 
 def figure(rs: RunSet, kind: str) -> Any:

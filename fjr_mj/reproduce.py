@@ -1350,13 +1350,13 @@ _PAIR_NOTE = f"proposal {PROPOSAL} solid, comparator {COMPARATOR} dashed"
 def effort_figure(sets: Sequence[tuple[str, RunSet]], *, target_deg: float = 180.0) -> Any:
     """Link angle (deg) and voltage (V, symmetric log scale) of every controller at one target,
     one column per setting (default, matched effort, drive)."""
-    from fjr_mj.report import _colors, _plt
+    from fjr_mj.report import agg_pyplot, line_colors
 
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls: list[str] = []
     for _, rs in sets:
         ctrls += [c for c in rs.controllers() if c not in ctrls]
-    cols = _colors(len(ctrls))
+    cols = line_colors(len(ctrls))
     fig, axes = plt.subplots(2, max(len(sets), 1), figsize=(4.6 * max(len(sets), 1), 6.4),
                              sharex=True, squeeze=False)  # fmt: skip
     for j, (title, rs) in enumerate(sets):
@@ -1389,7 +1389,7 @@ def effort_figure(sets: Sequence[tuple[str, RunSet]], *, target_deg: float = 180
 def write_figures(runs_root: str | Path, fig_dir: str | Path) -> list[Path]:
     """The paper's figures and the added ones from the run folders present under
     ``runs_root`` (folders without npz files draw nothing)."""
-    from fjr_mj.report import _save
+    from fjr_mj.report import save_figure
 
     root, figs = Path(runs_root), Path(fig_dir)
     out: list[Path] = []
@@ -1430,7 +1430,7 @@ def write_figures(runs_root: str | Path, fig_dir: str | Path) -> list[Path]:
     sets = [(textwrap.fill(f"{f}: {_setting_label(rs)}", 48), rs) for f in STEP_SETTINGS
             if (rs := rs_of(f)) is not None]  # fmt: skip
     if len(sets) > 1:
-        out.append(_save(effort_figure(sets), figs / "matched_effort_steps.png"))
+        out.append(save_figure(effort_figure(sets), figs / "matched_effort_steps.png"))
     if (rs := rs_of("fig08_impacts")) is not None:
         out.append(plot_impacts(rs, figs / "fig08_impacts.png",
                                 title="Fig. 8: impacts on the link at rest at 60°, 90°, "

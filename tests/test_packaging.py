@@ -3,6 +3,7 @@ the public API and ``python -m fjr_mj``."""
 
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
 import zipfile
@@ -49,6 +50,45 @@ def _run(code: str) -> str:
 )
 def test_control_maths_does_not_import_mujoco(module: str) -> None:
     assert _run(f"import sys, {module}; print('mujoco' in sys.modules)") == "False"
+
+
+def _private_imports(tree: ast.AST) -> list[tuple[int, str]]:
+    """(line, "from M import _x") for each single-underscore name imported from fjr_mj, in the
+    module's code and in code it holds in strings (a subprocess snippet: each line of a string,
+    f-strings' literal parts included, that parses as an import)."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (
+            node.level or (node.module or "").split(".")[0] == "fjr_mj"
+        ):
+            module = "." * node.level + (node.module or "")
+            for alias in node.names:
+                if alias.name.startswith("_") and not alias.name.startswith("__"):
+                    found.append((node.lineno, f"from {module} import {alias.name}"))
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            for line in node.value.splitlines():
+                if not line.strip().startswith("from "):
+                    continue
+                try:
+                    snippet = ast.parse(line.strip())
+                except SyntaxError:
+                    continue
+                found += [(node.lineno, f"{t} (in a string)") for _, t in _private_imports(snippet)]
+    return found
+
+
+def test_no_module_imports_another_modules_private_names() -> None:
+    """Package code uses only public names of other fjr_mj modules (``_x`` stays in its module;
+    dunders such as ``__version__`` are fine). Tests may reach into internals; this checks the
+    package: fjr_mj/ and controllers/ (fjr_mj.controllers)."""
+    files = sorted((ROOT / "fjr_mj").rglob("*.py")) + sorted((ROOT / "controllers").glob("*.py"))
+    assert len(files) > 30  # the walk found the package
+    bad = [
+        f"{path.relative_to(ROOT)}:{line}: {text}"
+        for path in files
+        for line, text in _private_imports(ast.parse(path.read_text(encoding="utf-8")))
+    ]
+    assert bad == [], "make these public names of their home module:\n" + "\n".join(bad)
 
 
 def test_no_generic_top_level_controllers_package() -> None:
