@@ -418,11 +418,11 @@ def test_nl_hinf_degree4_law_differs_from_degree2_at_second_order(sec6):
 def test_nl_hinf_degrades_far_from_expansion_point(sec6):
     """Paper Fig. 5–6: at 180° the comparator overshoots more than the proposal; at 90° it lags.
 
-    Measured with the defaults (docs/design.md §5): overshoot at 180° 3.1 % (nl_hinf) vs
-    1.6 % (fl_hinf); settling at 90° 3.2 s vs 2.4 s. The comparator's peak voltage and
-    voltage variation are *smaller* than the proposal's here (the paper claims larger): not
-    asserted. Margins: the overshoots differ by ~1.4 points, the settling times by ~0.8 s;
-    the simulation is deterministic.
+    Measured with the defaults (docs/design.md, section 'Integral action'): overshoot at 180°
+    3.1 % (nl_hinf) vs 1.6 % (fl_hinf); settling at 90° 3.2 s vs 2.4 s. The comparator's peak
+    voltage and voltage variation are *smaller* than the proposal's here (the paper claims
+    larger): not asserted. Margins: the overshoots differ by ~1.4 points, the settling times by
+    ~0.8 s; the simulation is deterministic.
     """
     out = {}
     for name, cls in (("fl", FLHinfController), ("nl", NLHinfController)):

@@ -175,7 +175,7 @@ def test_damping_terms(paper_table_frictionless: RobotParams) -> None:
     th, q = idx.motor_dof[0], idx.link_dof[0]
     data.qvel[th], data.qvel[q] = 0.9, -0.5
     mujoco.mj_forward(model, data)
-    # Motor: -B θ' - D (θ' - q'); link: -fv q' + D (θ' - q') (docs/design.md §3).
+    # Motor: -B θ' - D (θ' - q'); link: -fv q' + D (θ' - q') (docs/design.md, section 'Physics').
     expected = [-0.4 * 0.9 - 1.2 * 1.4, 1.53 * 0.5 + 1.2 * 1.4]
     np.testing.assert_allclose(data.qfrc_passive[[th, q]], expected, rtol=1e-14, atol=0)
 

@@ -43,7 +43,8 @@ def test_derived_motor_quantities() -> None:
     m = preset("paper_table").motors[0]
     np.testing.assert_allclose(m.gain, 3.3 / 9.0, rtol=1e-15)
     np.testing.assert_allclose(m.damping_total, 3.3 * 5.62 / 9.0, rtol=1e-15)
-    # Bm = B + Km Kb / R (docs/design.md §3): the viscous part counts once B is nonzero.
+    # Bm = B + Km Kb / R (docs/design.md, section 'Physics'): the viscous part counts once B is
+    # nonzero.
     mb = preset("paper_table").with_values({"motor.viscous": 0.4}).motors[0]
     np.testing.assert_allclose(mb.damping_total, 0.4 + 3.3 * 5.62 / 9.0, rtol=1e-15)
 

@@ -21,8 +21,8 @@ from fjr_mj.params import RobotParams, preset
 from fjr_mj.simulator import Impact, RunStatus, SimResult, Simulator, simulate
 
 # ---------------------------------------------------------------------------------------------
-# Single link: MuJoCo vs scipy on the plant's equations (docs/design.md §3) with the same
-# zero-order-held voltages.
+# Single link: MuJoCo vs scipy on the plant's equations (docs/design.md, section 'Physics') with
+# the same zero-order-held voltages.
 
 
 def _single_link_rhs(p: RobotParams, volts: float, tau_link: float):

@@ -60,10 +60,10 @@ def test_gamma_study_reports_an_infeasible_gamma_as_a_row():
 def test_defaults_meet_the_targets_of_issue_11(law):
     """The defaults on paper_sec6: nominal 90/120/180° settle (2 %) within 5 s and overshoot
     at most 10 %; under m ×0.5/×1.5 and K ×0.8/×1.2 at 90° and 160° the error is below 0.5°
-    by 30 s. The perturbed steps' own overshoot is the documented trade-off (docs/design.md
-    §5): the proportional law's transient toward its offset, cut by the integral from 24 %
-    to 16 % (fl_hinf, m ×0.5 at 90°); below 10 % it needs q6 ≥ 10 (413 V peak at 180°
-    instead of 213 V)."""
+    by 30 s. The perturbed steps' own overshoot is the documented trade-off (docs/design.md,
+    section 'Integral action'): the proportional law's transient toward its offset, cut by the
+    integral from 24 % to 16 % (fl_hinf, m ×0.5 at 90°); below 10 % it needs q6 ≥ 10 (413 V
+    peak at 180° instead of 213 V)."""
     (row,) = integrator_tradeoff(law, [{}])
     assert row["meets"]["settling"], row["settling_s"]
     assert row["meets"]["overshoot_nominal"], row["overshoot_pct"]

@@ -28,7 +28,8 @@ def sec6():
 def _table_iv(params, x):
     """Table IV written out by hand from the physical parameters (independent of the code).
 
-    b1N = K mgl/(JI), b3N = mgl/I, c1 = D/I, and (general fv form, docs/design.md §4)
+    b1N = K mgl/(JI), b3N = mgl/I, c1 = D/I, and (general fv form, docs/design.md, section
+    'Feedback linearization')
     a1N = Bm/J + (fv + D)/I, a2N = (K(J + I) + Bm(fv + D))/(JI), a3N = K(Bm + fv)/(JI),
     b2N = mgl Bm/(JI), c2 = D Bm/(JI).
     """
