@@ -1,22 +1,12 @@
 """The controller protocol: what the simulator calls at the control rate.
 
-A controller is built once with its *nominal* parameters (never the perturbed plant's), the
-control period and its settings, then called every ``control_dt`` with the measured state and
-the reference; it returns one voltage per motor, held zero-order until the next call.
-
-Two ways to call one:
-
-- **batch** (what sweeps and Monte Carlo runs use): ``reset_batch(nsim)`` before a run of nsim
-  simulations stepped in lock-step, then ``batch(BatchMeasurement, BatchReference)`` once per
-  control step for all of them, on (nsim, n) arrays. The controller always uses the nominal
-  model, so one object (one design, one cache of set-point designs) serves every simulation;
-  what differs per simulation (state, reference, set-point, integrators, held voltages) is
-  per row.
-- **scalar**: ``reset()`` and ``__call__(Measurement, ReferenceSample) -> (n,)``. The
-  controllers of this package implement it as the batch of one
-  (:class:`BatchControllerBase`), so both ways run the same code.
-
-:func:`as_batch_controller` turns any scalar controller (even a bare function) into a batch one.
+A controller is built once on the *nominal* parameters, the control period and its settings,
+and returns one voltage per motor at every control step, held until the next. Batch form:
+``reset_batch(nsim)``, then ``batch(BatchMeasurement, BatchReference)`` on (nsim, n) arrays;
+scalar form: ``reset()`` and ``__call__(Measurement, ReferenceSample)``, which
+:class:`BatchControllerBase` runs as the batch of one. :func:`as_batch_controller` turns any
+scalar controller (even a bare function) into a batch one. More: docs/design.md, section 'The
+controller protocol'.
 """
 
 from __future__ import annotations

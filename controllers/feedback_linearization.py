@@ -1,58 +1,12 @@
 """Feedback linearization of flexible-joint robots: the closed forms and the jet method.
 
-State s = (q, q', θ, θ') per joint (link angle from hanging down, motor angle on the link side),
-voltage V. Single link (paper eq. 40 with the motor friction of eq. 11.c)::
-
-    I q'' + mgl sin q + fv q' = Uc,        Uc = K (θ - q) + D (θ' - q')
-    J θ'' + Bm θ' + f2(θ') + Uc = G V,      Bm = B + Km Kb / R,  G = Km / R
-
-Three linearizations live here (the controller :mod:`fjr_mj.controllers.fl` wraps them):
-
-1. :class:`SingleLinkFJR` ``flat_*`` — exact, single link, any D ≥ 0. The linear flat output
-
-       y = q + a q' + b θ,   a = D I / den,   b = -D² / den,   den = D² + D fv - I K
-
-   has relative degree 4: y'''' = α(s) + β(s) V. Derivation: V enters y'' through θ'' with
-   coefficient (G/J)(a D / I + b) (q''' carries D θ''/I), so b = -a D / I; then y'' =
-   c1 q'' + (a/I)(K(θ' - q') - mgl cos q q') with c1 = 1 - a (D + fv)/I, and θ'' enters y''' with
-   coefficient c1 D / I + a K / I, which vanishes for a = D I / den. The coefficient of θ'' in
-   y'''' is κ(q) = c1 K/I - c1 (D + fv) D / I² - a (K + mgl cos q) D / I², β = κ G / J; for D > 0
-   κ = (a/I)(K fv/I - K²/D - D mgl cos q / I), which vanishes exactly on the singular set
-   D² mgl cos q = D K fv - I K². With D = 0, a = b = 0, y = q and κ = K/I (Spong). Motor
-   friction f2(θ') enters through θ'' only (matched) and is cancelled by V. For the presets the
-   singular set is unreachable: |D K fv - I K²| / (D² mgl) = 5.8 (paper_table), 1.9
-   (paper_sec6) > 1, also at m × 1.5. It is reachable when D² mgl ≥ |D K fv - I K²|, e.g.
-   m = 2 kg, I = 0.2 kg m², lc = 0.275 m (β = 0 at ±59.9°), where
-   :meth:`SingleLinkFJR.check_flat_regular` raises at construction (use the jet form there).
-
-2. :class:`SingleLinkFJR` ``paper_*`` — the paper's 4-chain (eq. 41–46), x = [q, q', q'', q''']:
-
-       q'''' = -a1N q''' - a2N q'' - a3N q' - b1N sin q - b2N q' cos q
-               - b3N (q'' cos q - q'² sin q) - (K/(JI)) f2(θ') + g V + c2 θ'' + c1 θ'''
-
-   with a1N = Bm/J + (fv + D)/I, a2N = (K (J + I) + Bm (fv + D))/(JI), a3N = K (Bm + fv)/(JI),
-   b1N = K mgl/(JI), b2N = mgl Bm/(JI), b3N = mgl/I, c1 = D/I, c2 = D Bm/(JI), g = K G/(JI).
-   Table V of the paper is this with fv = 0 (its a1N = Bm/J + D/I, a2N = ((J+I)K + D Bm)/(JI),
-   a3N = K Bm/(JI)); with Table II's fv = 1.53 it is wrong, the general form above is used (b2N
-   and c2 agree with the table). The paper drops c2 θ'' + c1 θ''' as the disturbances w8, w7.
-   The trap: with D > 0 the true q''' = (K(θ'-q') + D(θ''-q'') - mgl cos q q' - fv q'')/I holds
-   D θ''/I, i.e. the voltage being applied; feeding it back with the held voltage closes an
-   algebraic loop across samples of gain ≈ (a1N - k3) D/K (≈ 9: divergence). Here the loop is
-   broken as eq. 43 does: x4 is q''' with the D θ'' term dropped,
-   x4 = (K(θ'-q') - D q'' - mgl cos q q' - fv q'')/I, and the rest is left to the disturbance.
-   The friction term is measured (θ') and cancelled. Single link only.
-
-3. :class:`ChainJet` — exact, n links, from a nominal MjModel: the link-side inverse dynamics
-   T(q, q', q'') = M(q) q'' + n(q, q') + fv q' (``mj_inverse`` with the spring and damper
-   switched off) is differentiated along the polynomial jet q(t) = q + q' t + q'' t²/2 +
-   q''' t³/6 by 5-point central differences (O(h⁴), ~1e-9 relative). With T = Uc:
-   D = 0: q'''' = M⁻¹(K (θ'' - q'') - T''|_{q''''=0}), β = M⁻¹ K J⁻¹ G (relative degree 4);
-   D > 0: q''' = M⁻¹(K(θ' - q') + D(θ'' - q'') - T'|_{q'''=0}), β3 = M⁻¹ D J⁻¹ G (relative
-   degree 3, zero dynamics D(θ' - q') + K(θ - q) = T: exponentially stable at rate K/D). The
-   rotor bodies' own inertia couples M's motor and link rows; the model keeps it at 1e-12 kg m²
-   (Spong's assumption), and it is ignored here.
-
-This module imports MuJoCo only inside :class:`ChainJet`.
+State s = (q, q', θ, θ') per joint, voltage V. Three linearizations live here (the controller
+:mod:`fjr_mj.controllers.fl` wraps them through :mod:`fjr_mj.controllers.linearization`):
+:class:`SingleLinkFJR` ``flat_*``, the exact flat output y = q + a q' + b θ of one link (any
+D ≥ 0); :class:`SingleLinkFJR` ``paper_*``, the paper's 4-chain (eq. 41–46, one link); and
+:class:`ChainJet`, exact for n links, by differentiating the nominal MjModel's inverse dynamics
+along the state's jet. This module imports MuJoCo only inside :class:`ChainJet`. Derivations:
+docs/design.md, section 'Feedback linearization'.
 """
 
 from __future__ import annotations
@@ -295,7 +249,8 @@ class SingleLinkFJR:
 
     # --- 2. the paper's 4-chain ------------------------------------------------------------
     def paper_coefficients(self) -> PaperCoefficients:
-        """Eq. 43 / Table V in the general (fv ≠ 0) form, see the module docstring (cached)."""
+        """Eq. 43 / Table V in the general (fv ≠ 0) form, docs/design.md, section
+        'Feedback linearization' (cached)."""
         cached = self.__dict__.get("_paper_coefficients")
         if cached is None:
             cached = self._compute_paper_coefficients()
@@ -370,9 +325,9 @@ def flat_output_jet(
 ) -> tuple[list[Any], Any, Any]:
     """([y, y', y'', y'''], α, β) of the flat output y = q + a q' + b θ, y'''' = α + β V.
 
-    The closed forms (module docstring, docs/design.md §4) written once, for floats, arrays
-    (m states elementwise) or :class:`~fjr_mj.controllers.polynomial.TaylorPoly` (exact
-    truncated arithmetic, sin q and cos q expanded exactly). ``friction`` is the motor
+    The closed forms (docs/design.md, section 'Feedback linearization') written once, for
+    floats, arrays (m states elementwise) or :class:`~fjr_mj.controllers.polynomial.TaylorPoly`
+    (exact truncated arithmetic, sin q and cos q expanded exactly). ``friction`` is the motor
     friction f2(θ') (it enters through θ'' only: matched, cancelled by V); the games' series
     leave it out (0). With D = 0: y = q, the jet is Spong's.
 
@@ -460,7 +415,7 @@ def solve_stacked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class ChainJet:
-    """Jets of the link angles of an n-link FJR from its nominal MjModel (see module docstring).
+    """Jets of the link angles of an n-link FJR from its nominal MjModel.
 
     Args:
         nominal: the controller's nominal parameters (never the plant's).

@@ -1,15 +1,12 @@
 """Feedback-linearizing controller ``fl``: a linearization plus a linear outer loop, any n.
 
 Per joint the linearized output obeys y^(r) = α(s) + β(s) V
-(:mod:`fjr_mj.controllers.linearization`); the law is
-
-    V = β⁻¹ (v - α),        v = y_d^(r) - Σ_{i<r} k_i (y^(i) - y_d^(i))
-
-with the gains k from the outer-loop design (:mod:`fjr_mj.controllers.outer`).
-``linearization: exact`` (``exact_form`` auto: the flat output for one link, the MjModel jets
-for n) or ``paper`` (the paper's 4-chain, one link). With ``feedforward: true`` (default) the
-reference's derivatives enter y_d^(i). The model is always the nominal one; derivations in
-docs/design.md §4.
+(:mod:`fjr_mj.controllers.linearization`); the law is V = β⁻¹ (v − α),
+v = y_d^(r) − Σ_{i<r} k_i (y^(i) − y_d^(i)), with the gains k of the outer loop
+(:mod:`fjr_mj.controllers.outer`). ``linearization: exact`` (``exact_form`` auto: the flat
+output for one link, the MjModel jets for n) or ``paper`` (the paper's 4-chain, one link);
+with ``feedforward: true`` (default) the reference's derivatives enter y_d^(i). The model is
+always the nominal one. Derivations: docs/design.md, section 'Feedback linearization'.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ default for one link, the exact flat output or n-link jets), solved to ``degree`
 Taylor series (:mod:`fjr_mj.controllers.hinf_game`), and the voltage of eq. 45. The fields
 g_j come from :mod:`fjr_mj.controllers.uncertainty`, one design per set-point (cached on a
 grid); the integral state from :mod:`fjr_mj.controllers.integral`. Choices, maths and the
-measured evidence behind the defaults: docs/design.md §5.
+measured evidence behind the defaults: docs/design.md, section 'H∞ and the Taylor-series HJI'.
 """
 
 from __future__ import annotations
@@ -350,7 +350,8 @@ class FLHinfController(BatchControllerBase):
             "fields_model": self._fields_model(),
             "default_note": (
                 "one link: 'paper' linearization with f_L kept in A (eq. 46) meets the 5 s claim "
-                "on paper_sec6; cancelling f_L too (drift 'chain') does not (docs/design.md §5)"
+                "on paper_sec6; cancelling f_L too (drift 'chain') does not (docs/design.md, "
+                "section 'H∞ and the Taylor-series HJI')"
             ),
             "designs": [d.to_meta() for ds in list(self._designs.values())[:6] for d in ds],
         }

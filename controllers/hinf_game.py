@@ -5,7 +5,8 @@ A game (eq. 27–35) is a polynomial drift f, control columns g, disturbance fie
 weights R, γ_j. :func:`design_game` solves its HJI by the Taylor series
 (:func:`~fjr_mj.controllers.hji.solve_hji`) and compiles the control law into a
 :class:`PolynomialLaw` (monomial coefficients, evaluated at many points at once).
-:class:`GameSettings` holds the settings both laws share. Maths: docs/design.md §5.
+:class:`GameSettings` holds the settings both laws share. Maths: docs/design.md, section
+'H∞ and the Taylor-series HJI'.
 """
 
 from __future__ import annotations
@@ -472,18 +473,18 @@ class GameSettings:
 
     Attributes:
         degree: degree of the value function (2: the linear H∞ law; the law has degree − 1).
-        gamma: attenuation γ, one for all channels or one per uncertain parameter. Default
-            20, from the γ study (docs/design.md §5): for ``fl_hinf`` the largest γ at which
-            the degree-4 law still brings every mass and stiffness case of the study within
-            0.5° by 30 s (γ = 30: 0.84°), at the least voltage of those that do (213 V at
-            180°; γ = 10: 609 V; below 5 the degree-4 terms command kilovolts). Its linear part
-            is then LQR's to 1e-4, but the degree-4 terms still change a 180° step by 4.3°
-            (they vanish as 1/γ²: 0.16° at γ = 100). For ``nl_hinf`` γ = 5–20 are equivalent.
+        gamma: attenuation γ, one for all channels or one per uncertain parameter. Default 20, from
+            the γ study (docs/design.md, section 'γ: what the H∞ layer adds'): for ``fl_hinf`` the
+            largest γ at which the degree-4 law still brings every mass and stiffness case of the
+            study within 0.5° by 30 s (γ = 30: 0.84°), at the least voltage of those that do (213 V
+            at 180°; γ = 10: 609 V; below 5 the degree-4 terms command kilovolts). Its linear part
+            is then LQR's to 1e-4, but the degree-4 terms still change a 180° step by 4.3° (they
+            vanish as 1/γ²: 0.16° at γ = 100). For ``nl_hinf`` γ = 5–20 are equivalent.
         q1, q2: penalty weights on e and e' (h = [q1 e1, q2 e2, q6 e_I], eq. 32).
-        q6: weight of the integral state e_I (0: no integral state). Default 5: with
-            ``integral: model`` it meets the settling, residual and nominal overshoot targets
-            at the effort of the paper's weights; q6 = 20 is needed for ≤ 10 % overshoot on
-            the perturbed steps too, at 1335 V (the trade-off in docs/design.md §5).
+        q6: weight of the integral state e_I (0: no integral state). Default 5: with ``integral:
+            model`` it meets the settling, residual and nominal overshoot targets at the effort of
+            the paper's weights; q6 = 20 is needed for ≤ 10 % overshoot on the perturbed steps too,
+            at 1335 V (the trade-off in docs/design.md, section 'Integral action').
         r: weight R on the input.
         uncertain: the uncertain parameters (names or {name, alpha, form}); None: the law's
             default set.

@@ -1,41 +1,12 @@
 """Taylor-series solution of the nonlinear H-infinity HJI equation (Al'brekht / Huang-Lin).
 
-For the affine game
-
-    x' = f(x) + g(x) u + gw(x) w,    z = [h(x); l u],   l^T l = R,
-
-the value function ``V`` of the L2-gain (H-infinity) problem solves the
-Hamilton-Jacobi-Isaacs equation (eq. 35 of the paper; ``gamma_j`` squared)
-
-    V_x f + 1/2 h^T h + 1/2 V_x (sum_j gw_j gw_j^T / gamma_j^2 - g R^-1 g^T) V_x^T = 0,
-
-with control ``u* = -R^-1 g^T V_x^T`` and worst disturbance
-``w*_j = gamma_j^-2 gw_j^T V_x^T``.  Without ``gw`` it is the HJB equation of
-optimal control.  Expanding ``V = 1/2 x^T P x + sum_{k>=3} V_k(x)`` in homogeneous
-parts, the degree-2 part is the game Riccati equation (:mod:`.riccati`) and each
-``V_k = v_k^T x^[k]`` (``v_k`` symmetric, length ``n**k``) solves the *linear* equation
-
-    (A_cl (+) ... (+) A_cl)^T v_k = -sym(r_k),    A_cl = A - (B R^-1 B^T - Bw Gamma^-2 Bw^T) P,
-
-whose operator is the ``k``-fold Kronecker sum of the game closed loop, and whose
-right-hand side ``r_k`` collects every degree-``k`` term made of ``V_2..V_{k-1}`` and
-the higher-order terms of ``f``, ``g``, ``gw`` and ``h``.  Writing the combined input
-``E(x) = [g(x), gw(x)]`` and ``S = blkdiag(-R^-1, Gamma^-2)``, the quadratic term is
-``1/2 p^T S p`` with ``p(x) = E(x)^T V_x^T``, so
-
-    r_k = sum_{i=2}^{k-1} grad V_i . f_{k-i+1}  +  1/2 sum_{a+b=k} h_a^T h_b
-          + 1/2 sum_{j=1}^{k-1} p_j^T S p_{k-j}      (p_{k-1} without its V_k part).
-
-The Kronecker-sum equation is solved in the complex Schur basis ``A_cl^T = U T U^H``
-(one factorisation for every degree; N-way Bartels-Stewart): the right-hand side is
-transformed by ``U^H`` along each mode (``k`` reshaped matrix products), the
-triangular ``k``-way system is solved by back-substitution over the leading mode,
-recursively, down to 2-way triangular Sylvester equations (LAPACK ``ztrsyl``), and
-the result is transformed back by ``U``.  Because the right-hand side and the
-solution are symmetric tensors, slice ``i`` of the leading mode is only solved on
-``[0, i]^(k-1)`` (its other entries are known by symmetry), which cuts the
-triangular work by about ``(k-1)!``.  No ``n**k x n**k`` matrix is ever formed;
-the cost is ``O(k n**(k+1))`` flops and a few ``n**k`` arrays per degree.
+:class:`PolynomialGame` is an input-affine polynomial game x' = f(x) + g(x) u + gw(x) w,
+z = [h(x); l u]; :func:`solve_hji` expands its value function V = 1/2 x^T P x + sum_k V_k(x)
+degree by degree (the game Riccati equation of :mod:`.riccati` for degree 2, then one linear
+Kronecker-sum equation per degree, :func:`kron_sum_solve`, by N-way Bartels-Stewart in one
+complex Schur basis, never forming an ``n**k x n**k`` matrix) and returns an
+:class:`HJISolution` (value, control, worst disturbance, residual, monomials). The equations
+and the recursion: docs/design.md, section 'The Taylor-series solver'.
 """
 
 from __future__ import annotations
@@ -573,8 +544,9 @@ def solve_hji(game: PolynomialGame, *, degree: int) -> HJISolution:
 
     Solves ``V_x f + 1/2 h^T h + 1/2 V_x (sum_j gw_j gw_j^T/gamma_j^2 - g R^-1 g^T) V_x^T = 0``
     degree by degree: the Riccati equation for ``V_2``, then for ``k = 3..degree`` the
-    linear Kronecker-sum equation ``(A_cl (+) ... (+) A_cl)^T v_k = -sym(r_k)`` (see the
-    module docstring), with one Schur factorisation of ``A_cl^T`` shared by all degrees.
+    linear Kronecker-sum equation ``(A_cl (+) ... (+) A_cl)^T v_k = -sym(r_k)`` (docs/design.md,
+    section 'The Taylor-series solver'), with one Schur factorisation of ``A_cl^T`` shared by
+    all degrees.
 
     Args:
         game: the polynomial game (``gw=None``: the HJB / optimal-control case).

@@ -1,22 +1,12 @@
 """Integral action of the H∞ laws: the state e_I, what it integrates, and its anti-windup.
 
-The games of ``fl_hinf`` and ``nl_hinf`` carry e_I as their last state with penalty q6 e_I
-(eq. 32). What e_I integrates (setting ``integral``; evidence in docs/design.md §5):
-
-- ``model`` (default): the link error the nominal model does not predict, e_I' = q − q̂,
-  q̂ the link angle of the nominal closed loop (the same law with e_I = 0) run alongside the
-  plant from the same initial state and reference (:class:`NominalLoop`, one link: the
-  nominal plant of eq. 40 with its friction; :class:`ChainLoop`, n links: the exact output
-  chain). On the nominal plant e_I stays ~0, so a step's transient winds nothing up; on a
-  perturbed plant q − q̂ settles to the constant offset, which e_I removes from any start.
-- ``error``: the link error, e_I' = q − q_d (the plain integral; a step's transient winds it).
-- ``band``: q − q_d only while |q − q_d| < ``integral_band_deg`` (the former default, kept to
-  compare: a transient that never enters the band leaves e_I = 0 and the steady error stays).
-
-Anti-windup in every mode: |e_I| ≤ ``integral_limit`` (the state's own bound), and, when the
-nominal model has a ``motor.voltage_limit``, conditional integration: e_I holds where the last
-command saturated and integrating would push it further (the nominal loop of ``model`` is
-saturated at the same limit, so its prediction includes the drive's saturation).
+The games of ``fl_hinf`` and ``nl_hinf`` carry e_I as their last state (penalty q6 e_I, eq. 32).
+Setting ``integral``: ``model`` (default; e_I' = q − q̂, q̂ the link angle of the nominal closed
+loop run alongside the plant: :class:`NominalLoop` for one link, :class:`ChainLoop` for n),
+``error`` (e_I' = q − q_d) or ``band`` (q − q_d inside ``integral_band_deg``). Anti-windup:
+|e_I| ≤ ``integral_limit`` and conditional integration under a nominal voltage limit
+(:class:`IntegralState`). The modes and the evidence behind the default: docs/design.md,
+section 'Integral action'.
 """
 
 from __future__ import annotations

@@ -1,15 +1,12 @@
 """Feedback linearizations of an FJR as one abstraction: per joint y^(r) = α(s) + β(s) V.
 
-Three forms (derivations in docs/design.md §4), each a :class:`Linearization`:
-
-- :class:`PaperChain`: the paper's 4-chain x = [q, q', q'', q'''] of one link (eq. 41–43);
-- :class:`FlatOutput`: the exact flat output y = q + a q' + b θ of one link (any D ≥ 0);
-- :class:`JetChain`: the exact n-link output q from the nominal MjModel's jets.
-
-A linearization gives the output jet and (α, β) at measured states, and the desired jet of a
-reference (for the flat output with D > 0 this integrates the zero dynamics of θ_d, per row).
-The controllers ``fl`` and ``fl_hinf`` build one with :func:`make_linearization` and close
-their own outer loops around it.
+Three forms, each a :class:`Linearization`: :class:`PaperChain` (the paper's 4-chain
+x = [q, q', q'', q'''] of one link, eq. 41–43), :class:`FlatOutput` (the exact flat output
+y = q + a q' + b θ of one link, any D ≥ 0) and :class:`JetChain` (the exact n-link output q
+from the nominal MjModel's jets). Each gives the output jet and (α, β) at measured states and
+the desired jet of a reference (for the flat output with D > 0 it integrates the zero
+dynamics of θ_d, per row). ``fl`` and ``fl_hinf`` build one with :func:`make_linearization`.
+Derivations: docs/design.md, section 'Feedback linearization'.
 """
 
 from __future__ import annotations
@@ -139,7 +136,8 @@ class PaperChain(Linearization):
 
 
 class FlatOutput(Linearization):
-    """The exact flat output y = q + a q' + b θ of one link (docs/design.md §4).
+    """The exact flat output y = q + a q' + b θ of one link (docs/design.md, section
+    'Feedback linearization').
 
     For D > 0 the desired output y_d = q_d + a q_d' + b θ_d needs the motor trajectory θ_d
     that makes q ≡ q_d: it obeys the stable zero dynamics D(θ_d' − q_d') + K(θ_d − q_d) =

@@ -1,17 +1,11 @@
 """LQR baseline ``lqr``: state feedback on the plant linearised at the target equilibrium, any n.
 
-At rest at q_d the motors sit at θ_d = q_d + δ(g(q_d)) and hold V_hold = (R/Km) g(q_d). With
-x = [q - q_d, q', θ - θ_d, θ'] (each block n long, joint order inside a block) and u = V - V_hold
-the nominal dynamics linearise to (velocity products drop out at rest)
-
-    M(q_d) δq'' = -G_q δq - fv q' + K (δθ - δq) + D (θ' - q')
-    J θ''       = -(Bm + c_f) θ' - K (δθ - δq) - D (θ' - q') + G u
-
-with G_q = ∂g/∂q (:func:`gravity_jacobian`), Bm = B + Km Kb/R, G = Km/R, and c_f = f2'(0) = fc α
-the Feeny–Moon slope (only with ``friction_slope: true``: it holds for |θ'| ≲ 1/α, a few
-hundredths of a rad/s). M(q_d) comes from the nominal MjModel for n > 1 (M = I for one link).
-The law is V = V_hold - K_lqr x with K_lqr = R⁻¹ Bᵀ P from the continuous Riccati equation;
-it is re-designed (and cached) whenever the set-point changes.
+:func:`linearize_at_rest` gives (A, B) of the nominal plant at rest at q_d in
+x = [q − q_d, q', θ − θ_d, θ'], u = V − V_hold (:func:`link_mass_matrix`: M(q_d) from the
+nominal MjModel for n > 1); :class:`LQRController` applies V = V_hold − K_lqr x, K_lqr from the
+continuous Riccati equation, re-designed (and cached) whenever the set-point changes;
+:class:`LQRSettings` holds the weights and ``friction_slope``. The linearization:
+docs/design.md, section 'The plant linearised at rest'.
 """
 
 from __future__ import annotations
@@ -139,7 +133,7 @@ def linearize_at_rest(
     friction_slope: bool = False,
     mass_matrix: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(A (4n, 4n), B (4n, n)) of the nominal plant at rest at q_d (see module docstring)."""
+    """(A (4n, 4n), B (4n, n)) of the nominal plant at rest at q_d."""
     q_d = np.asarray(q_d, dtype=float)
     n = params.n_links
     m = link_mass_matrix(params, q_d) if mass_matrix is None else mass_matrix
@@ -176,7 +170,7 @@ def linearize_at_rest(
 
 
 class LQRController(BatchControllerBase):
-    """LQR about the target equilibrium + holding voltage (see the module docstring).
+    """LQR about the target equilibrium + holding voltage.
 
     Batch evaluation: rows are grouped by their design (set-point), and the law is one stacked
     product on all rows (per-row gains when the set-points differ).

@@ -6,7 +6,7 @@ s = [q − q_d, q', θ − θ_d, θ'] (θ_d the static motor angle of q_d), inpu
 fields from uncertain physical parameters (eq. 31), penalty [q1 e1, q2 q', q6 e_I]; no
 linearization. The Feeny–Moon friction is not in the polynomial model; with
 ``cancel_friction`` the measured θ' gives f2(θ') and f2/G is fed forward. Maths and evidence:
-docs/design.md §5.
+docs/design.md, section 'H∞ and the Taylor-series HJI'.
 """
 
 from __future__ import annotations

@@ -1,20 +1,11 @@
 """Outer loops on the linear chain left by feedback linearization (pure numpy/scipy).
 
-After linearization each joint's output obeys the integrator chain y^(r) = v (r = 4 for the
-paper's 4-chain and for the flat output, r = 3 for the link angle of a damped chain). The outer
-loop is a linear state feedback on the error jet e^(i) = y^(i) - y_d^(i):
-
-    v = y_d^(r) - Σ_{i<r} k_i e^(i),        closed error chain  e^(r) + Σ k_i e^(i) = 0.
-
-Three designs of the gain row k = [k_0, ..., k_{r-1}]:
-
-- ``poles``: pole placement, Π(s - p_i) = s^r + k_{r-1} s^{r-1} + ... + k_0 (real or complex
-  conjugate poles, all in the open left half plane);
-- ``lqr``: LQR on the chain, state weights ``q`` (scalar or r diagonal entries), input weight r;
-- ``hinf``: linear H∞ state feedback from the game Riccati equation
-  (:func:`fjr_mj.controllers.riccati.hinf_care`) with a disturbance entering the last
-  integrator (``bw`` default e_r, paper eq. 31's g_j(x) = [0, 0, 0, d_j]) and attenuation
-  ``gamma``.
+Each joint's output obeys y^(r) = v after linearization; the outer loop is the state feedback
+v = y_d^(r) − Σ_{i<r} k_i e^(i) on the error jet. :class:`OuterLoopSettings` holds its design
+(``poles``: pole placement; ``lqr``: LQR on the chain; ``hinf``: linear H∞ from
+:func:`fjr_mj.controllers.riccati.hinf_care`), :func:`chain_gains` computes the gain row k and
+:func:`closed_chain` the closed error chain. The designs: docs/design.md, section 'Outer
+loops'.
 """
 
 from __future__ import annotations

@@ -1,23 +1,12 @@
 """Polynomial algebra for Taylor-series control design, in Kronecker and monomial form.
 
-Two representations are used throughout :mod:`fjr_mj.controllers`:
-
-* **Kronecker form** of a homogeneous vector polynomial of degree ``k`` in ``n``
-  variables: a coefficient matrix ``c`` of shape ``(n_out, n**k)`` with
-  ``p(x) = c @ x^[k]``, where ``x^[k] = kron(x, kron(x, ...))`` (``k`` factors,
-  the first factor the slowest index, i.e. ``np.kron`` order).  The matrix is
-  *symmetric* when it is invariant under every permutation of the ``k`` tensor
-  modes of each row; every polynomial has exactly one symmetric coefficient.
-* **Monomial form**: coefficients of ``x^alpha = x_1^a1 ... x_n^an``; exported as
-  ``{(a1, ..., an): c}`` dictionaries.
-
-:class:`TaylorPoly` is a truncated multivariate (vector-valued) polynomial with
-exact arithmetic of truncated power series: ``+ - * /``, integer powers, linear
-maps (``matrix @ poly``), derivatives and ``sin``/``cos``/``exp``/``sqrt``/``1/p`` of
-a polynomial via composition of the exact Taylor series.  It lets the dynamics of
-a flexible-joint robot (terms like ``sin(c^T x + x0)``, ``x2**2 * sin(x1)``,
-``x3 * cos(x1)``) be expanded to any degree without finite differences, and
-``.to_kron(k)`` hands the degree-``k`` part to the Kronecker-form solvers.
+Kronecker form: ``p(x) = c @ x^[k]`` with ``x^[k]`` the k-fold ``np.kron`` power (first
+factor slowest), ``c`` symmetric when invariant under permutations of the k tensor modes;
+monomial form: ``{(a1, ..., an): c}``. :class:`TaylorPoly` is a truncated multivariate
+vector polynomial with exact truncated-series arithmetic (``+ - * /``, powers, linear maps,
+derivatives, ``sin``/``cos``/``exp``/``sqrt``/``1/p``), so FJR dynamics expand to any degree
+without finite differences; ``.to_kron(k)`` hands the degree-k part to the solvers. More:
+docs/design.md, section 'Polynomial algebra'.
 """
 
 from __future__ import annotations

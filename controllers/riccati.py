@@ -1,16 +1,11 @@
 """H-infinity (and LQR) algebraic Riccati equations via the Hamiltonian's stable subspace.
 
-The game algebraic Riccati equation (the degree-2 part of the HJI equation) is
-
-    A^T P + P A + C^T C - P (B R^-1 B^T - sum_j B_j B_j^T / gamma_j^2) P = 0,
-
-with ``B_j`` the columns of ``Bw`` and ``gamma_j`` the per-channel attenuation
-levels.  Its stabilising solution ``P = X2 X1^-1`` comes from the stable
-invariant subspace ``[X1; X2]`` of the Hamiltonian matrix
-
-    H = [[A, -M], [-C^T C, -A^T]],   M = B R^-1 B^T - Bw diag(gamma^-2) Bw^T,
-
-computed with an ordered real Schur form.  Without ``bw`` it is the LQR equation.
+:func:`hinf_care` solves the game algebraic Riccati equation (the degree-2 part of the HJI,
+per-channel attenuation levels ``gamma_j``; the LQR equation without ``bw``) from the stable
+invariant subspace of the Hamiltonian matrix, by an ordered real Schur form, and raises
+:class:`~fjr_mj.errors.InfeasibleError` when no stabilising solution exists;
+:func:`gamma_min` finds the smallest feasible γ. The equations: docs/design.md, section 'The
+Taylor-series solver'.
 """
 
 from __future__ import annotations

@@ -1,56 +1,13 @@
 """Uncertain models of the FJR and the disturbance fields of the H∞ games (paper eq. 28–31).
 
-Every uncertain parameter follows eq. 28,
-
-    P = P0 (1 + α w)          (form ``multiply``)      or
-    P = P0 (1 + α w)⁻¹        (form ``divide``, for a parameter that divides: 1/P affine in w),
-
-with |w| ≤ 1, and each w_j gets the disturbance field of eq. 31,
-
-    g_j(x) = d(x, w)|_{w = 0, w_j = 1} = F(x; P_j = P0 (1 ± α_j)^{±1}) − F(x; P0),
-
-the difference between the model's right-hand side with that one parameter at its extreme and
-with every parameter nominal. The fields are *built*, not typed in: F is evaluated with exact
-:class:`~fjr_mj.controllers.polynomial.TaylorPoly` arithmetic (sin, cos exact) as a polynomial
-in the error state about the set-point, so sin(x1) becomes sin(e1 + q_d) expanded about q_d.
-The models covered:
-
-* :func:`chain_fields` — the paper's 4-chain of a single link (eq. 42–43), last row
-
-      F(x) = −a1N x4 − a2N x3 − a3N x2 − b1N sin x1 − b2N x2 cos x1
-             − b3N (x3 cos x1 − x2² sin x1) + g V,
-
-  with uncertain chain coefficients (``a1N`` … ``b3N``, ``g``; eq. 43, Table III's α), the
-  dropped D-terms ``w7`` (c1 θ''' with |θ'''| ≤ β4) and ``w8`` (c2 θ'' with |θ''| ≤ β5) as
-  bounded signals, or physical parameters (canonical names such as ``link.mass``, whose α
-  defaults to the Tables I–II tolerance :data:`fjr_mj.params.TOLERANCES`): the chain
-  coefficients are then recomputed from the perturbed parameters. With the paper's default set
-  the fields are exactly Table IV (d1 = −a1N α1 x4, …, d7 = c1 β4, d8 = c2 β5). The voltage
-  term's change Δg V is taken with the voltage the linearization applies at u = 0 (``voltage``
-  argument; eq. 22's Δg·u with the new input u left out, as Table IV does).
-* :func:`flat_chain_fields` — the exact linearization of one link (any D ≥ 0): the chain state
-  is the flat output's error jet z = Φ(s) − z_d, y = q + a q' + b θ. Φ (sin q exact) is built
-  from the closed forms (:func:`flat_output_jet`), inverted as a power series
-  (:func:`invert_series`: fixed-point iteration in truncated arithmetic), and the field of a
-  physical parameter is d_j(z) = α_j(s_j(z)) + β_j(s_j(z)) V0(z) − α0(s0(z)) − β0(s0(z)) V0(z),
-  s_P(z) = s_dP + Φ_P⁻¹(z), V0 the nominal law's voltage at u = 0: exact to the truncation
-  degree (tests: error ∝ |z|^(degree+1) against fsolve + closed forms). For D = 0 it is
-  :func:`chain_fields`. Chain coefficients and w7/w8 perturb the paper's q'''' chain, which
-  has no y'''' counterpart for D > 0: they keep the paper fields on z (an approximation).
-* :func:`chain_n_fields` — n links (output q, relative degree 4 for D = 0, 3 for D > 0):
-  M(q), c(q, q'), g(q) as exact series (:mod:`fjr_mj.controllers.chain`), M⁻¹ as a power
-  series, the motor side linear; the physical state as a series in the output jet z
-  (:func:`chain_polynomials`; θ' = 0 on the zero dynamics for D > 0) and the same eq. 31
-  difference at the same z, now a polynomial of the design degree (it was affine, by finite
-  differences; that model stays in tests/_reference_fields.py as their reference).
-* :func:`plant_fields` — the nonlinear single-link plant itself (eq. 40) in the state
-  [q − q_d, q', θ − θ_d, θ'] with the holding voltage V_hold(q_d) as feed-forward (the
-  comparator ``nl_hinf``); Δ(G V) is taken at V = V_hold (the feedback part left out). The
-  Feeny–Moon friction is not part of either polynomial model (its tanh(α v) has radius of
-  convergence π/(2α) ≈ 0.03 rad/s for α = 50 s/rad), so it carries no field.
-
-Fields are columns of ``n_state`` outputs: the chain row (index 3) or the plant's rows, zero
-elsewhere (an integral-of-error state, when present, is last and carries no disturbance).
+:func:`parse_uncertain` validates the ``uncertain`` setting (:class:`UncertainParameter`:
+P = P0 (1 + α w) or P0 (1 + α w)⁻¹, |w| ≤ 1). Each w_j's field g_j (eq. 31) is the change of
+the model's right-hand side with that parameter at its extreme, built by exact
+:class:`~fjr_mj.controllers.polynomial.TaylorPoly` arithmetic about the set-point:
+:func:`chain_fields` (the paper's 4-chain, Table IV by default), :func:`flat_chain_fields`
+(the exact flat output of one link), :func:`chain_n_fields` (n links) and :func:`plant_fields`
+(the nonlinear plant, for ``nl_hinf``). Derivations: docs/design.md, section 'Disturbance
+fields'.
 """
 
 from __future__ import annotations

@@ -4,15 +4,9 @@ Importing the package registers the ``fjr.feeny_moon`` friction engine plugin wi
 (:mod:`fjr_mj.plugin`), so that every fjr_mj model, ``models/single_link.xml`` included, has its
 friction wherever it is loaded. Public names are imported lazily, and the plugin is loaded
 through ``ctypes``, so that ``import fjr_mj.controllers.hji`` (pure maths) does not pull in the
-``mujoco`` Python package.
-
-The workflow from Python::
-
-    import fjr_mj
-    outcomes = fjr_mj.run_scenario("examples/step_pd", out_dir="runs/step_pd")
-    p = fjr_mj.preset("paper_sec6")
-    res = fjr_mj.simulate(p, fjr_mj.build_controller("pd", p, 1e-3, {}),
-                          fjr_mj.StepReference((1.57,)), duration_s=5.0)
+``mujoco`` Python package. The workflow (:func:`run_scenario`, :func:`simulate`,
+:func:`build_controller`, :func:`preset`, :class:`BatchSimulator` ...) is in the README, "From
+Python"; the design in docs/design.md, section 'Architecture'.
 """
 
 from __future__ import annotations

@@ -1,42 +1,12 @@
 """``fjr-mj bench`` and ``fjr-mj bench sweep``: what the closed loop costs over bare MuJoCo.
 
 Every figure is a ratio of two timings taken in the same process run, best of a few
-interleaved repetitions (wall clock, ``time.perf_counter``), so that a slow spell of a shared
-machine hits both sides alike. Nothing here asserts a time; the targets are printed beside the
-measured figures.
-
-``fjr-mj bench`` (single run):
-
-1. Closed loop: the single-link paper_sec6 plant (friction on, the ``fjr.feeny_moon`` plugin),
-   pd controller, 90° step, 10 s at timestep 0.5 ms / control 1 ms (RK4): ``Simulator.run``
-   (model built beforehand). It is a batch of one, the same loop a sweep runs.
-2. Bare stepping: ``mujoco.mj_step`` on the same MjModel (friction plugin included) for the
-   same number of physics steps, no controller, no logging.
-
-Target: closed loop ≤ 1.5× bare stepping.
-
-``fjr-mj bench sweep`` (batched sweeps):
-
-1. A Monte Carlo of the single link (paper_sec6, every Tables I–II tolerance, friction on),
-   4 s per run, under ``pd`` and under ``fl_hinf``, through ``fjr-mj run``'s own code path
-   (:func:`fjr_mj.sweep.run_scenario` with every output written: npz, summary, recording).
-2. Bare ``mj_step`` of the same model for the same number of physics steps: serial, and in a
-   ``mujoco.batch.Batch`` on 2 threads without control.
-
-Per physics step, each is divided by the serial bare step. Targets: pd ≤ 0.65×, fl_hinf ≤ 0.9×
-(2 threads' limit: 0.5×).
-
-It then prints:
-
-3. Parent peak memory at two sweep sizes (:func:`measure_memory`): each size in a fresh
-   subprocess (so sizes do not contaminate each other), the growth of its peak RSS
-   (Linux ``VmHWM``, reset before the sweep) over the sweep, once streamed to a folder as
-   ``fjr-mj run`` does (:func:`fjr_mj.sweep.run_sweep`, npz and summary, no recording) and
-   once held in memory (:func:`fjr_mj.sweep.run_all`). Streamed, it stays flat; held, it
-   grows with the runs.
-4. Runs/s of the pd Monte Carlo on each executor (:func:`measure_executors`): in this process,
-   a local pool of 2 processes, and a Dask LocalCluster of 2 processes on 127.0.0.1 (started
-   before the clock runs); outputs written as ``fjr-mj run`` writes them.
+interleaved repetitions, so that a slow spell of a shared machine hits both sides alike;
+nothing here asserts a time, the targets are printed beside the figures. :func:`measure`: one
+closed loop against bare ``mj_step``; :func:`measure_sweep`: batched Monte Carlo sweeps
+against serial and batched bare stepping; :func:`measure_memory` (each size in a fresh
+process, :func:`memory_probe`) and :func:`measure_executors`. What each case runs:
+docs/design.md, section 'Benchmarks'.
 """
 
 from __future__ import annotations
@@ -137,7 +107,8 @@ def _monte_carlo(controller: dict[str, Any], samples: int, duration_s: float) ->
 def measure_sweep(
     *, samples: int = 1000, duration_s: float = 4.0, repeat: int = 1, threads: int = 2
 ) -> dict[str, Any]:
-    """The batched-sweep figures (see the module docstring); seconds, runs/s and ratios."""
+    """The batched-sweep figures (docs/design.md, section 'Benchmarks'): seconds, runs/s and
+    ratios."""
     import mujoco
     import mujoco.batch
 

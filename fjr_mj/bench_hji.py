@@ -1,15 +1,10 @@
 """Benchmark of the Taylor-series HJI solver (`fjr-mj bench hji`): time and peak memory.
 
-Each case is one dense random system: stable ``A`` (``randn/sqrt(n) - 1.5 I``), ``m = 1``
-(``n <= 4``) or 2 control inputs, one disturbance input, dense random ``F2`` and ``F3``,
-``h(x) = x``, ``R = I`` and ``gamma = 2 gamma*`` (``gamma*`` from :func:`gamma_min`,
-computed before and outside the timing).
-
-* time: median wall time of ``repeats`` calls of :func:`solve_hji` (``time.perf_counter``);
-* memory: ``tracemalloc`` peak of one further call, i.e. the peak of Python/NumPy
-  allocations above the state before the call (NumPy registers its buffers with
-  tracemalloc; LAPACK's internal workspace is not counted).  The table also shows
-  the size of the top-degree coefficient vector ``8 n**d`` bytes for reference.
+Each case is one dense random stable game (``gamma = 2 gamma*``, ``gamma*`` from
+:func:`gamma_min` outside the timing); time is the median wall time of ``repeats`` calls of
+:func:`solve_hji`, memory the ``tracemalloc`` peak of one further call (LAPACK's workspace not
+counted), shown beside the size of the top-degree coefficient vector ``8 n**d`` bytes. The
+cases in full: docs/design.md, section 'Benchmarks'.
 """
 
 from __future__ import annotations

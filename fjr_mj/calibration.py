@@ -1,51 +1,13 @@
 """Matched-effort calibration: tune every controller of a scenario to the same effort before
 the scenario runs.
 
-A scenario asks for it with ``calibrate``::
-
-    calibrate:
-      metric: peak_voltage_V        # peak_voltage_V | voltage_tv_V | voltage_energy_V2s
-      target: 60                    # in the metric's unit (V, V, V² s)
-      on: {target_deg: 180}         # the run the effort is measured on
-      tolerance: 0.01               # relative: |achieved − target| ≤ 1 % of target (default)
-      controllers: [fl_hinf, lqr]   # labels to calibrate (default: every controller)
-
-Each calibrated controller's **effort knob** is searched until the metric of one run, the
-*calibration run*, is within the tolerance of the target. The calibration run is the
-scenario's reference type (``step`` or ``smooth_step``) to ``on.target_deg``, on the
-**nominal** plant (preset + overrides, so a ``motor.voltage_limit`` there acts), from the
-scenario's initial state, with its impacts, duration and timing: it is exactly the scenario's
-own run at that target when the scenario has one, so that run's summary shows the achieved
-value. The knob, per controller type (:data:`KNOBS`):
-
-========== ================================== ====================================== ==========
-type       knob                               effect                                 range
-========== ================================== ====================================== ==========
-fl_hinf    ``r`` (weight on the chain input)  effort falls as r rises                 r × 1e±6
-nl_hinf    ``r`` (weight on V²)               effort falls as r rises                 r × 1e±6
-lqr        ``r`` (weight on V², every entry)  effort falls as r rises                 r × 1e±6
-fl         outer-loop bandwidth ω: every      effort rises with ω (k_i ∝ ω^(r−i))    ω 0.01–100
-           outer pole p → ω p (``poles``);
-           ``outer.r`` for ``lqr``/``hinf``   effort falls as r rises                 r × 1e±6
-pd         gain scale s: kp → s kp, kd → s kd effort rises with s                    s 1e±3
-========== ================================== ====================================== ==========
-
-The factor is relative to the controller's settings in the scenario (its defaults unless it
-sets them). The search works on the logarithm of the factor, which the metric is assumed to be
-monotone in (checked on every point evaluated: a violation is an error). Each round evaluates
-every controller's candidates together, as one batch (:func:`fjr_mj.sweep.run_batch`): first
-the scenario's own setting; until the target is bracketed, steps extrapolated from the points
-so far (a power law from one point); then, inside the bracket, its midpoint (bisection, which
-at least halves the bracket each round) and the log-log secant through its ends. A diverged
-candidate closes the range on its side. It stops at the first point within the tolerance, and
-fails with a clear message (a :class:`~fjr_mj.errors.ScenarioError` at ``calibrate.target``)
-when the target lies outside what the knob's range reaches, or after :data:`MAX_ROUNDS` rounds.
-
-The runs then use the calibrated settings: their meta (``controller`` in ``summary.json`` and
-each npz) holds the settings as run, and a ``calibration`` record: ``metric``, ``target``,
-``tolerance``, ``achieved``, ``knob``, ``value`` (the knob as run), ``scale`` (the factor),
-``base`` (the scenario's value), ``iterations`` (rounds), ``evaluations`` (runs) and ``on``.
-``fjr-mj check`` prints :func:`describe` and runs nothing.
+A scenario asks for it with ``calibrate: {metric, target, on: {target_deg}, tolerance,
+controllers}``. :func:`calibrate` searches each calibrated controller's effort knob
+(:data:`KNOBS`: ``r``, the outer poles, or a gain scale) until the metric of the calibration
+run (the scenario's run at ``on.target_deg`` on the nominal plant) is within the tolerance of
+the target, and raises a :class:`~fjr_mj.errors.ScenarioError` at ``calibrate.target`` when it
+cannot; :func:`describe` says what ``fjr-mj check`` would calibrate. The knobs, the search and
+the record in each run's meta: docs/design.md, section 'Matched-effort calibration'.
 """
 
 from __future__ import annotations
@@ -447,7 +409,7 @@ _CACHE: dict[Any, Calibrated] = {}
 
 
 def calibrate(scenario: Any) -> dict[int, Calibrated]:
-    """Calibrate the scenario's controllers (see the module docstring).
+    """Calibrate the scenario's controllers (docs/design.md, 'Matched-effort calibration').
 
     Returns:
         ``controllers[i]`` index -> :class:`Calibrated`, for the controllers calibrated.

@@ -1,18 +1,13 @@
 """The ``fjr-mj`` command line: run scenarios, list what is built in, benchmark.
 
-    fjr-mj run SCENARIO --out DIR [--workers N | --executor WHERE] [--resume | --overwrite]
-               [--batch-size N] [--duration S] [--no-recording]
-    fjr-mj check SCENARIO                 validate and list the runs, run nothing
-    fjr-mj list                           models, presets, controllers, scenarios
-    fjr-mj view MODEL_OR_SCENARIO [--run ID]  MuJoCo's interactive viewer, friction on
-    fjr-mj bench [hji|sweep]              timing figures (fjr_mj.bench / fjr_mj.bench_hji)
-    fjr-mj report DIR [--out FIGDIR]      PNG figures of a run folder (fjr_mj.report)
-    fjr-mj reproduce [--out DIR] [--quick]  the paper's §6: runs, figures, REPRODUCTION.md
-
-Exit status: 0 when every run completed or diverged (a diverged run is a result), 1 when a run
-crashed with an internal error, writing the outputs failed part way, or runs were left unrun,
-2 for bad input or an unusable --out (the message on stderr, no traceback, nothing run), 130
-or 143 when SIGINT or SIGTERM stopped a sweep (finished runs kept; --resume continues).
+Commands: ``run SCENARIO --out DIR`` (``--workers N | --executor WHERE``, ``--resume |
+--overwrite``, ``--batch-size N``, ``--duration S``, ``--no-recording``), ``check``, ``list``,
+``view``, ``bench [hji|sweep]``, ``report DIR`` and ``reproduce``; ``fjr-mj COMMAND --help``
+and the README say more. Exit status: 0 when every run completed or diverged (a diverged run
+is a result), 1 when a run crashed with an internal error, writing the outputs failed part
+way, or runs were left unrun, 2 for bad input or an unusable --out (the message on stderr, no
+traceback, nothing run), 130 or 143 when SIGINT or SIGTERM stopped a sweep (finished runs
+kept; --resume continues).
 """
 
 from __future__ import annotations

@@ -2,19 +2,11 @@
 
     f2(v) = fc (mu_k + (1 - mu_k) sech(beta v)) tanh(alpha v)
 
-The paper's ``cosh^-1`` is 1/cosh (sech), not arccosh (undefined below 1). f2 is smooth and
-odd, f2(0) = 0, it peaks near fc at small |v| (when beta ≪ alpha) and tends to mu_k fc.
-
-MuJoCo has no native Feeny–Moon friction. The plant feels it through the ``fjr.feeny_moon``
-passive engine plugin (:mod:`fjr_mj.plugin`, written in C): one instance per motor joint,
-configured by :func:`plugin_config`, adds -f2(θ') to the joint's ``qfrc_passive`` in every
-integrator stage. :func:`feeny_moon` here is the same formula in numpy, in the same order of
-operations; the controllers use it for their models and the tests as the oracle the plugin is
-checked against. This module does not import MuJoCo.
-
-The forces are explicit in every integrator (MuJoCo does not differentiate a plugin's passive
-force), so a steep tanh(alpha v) bounds the timestep: alpha fc / J must stay well below
-1 / timestep.
+:func:`feeny_moon` is the formula in numpy, in the plugin's order of operations (the
+controllers' models use it, and the tests check the plugin against it); :func:`plugin_config`
+configures one ``fjr.feeny_moon`` instance (:mod:`fjr_mj.plugin`) per motor joint. This module
+does not import MuJoCo. The formula, the plugin and the timestep bound it sets: docs/design.md,
+sections 'Physics' and 'The friction plugin'.
 """
 
 from __future__ import annotations

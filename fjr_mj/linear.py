@@ -1,16 +1,10 @@
 """The linear view of a closed loop: a state-space model about a set-point, and its measurement.
 
-:func:`closed_loop_statespace` linearises plant + controller numerically (central differences of
-the MuJoCo plant's forward dynamics and of the controller's voltage map), for any controller
-that follows the protocol (``pd``, ``lqr``, ``fl`` ...), and returns a python-control
-``StateSpace`` from the reference perturbation δq_d to the link angles δq, so that Bode plots,
-margins and poles come from python-control. It models the continuous loop (no zero-order
-hold: the hold adds about control_dt/2 of delay).
-
-:func:`measure_frequency_response` measures the same transfer in the MuJoCo simulator with a
-multisine reference on one joint (frequencies on a common grid f_k = n_k f0, Schroeder phases),
-fitting the response at each frequency by least squares over whole periods of f0 after a settling
-time (paper Fig. 9).
+:func:`closed_loop_statespace` linearises plant + controller numerically (any controller of
+the protocol) into a python-control ``StateSpace`` from δq_d to δq, for Bode plots, margins
+and poles; :func:`measure_frequency_response` measures the same transfer in the MuJoCo
+simulator with a multisine reference (paper Fig. 9). How: docs/design.md, section 'The linear
+view of a closed loop'.
 """
 
 from __future__ import annotations

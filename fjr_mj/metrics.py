@@ -1,22 +1,10 @@
 """Step-response and effort metrics of one run (pure numpy).
 
-Per link, with e = q_ref - q and the step Δ = target - q(0):
-
-- ``rise_time_s``: time from 10 % to 90 % of the step (first crossings, linearly interpolated).
-- ``settling_time_s``: time after which |q - target| stays within 2 % of |Δ|.
-- ``overshoot_pct``: max(0, peak of (q - q0)/Δ - 1) · 100.
-- ``steady_state_error_deg``: mean |e| over the last ``ss_window_s`` (0.5 s), degrees.
-- ``iae_rad_s`` = ∫|e| dt, ``ise_rad2_s`` = ∫e² dt (trapezoid rule).
-- ``peak_voltage_V`` = max |V|; ``voltage_tv_V`` = Σ|ΔV| (total variation);
-  ``voltage_energy_V2s`` = ∫V² dt with V held on [t_k, t_k+1) (exact for the zero-order hold).
-- ``peak_deflection_rad`` = max |θ - q| (spring deflection).
-- ``bounded``: the run completed without divergence.
-
-Times are measured from the start of the run (t = 0, when a step is applied), so for a
-``smooth_step`` they include the ramp. Rise time, settling time and overshoot are None (JSON
-null) where undefined: no step target (sines), a zero step, a response that never rose or never
-settled. For n > 1 links each scalar is the worst link's (largest; None if a link with a
-nonzero step never rose/settled) and ``per_link`` holds the per-link lists.
+:func:`compute_metrics` gives, per link and as the worst link's value, the keys of
+:data:`METRIC_KEYS`: ``rise_time_s``, ``settling_time_s``, ``overshoot_pct``,
+``steady_state_error_deg``, ``iae_rad_s``, ``ise_rad2_s``, ``peak_voltage_V``,
+``voltage_tv_V``, ``voltage_energy_V2s``, ``peak_deflection_rad`` and ``bounded`` (None where
+undefined). Their definitions: docs/design.md, section 'Metrics'.
 """
 
 from __future__ import annotations
@@ -139,7 +127,7 @@ def compute_metrics(
     ss_window_s: float = 0.5,
     settling_band: float = 0.02,
 ) -> dict[str, Any]:
-    """Metrics of one run (see the module docstring for the definitions).
+    """Metrics of one run (definitions: docs/design.md, section 'Metrics').
 
     Args:
         t: sample times, s, shape (N,).

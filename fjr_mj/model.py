@@ -1,25 +1,12 @@
 """MJCF models of n-link flexible-joint robots, built by editing an ``MjSpec`` in code.
 
-The building blocks live in ``models/single_link.xml`` (shipped as ``fjr_mj.models``): its
-default classes ``rotor``, ``link``, ``spring`` and ``motor`` and the elements of joint 1.
+The building blocks live in ``models/single_link.xml`` (shipped as ``fjr_mj.models``):
 :func:`build_spec` loads that file, writes the parameters of joint 1 into it and repeats the
-blocks for joints 2..n, so the XML and the code cannot drift apart.
-
-Joint i (1-based) consists of
-
-- body ``rotor{i}`` with hinge ``motor{i}`` (armature J_i, damping B_i) and a negligible
-  inertial (:data:`ROTOR_MASS` at the axis: MuJoCo needs a positive mass on a moving body);
-- body ``link{i}`` with hinge ``link{i}`` (damping fv_i), mass m_i at lc_i along the link and
-  inertia I_i - m_i lc_i² about the COM;
-- fixed tendon ``spring{i}`` = motor{i} - link{i}, springlength 0, stiffness ``[K, 0, K3]``
-  (MuJoCo's polynomial tendon spring: force -(K x + K3 x³)), damping D_i;
-- general actuator ``motor{i}`` on motor{i}: force (Km/R) V - (Km Kb/R) θ' (paper eq. 10),
-  ctrl = volts, ctrlrange ±voltage_limit when set;
-- plugin instance ``friction{i}`` of ``fjr.feeny_moon`` (:mod:`fjr_mj.plugin`) on motor{i}, with
-  the joint's Feeny–Moon parameters as its config: the model carries its own friction.
-
-Links hang along -z at q = 0 and turn about y, gravity -z; rotor and link i+1 are children of
-link i at distance l_i along it, so angles are relative (docs/design.md §2, §3).
+blocks for joints 2..n, so the XML and the code cannot drift apart; :func:`build_model`
+compiles the ``MjModel``. Joint i has a rotor body and hinge ``motor{i}``, a link body and
+hinge ``link{i}``, the tendon ``spring{i}``, the actuator ``motor{i}`` and the friction plugin
+instance ``friction{i}``. The elements and their parameters: docs/design.md, section 'The MJCF
+model'.
 """
 
 from __future__ import annotations

@@ -1,15 +1,11 @@
 """The ``--out`` folder of ``fjr-mj run``: atomic writes, a lock, a manifest, a journal.
 
-Every file is written to a temporary name in the folder (``.fjr_mj-tmp-*``), then renamed, so
-a reader sees either the old file or the new one, never part of one. The folder's own state
-lives in ``DIR/.fjr_mj/``:
-
-- ``lock``: held (``filelock``, an OS lock) by the one process writing into DIR;
-- ``manifest.json``: the scenario that owns DIR, its content hash, every run id with its run
-  hash, and the names of every file the scenario writes in DIR (only those are ever removed);
-- ``journal.jsonl``: one line per finished run (id, hash, status, reason, metrics), appended
-  as runs finish; ``--resume`` keeps the runs it records as completed or diverged whose hash
-  is unchanged and whose npz is there.
+Every file is written to a temporary name in the folder, then renamed, so a reader sees
+either the old file or the new one. The folder's own state lives in ``DIR/.fjr_mj/``: the
+``lock`` of the one process writing, ``manifest.json`` (the owning scenario, its runs and
+their hashes, the files it writes: only those are ever removed) and ``journal.jsonl`` (one
+line per finished run, what ``--resume`` keeps). More: docs/design.md, section 'The output
+folder'.
 """
 
 from __future__ import annotations

@@ -1,13 +1,9 @@
 """Physical parameters of a flexible-joint robot: canonical names, presets, tolerances.
 
-Canonical names (docs/design.md §2) are ``group.field`` with groups ``link``, ``joint``, ``motor``,
-``friction`` (one entry per joint) and ``world``. In overrides ``link.mass`` addresses every
-link and ``link[2].mass`` link 2 only (1-based). SI units throughout.
-
-Single link (paper eq. 40 with the motor-side friction of eq. 11.c)::
-
-    I q'' + m g lc sin q + fv q' = Uc,        Uc = K (θ - q) + D (θ' - q')
-    J θ'' + (B + Km Kb / R) θ' + f2(θ') + Uc = (Km / R) V
+Canonical names are ``group.field`` with groups ``link``, ``joint``, ``motor``, ``friction``
+(one entry per joint) and ``world``. In overrides ``link.mass`` addresses every link and
+``link[2].mass`` link 2 only (1-based). SI units throughout. The names, the equations they
+enter and the paper's values: docs/design.md, sections 'Conventions' and 'Physics'.
 """
 
 from __future__ import annotations

@@ -2,18 +2,11 @@
 
 The Feeny–Moon motor friction (:mod:`fjr_mj.friction`) is a passive-force engine plugin written
 in C (``fjr_mj/feeny_moon_plugin.c``), built at install time against the MuJoCo wheel's headers
-and linked to its ``libmujoco``. Every model fjr_mj builds, and ``models/single_link.xml``,
-declares one instance per motor joint under ``<extension>``, with the joint and the four
-Feeny–Moon parameters as ``<config>``: a model carries its own friction, in any MjData, in
-``mujoco.batch.Batch``, and in MuJoCo's own viewer.
-
-``import fjr_mj`` calls :func:`load` once. It loads the running MuJoCo wheel's ``libmujoco``
-and then the plugin library through ``ctypes`` (whose load runs the plugin's registration in
-that ``libmujoco``, as ``mujoco.mj_loadPluginLibrary`` would) without importing the ``mujoco``
-Python package, so the pure control maths (``fjr_mj.controllers.hji``...) stays free of it.
-Loading is idempotent. When the plugin is missing (no C compiler at install time) or was built
-against other MuJoCo headers than those now running, :func:`load` raises
-:class:`PluginError` naming the fix, rather than letting models run without friction.
+and linked to its ``libmujoco``; every model declares one instance per motor joint.
+``import fjr_mj`` calls :func:`load` once (idempotent): ``libmujoco``, then the plugin, through
+``ctypes``, without importing the ``mujoco`` Python package. A missing plugin, or one built
+against other MuJoCo headers, raises :class:`PluginError` naming the fix. More:
+docs/design.md, section 'The friction plugin'.
 """
 
 from __future__ import annotations

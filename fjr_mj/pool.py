@@ -1,14 +1,10 @@
 """A small process pool that knows which task each worker holds.
 
-``concurrent.futures.ProcessPoolExecutor`` breaks as a whole when one worker dies: every
-pending task fails with ``BrokenProcessPool``, the ones that never started included, and
-nothing says which task the dead worker held. :class:`WorkerPool` hands each worker one task
-at a time over its own pipe, so a death costs exactly the task that worker held (reported as
-:class:`WorkerDied`), a fresh worker takes its place, and the other tasks go on.
-
-Workers ignore SIGINT and SIGTERM: the parent decides, and :meth:`WorkerPool.close` kills
-them. On Linux they also die with the parent (``PR_SET_PDEATHSIG``), and everywhere they exit
-when its end of the pipe closes.
+:class:`WorkerPool` hands each worker one task at a time over its own pipe, so a worker's
+death costs exactly the task it held (:class:`WorkerDied`), a fresh worker takes its place
+and the other tasks go on, where ``concurrent.futures.ProcessPoolExecutor`` breaks as a
+whole. Workers ignore SIGINT and SIGTERM (:meth:`WorkerPool.close` kills them) and die with
+the parent. Why and how: docs/design.md, section 'Worker processes'.
 """
 
 from __future__ import annotations

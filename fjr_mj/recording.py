@@ -1,36 +1,11 @@
 """The rerun recording of a scenario run (``DIR/recording.rrd``), with a default blueprint.
 
-Every run, under ``metrics/`` on the ``run`` time line (sequence: the run's position in the
-sweep): ``metrics/<key>`` one scalar per run and metric of :data:`fjr_mj.metrics.METRIC_KEYS`
-(where defined) plus ``metrics/bounded`` (1/0), and ``metrics/run`` (a text log: the run id,
-its status, and why its series were kept).
-
-The time series of a bounded selection of runs (see :func:`select_series_runs`), under
-``runs/<id>/`` (time line ``time``, seconds of simulated time; angles in degrees for reading,
-the npz files keep SI radians):
-
-- ``angle_deg/q{i}``, ``angle_deg/theta{i}``, ``angle_deg/ref{i}``: link angle q_i, motor
-  angle θ_i and reference of joint i (1-based);
-- ``voltage_V/applied{i}`` and ``voltage_V/command{i}``: applied (saturated) and commanded
-  voltage;
-- ``deflection_deg/joint{i}``: spring deflection θ_i - q_i;
-- ``error_deg/link{i}``: tracking error q_ref,i - q_i;
-- ``robot/links`` (LineStrips3D: base, joints, tip), ``robot/joints`` (Points3D),
-  ``robot/motors`` (a short tick per joint along the motor angle), ``robot/reference`` (the
-  commanded pose, faint): forward kinematics of the planar chain, downsampled to about 50 Hz;
-  static ``robot/axes`` (x, y, z at the base) and ``robot/reach`` (the circle the tip can
-  reach, radius = the sum of the link lengths).
-
-Series names carry the run id; each run has one colour (:func:`run_color`) for its link
-angles, errors, deflections, applied voltage and 3-D links, in every tab. Each recording has a
-fresh recording id, so two outputs opened in one viewer stay two sources.
-
-The blueprint: an overview tab (link angles of every run with series), a metrics tab (a table
-of every run's metrics on the ``run`` time line), and one tab per run with series (angles,
-voltage, deflection and error, 3-D with a ground grid and a camera that frames the arm's reach).
-
-Everything is sent by columns (``send_columns``) into a ``rr.RecordingStream`` of its own (no
-global state).
+:func:`write_recording` logs every run's metrics on the ``run`` time line and the time series
+of a bounded selection of runs (:func:`select_series_runs`) under ``runs/<id>/``: angles,
+voltages, deflection, error and the arm in 3-D, each run in its own colour
+(:func:`run_color`), sent by columns into a recording stream of its own. :func:`load_run`
+reads a run's npz back. The entities and the blueprint: docs/design.md, section 'The
+recording'.
 """
 
 from __future__ import annotations

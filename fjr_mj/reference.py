@@ -1,17 +1,10 @@
 """Reference trajectories for the link angles: steps, smooth rest-to-rest ramps, sines, multisines.
 
 Every reference is a frozen dataclass of plain tuples (picklable, hashable) with one entry per
-link, SI radians. ``sample(t)`` returns a :class:`ReferenceSample` with the angle and its exact
-derivatives up to order 4 (the 4-chain of the paper's feedback linearization needs q_ref''''):
-
-- :class:`StepReference`: constant ``target_rad`` from t = 0 (all derivatives zero).
-- :class:`SmoothStepReference`: the degree-9 rest-to-rest polynomial
-  ``s(τ) = 126 τ⁵ - 420 τ⁶ + 540 τ⁷ - 315 τ⁸ + 70 τ⁹``, τ = (t - start_s) / ramp_s ∈ [0, 1],
-  from ``initial_rad`` to ``target_rad``: derivatives 1..4 vanish at both ends, so the
-  reference and its first four derivatives are continuous everywhere.
-- :class:`SineReference`: ``offset + amplitude sin(2π f t + phase)``.
-- :class:`MultisineReference`: ``offset + Σ_k a_k sin(2π f_k t + φ_k)``, for frequency-response
-  measurement (Schroeder phases by default keep the crest factor low).
+link, SI radians; ``sample(t)`` returns a :class:`ReferenceSample` with the angle and its exact
+derivatives up to order 4. :class:`StepReference`, :class:`SmoothStepReference` (a degree-9
+rest-to-rest polynomial), :class:`SineReference` and :class:`MultisineReference` (Schroeder
+phases by default). Their formulas: docs/design.md, section 'Reference trajectories'.
 """
 
 from __future__ import annotations

@@ -1,36 +1,12 @@
 """Figures from the outputs of ``fjr-mj run``, laid out like the paper's §6, and the analyses
 behind them (pure numpy on the ``summary.json`` and ``<id>.npz`` of a run folder).
 
-    fjr-mj report DIR [--out FIGDIR]
-
-Which figures a folder gets follows from what its runs are (the outputs of ``fjr-mj run``):
-
-- a ``multisine`` / ``sine`` reference: a Bode plot (``<name>_bode.png``, magnitude in dB and
-  phase in degrees against Hz) of the measured q_ref → q_link response, with the theory of the
-  linearized loop (four repeated poles, from the outer loop's gains in the controller's info)
-  and the loop linearised by python-control (:func:`fjr_mj.linear.closed_loop_statespace` of
-  the run's plant and controller) — paper Fig. 9;
-- Monte Carlo samples: overlays of every sample, one panel per controller × target
-  (``<name>_monte_carlo.png``);
-- a parameter sweep: robustness overlays, one panel per controller × target, one line per
-  sweep point (``<name>_sweep.png``) — paper Fig. 10–12;
-- impacts: link angle and tracking error around each impact, one column per target
-  (``<name>_impacts.png``) — paper Fig. 8;
-- otherwise steps: link angle (``<name>_link_angle.png``), tracking error
-  (``<name>_tracking_error.png``) and motor voltage (``<name>_voltage.png``) — Fig. 5–7.
-
-Units as in the paper: link angle and error in degrees, voltage in V, time in s. The first
-controller of a scenario is drawn solid, the second dashed (the paper's proposal / comparator
-convention), further ones dash-dotted and dotted. Every link of an n-link run is drawn, one
-axes (or row) per link, with that link's targets in the title. A diverged run is drawn up to
-where it diverged, clipped to the range of the completed runs on the same axes (plus 10 %),
-and marked ``diverged at t = … s``; a failed run (no npz) is skipped and listed.
-
-:func:`figure` returns the matplotlib Figure of one kind, for inspection or further styling.
-
-Analyses used by the figures and by :mod:`fjr_mj.reproduce`: :func:`time_to_fraction`,
-:func:`impact_recovery`, :func:`frequency_response`, :func:`chain_theory`,
-:func:`linear_model_response`.
+:func:`write_report` (``fjr-mj report DIR [--out FIGDIR]``) draws the figures a folder's runs
+call for (:func:`figure_kinds`: steps, impacts, sweeps, Monte Carlo, Bode); :func:`figure`
+returns one as a matplotlib Figure. Analyses used by the figures and by :mod:`fjr_mj.reproduce`:
+:func:`time_to_fraction`, :func:`impact_recovery`, :func:`frequency_response`,
+:func:`chain_theory`, :func:`linear_model_response`. Which figure shows what, and how:
+docs/design.md, section 'Report figures'.
 """
 
 from __future__ import annotations
@@ -1077,7 +1053,7 @@ _KINDS = ("bode", "monte_carlo", "sweep", "impacts", "link_angle", "tracking_err
 
 
 def figure_kinds(rs: RunSet) -> list[str]:
-    """The figures a folder gets (see the module docstring): a subset of ``bode``,
+    """The figures a folder gets (docs/design.md, section 'Report figures'): a subset of ``bode``,
     ``monte_carlo``, ``sweep``, ``impacts``, ``link_angle``, ``tracking_error``, ``voltage``."""
     if any(r.reference.get("type") in ("multisine", "sine") for r in rs.runs):
         return ["bode"]

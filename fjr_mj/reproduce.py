@@ -1,46 +1,12 @@
 """Reproduce the paper's §6 (Akbari et al., Fig. 5–12): run every scenario of
 ``scenarios/paper/``, draw the figures, and check each claim against the numbers measured,
-under the settings the verdict depends on.
+under the settings the verdict depends on (``fjr-mj reproduce``).
 
-    fjr-mj reproduce [--out DIR] [--quick] [--workers N] [--only NAME ...] [--recording]
-
-writes::
-
-    DIR/REPRODUCTION.md        the claims, their verdicts under each setting run, the rules,
-                               the calibration, the studies, the baselines (rendered from the
-                               files below alone: write_markdown(DIR))
-    DIR/claims.json            the claim rows, machine-readable
-    DIR/reproduction.json      what ran: scenarios, runs, time, workers, mode, figures, studies
-    DIR/figures/*.png          the paper's figures (fjr_mj.report) and the added ones
-    DIR/studies/<name>.json    the integrator trade-off and the γ study (fjr_mj.studies), rows
-    DIR/runs/<scenario>/       summary.json and <id>.npz of each scenario (as fjr-mj run
-                               writes), analysis.json (the numbers the claims take from the
-                               arrays) and reproduce.json (the folder's mode)
-
-Every number of the claim table is read back from the run folders: summary.json metrics, and
-``analysis.json``, the few numbers a claim needs from a run's arrays (times to 10/50/90 % of
-the step, voltage reversals, impact recovery, the measured and linearised frequency
-responses), computed from the npz files by :func:`write_analysis`. :func:`evaluate_claims`
-takes only the run folders and needs no npz: a committed reproduction (summary.json,
-analysis.json, no npz) is re-judged from its files (``tests/test_reproduction_committed.py``).
-The thresholds that turn a number into a verdict are the module constants below, and
-REPRODUCTION.md states them.
-
-Settings a verdict depends on. The claims of Fig. 5–7 are judged on three scenarios:
-``fig05_07_steps`` (the controllers' defaults, no voltage limit: the paper's setting),
-``fig05_07_matched`` (every controller first calibrated to the same peak voltage on the 180°
-step, :mod:`fjr_mj.calibration`) and ``fig05_07_drive`` (the defaults on a 24 V drive,
-saturation on); each row carries its verdict under each (``settings``) and a sentence naming
-what it depends on (``depends``). The integrator and γ dependence come from
-:mod:`fjr_mj.studies` (``integrator_tradeoff``, ``gamma_study``) when it is importable; without
-it, those parts are NOT MEASURED and say so.
-
-All runs of all scenarios go through one :func:`fjr_mj.sweep.run_all` (batches; ``--workers``
-processes, default 1), as ``fjr-mj run`` does for one scenario. A scenario whose calibration
-fails (a target out of a knob's reach) is not run; its claims are NOT MEASURED with the reason.
-``--quick`` (CI) shortens every run to ``QUICK_S`` seconds, moves an impact that would fall
-after the end to half the horizon, caps Monte Carlo at ``QUICK_MC_SAMPLES`` samples and skips
-the studies: the pipeline and the table's shape are exercised, the numbers are not the paper's.
+:func:`write_analysis` keeps the few numbers the claims take from the npz arrays,
+:func:`evaluate_claims` judges the claims from the run folders' JSON alone (so a committed
+reproduction is re-judged without npz files) and :func:`write_markdown` renders
+REPRODUCTION.md; the verdict thresholds are the module constants below. The outputs, the
+settings and ``--quick``: docs/design.md, section 'The reproduction'.
 """
 
 from __future__ import annotations

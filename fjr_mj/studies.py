@@ -1,19 +1,12 @@
 """Studies of the H∞ laws' settings: the integrator trade-off and the γ study.
 
 Each study runs every closed loop it needs as one :class:`~fjr_mj.simulator.BatchSimulator`
-batch (deterministic: the same arguments give the same rows) on preset ``paper_sec6``, one
-link, no voltage limit unless ``nominal`` says otherwise:
-
-- nominal steps from 0 to 90°, 120° and 180° (settling in the 2 % band, overshoot, peak
-  voltage, by :func:`fjr_mj.metrics.compute_metrics`);
-- robustness: link.mass ×0.5 and ×1.5, joint.stiffness ×0.8 and ×1.2 on the plant, steps to
-  90° and 160°; the residual is |q − q_d| at the end of the run (30 s);
-
-:func:`integrator_tradeoff` over settings of the integral state, :func:`gamma_study` over γ for
-degree 2 against degree 4, adding the region of validity (the largest initial link error,
-from rest at q_d − e0, that the law brings back). :func:`plot_integrator_tradeoff` and
-:func:`plot_gamma_study` draw the rows as PNG figures. The measured rows behind the defaults
-are in docs/design.md §5.
+batch (deterministic) on preset ``paper_sec6``, one link: nominal steps to 90°, 120° and 180°,
+and robustness cases (link.mass ×0.5/×1.5, joint.stiffness ×0.8/×1.2 at 90° and 160°).
+:func:`integrator_tradeoff` varies the integral state, :func:`gamma_study` varies γ for degree
+2 against degree 4 (with the region of validity); :func:`plot_integrator_tradeoff` and
+:func:`plot_gamma_study` draw the rows. Definitions and the measured rows: docs/design.md,
+sections 'Integral action' and 'γ: what the H∞ layer adds'.
 """
 
 from __future__ import annotations
