@@ -1,15 +1,12 @@
 """Feedback-linearizing controller ``fl``: a linearization plus a linear outer loop, any n.
 
 Per joint the linearized output obeys y^(r) = α(s) + β(s) V
-(:mod:`fjr_mj.controllers.linearization`); the law is
-
-    V = β⁻¹ (v - α),        v = y_d^(r) - Σ_{i<r} k_i (y^(i) - y_d^(i))
-
-with the gains k from the outer-loop design (:mod:`fjr_mj.controllers.outer`).
-``linearization: exact`` (``exact_form`` auto: the flat output for one link, the MjModel jets
-for n) or ``paper`` (the paper's 4-chain, one link). With ``feedforward: true`` (default) the
-reference's derivatives enter y_d^(i). The model is always the nominal one; derivations in
-docs/design.md §4.
+(:mod:`fjr_mj.controllers.linearization`); the law is V = β⁻¹ (v − α),
+v = y_d^(r) − Σ_{i<r} k_i (y^(i) − y_d^(i)), with the gains k of the outer loop
+(:mod:`fjr_mj.controllers.outer`). ``linearization: exact`` (``exact_form`` auto: the flat
+output for one link, the MjModel jets for n) or ``paper`` (the paper's 4-chain, one link);
+with ``feedforward: true`` (default) the reference's derivatives enter y_d^(i). The model is
+always the nominal one. Derivations: docs/design.md, section 'Feedback linearization'.
 """
 
 from __future__ import annotations
@@ -27,7 +24,7 @@ from fjr_mj.controllers.base import (
     Measurement,
     ReferenceSample,
 )
-from fjr_mj.controllers.feedback_linearization import ChainJet, SingleLinkFJR, _solve
+from fjr_mj.controllers.feedback_linearization import ChainJet, SingleLinkFJR, solve_stacked
 from fjr_mj.controllers.linearization import (
     EXACT_FORMS,
     LINEARIZATION_KINDS,
@@ -37,6 +34,7 @@ from fjr_mj.controllers.linearization import (
 )
 from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain
 from fjr_mj.errors import ParameterError
+from fjr_mj.numbers import finite
 from fjr_mj.params import RobotParams
 
 __all__ = ["FLSettings", "FLController"]
@@ -90,9 +88,7 @@ class FLSettings:
             raise ParameterError(
                 f"fl.feedforward: expected true or false, got {self.feedforward!r}"
             )
-        m = self.singular_margin
-        if not (isinstance(m, (int, float)) and not isinstance(m, bool) and 0 <= m < 1):
-            raise ParameterError(f"fl.singular_margin: expected a number in [0, 1), got {m!r}")
+        finite("fl.singular_margin", self.singular_margin, nonneg=True, below=1)
         try:
             outer = OuterLoopSettings.from_mapping(self.outer)
         except ParameterError as e:
@@ -224,7 +220,7 @@ class FLController(BatchControllerBase):
         if self.n == 1:
             out = (v - alpha) / beta[:, 0]
         else:
-            out = _solve(beta, v - alpha)
+            out = solve_stacked(beta, v - alpha)
         if self._held:
             self._v_held = out.copy()
         return out

@@ -5,7 +5,8 @@ A game (eq. 27–35) is a polynomial drift f, control columns g, disturbance fie
 weights R, γ_j. :func:`design_game` solves its HJI by the Taylor series
 (:func:`~fjr_mj.controllers.hji.solve_hji`) and compiles the control law into a
 :class:`PolynomialLaw` (monomial coefficients, evaluated at many points at once).
-:class:`GameSettings` holds the settings both laws share. Maths: docs/design.md §5.
+:class:`GameSettings` holds the settings both laws share. Maths: docs/design.md, section
+'H∞ and the Taylor-series HJI'.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from fjr_mj.controllers.polynomial import TaylorPoly, stack, variables
 from fjr_mj.controllers.riccati import gamma_min
 from fjr_mj.controllers.uncertainty import DisturbanceField, UncertainParameter
 from fjr_mj.errors import InfeasibleError, ParameterError
+from fjr_mj.numbers import finite, finite_tuple
 
 __all__ = [
     "PolynomialLaw",
@@ -34,6 +36,14 @@ __all__ = [
     "GameSettings",
     "design_game",
     "chain_drift",
+    "as_settings",
+    "check_gamma_length",
+    "design_targets_rad",
+    "game_penalty",
+    "rowwise_dot",
+    "set_point_keys",
+    "unit_column",
+    "with_integral_row",
 ]
 
 
@@ -311,7 +321,7 @@ class GameDesign:
         }
 
 
-def _with_integral(f: TaylorPoly, n_core: int) -> TaylorPoly:
+def with_integral_row(f: TaylorPoly, n_core: int) -> TaylorPoly:
     """Append the integrator row e_I' = e1 to a drift of ``n_core`` rows (``n_core + 1`` vars)."""
     e = variables(f.n_vars, f.degree)
     return stack([f[i] for i in range(n_core)] + [e[0]])
@@ -371,15 +381,17 @@ def chain_drift(e: TaylorPoly, order: int, last_row: TaylorPoly | None) -> Taylo
     return stack(rows)
 
 
-def _unit_column(n: int, row: int, degree: int) -> TaylorPoly:
+def unit_column(n: int, row: int, degree: int) -> TaylorPoly:
+    """The constant column e_row of an ``n``-variable game (a control or disturbance input)."""
     v = np.zeros(n)
     v[row] = 1.0
     return TaylorPoly.constant(v, n, degree)
 
 
-def _penalty(
+def game_penalty(
     e: TaylorPoly, q1: float, q2: float, q6: float, integral_index: int | None
 ) -> TaylorPoly:
+    """The penalty output h = [q1 e1, q2 e2, q6 e_I] (eq. 32; no e_I row without integral)."""
     rows = [q1 * e[0], q2 * e[1]]
     if integral_index is not None:
         rows.append(q6 * e[integral_index])
@@ -390,20 +402,10 @@ def _penalty(
 # Helpers
 
 
-def _positive(setting: str, value: Any, *, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or not (value >= 0 if allow_zero else value > 0):
-        want = "a number >= 0" if allow_zero else "a positive number"
-        raise ParameterError(f"{setting}: expected {want}, got {value!r}")
-    return float(value)
-
-
 def _gamma(setting: str, value: Any) -> float | tuple[float, ...]:
     if isinstance(value, (list, tuple)):
-        if not value:
-            raise ParameterError(f"{setting}: expected a positive number or a list of them, got []")
-        return tuple(_positive(f"{setting}[{i}]", v) for i, v in enumerate(value))
-    return _positive(setting, value)
+        return finite_tuple(setting, value, positive=True)
+    return finite(setting, value, positive=True)
 
 
 def _degree(setting: str, value: Any) -> int:
@@ -412,13 +414,15 @@ def _degree(setting: str, value: Any) -> int:
     return value
 
 
-def _settings(cls: type, settings: Any) -> Any:
+def as_settings(cls: type, settings: Any) -> Any:
+    """``settings`` if it is a ``cls`` already, else ``cls(**settings)`` (validated)."""
     if isinstance(settings, cls):
         return settings
     return cls(**dict(settings))
 
 
-def _targets(value: Any, n: int, setting: str) -> list[np.ndarray]:
+def design_targets_rad(value: Any, n: int, setting: str) -> list[np.ndarray]:
+    """The ``design_targets_deg`` setting as set-points in rad, ``n`` angles each ([] for None)."""
     if value is None:
         return []
     out = []
@@ -430,9 +434,10 @@ def _targets(value: Any, n: int, setting: str) -> list[np.ndarray]:
     return out
 
 
-def _check_gamma_length(
+def check_gamma_length(
     setting: str, gamma: float | tuple[float, ...], uncertain: Sequence[UncertainParameter]
 ) -> None:
+    """ParameterError unless γ is one number or one per uncertain parameter."""
     if isinstance(gamma, tuple) and len(gamma) != len(uncertain):
         raise ParameterError(
             f"{setting}: expected one number or one per uncertain parameter "
@@ -440,7 +445,7 @@ def _check_gamma_length(
         )
 
 
-def _link_keys(grid: float) -> Any:
+def set_point_keys(grid: float) -> Any:
     """Design keys of set-points q_d (nsim, n): their indices on a grid of ``grid`` rad."""
 
     def keys(q_d: np.ndarray) -> np.ndarray:
@@ -449,7 +454,7 @@ def _link_keys(grid: float) -> Any:
     return keys
 
 
-def _stacked(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+def rowwise_dot(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Σ_j rows[:, j] v[j] per row, (m,), summed in the same order for any number of rows
     (a stack of one-row products on a C-ordered array)."""
     return (np.ascontiguousarray(rows)[:, None, :] @ v)[:, 0]
@@ -468,18 +473,18 @@ class GameSettings:
 
     Attributes:
         degree: degree of the value function (2: the linear H∞ law; the law has degree − 1).
-        gamma: attenuation γ, one for all channels or one per uncertain parameter. Default
-            20, from the γ study (docs/design.md §5): for ``fl_hinf`` the largest γ at which
-            the degree-4 law still brings every mass and stiffness case of the study within
-            0.5° by 30 s (γ = 30: 0.84°), at the least voltage of those that do (213 V at
-            180°; γ = 10: 609 V; below 5 the degree-4 terms command kilovolts). Its linear part
-            is then LQR's to 1e-4, but the degree-4 terms still change a 180° step by 4.3°
-            (they vanish as 1/γ²: 0.16° at γ = 100). For ``nl_hinf`` γ = 5–20 are equivalent.
+        gamma: attenuation γ, one for all channels or one per uncertain parameter. Default 20, from
+            the γ study (docs/design.md, section 'γ: what the H∞ layer adds'): for ``fl_hinf`` the
+            largest γ at which the degree-4 law still brings every mass and stiffness case of the
+            study within 0.5° by 30 s (γ = 30: 0.84°), at the least voltage of those that do (213 V
+            at 180°; γ = 10: 609 V; below 5 the degree-4 terms command kilovolts). Its linear part
+            is then LQR's to 1e-4, but the degree-4 terms still change a 180° step by 4.3° (they
+            vanish as 1/γ²: 0.16° at γ = 100). For ``nl_hinf`` γ = 5–20 are equivalent.
         q1, q2: penalty weights on e and e' (h = [q1 e1, q2 e2, q6 e_I], eq. 32).
-        q6: weight of the integral state e_I (0: no integral state). Default 5: with
-            ``integral: model`` it meets the settling, residual and nominal overshoot targets
-            at the effort of the paper's weights; q6 = 20 is needed for ≤ 10 % overshoot on
-            the perturbed steps too, at 1335 V (the trade-off in docs/design.md §5).
+        q6: weight of the integral state e_I (0: no integral state). Default 5: with ``integral:
+            model`` it meets the settling, residual and nominal overshoot targets at the effort of
+            the paper's weights; q6 = 20 is needed for ≤ 10 % overshoot on the perturbed steps too,
+            at 1335 V (the trade-off in docs/design.md, section 'Integral action').
         r: weight R on the input.
         uncertain: the uncertain parameters (names or {name, alpha, form}); None: the law's
             default set.
@@ -515,20 +520,20 @@ class GameSettings:
         _degree(f"{name}.degree", self.degree)
         object.__setattr__(self, "gamma", _gamma(f"{name}.gamma", self.gamma))
         for key in ("q1", "q2", "q6"):
-            _positive(f"{name}.{key}", getattr(self, key), allow_zero=True)
+            finite(f"{name}.{key}", getattr(self, key), nonneg=True)
         if self.q1 == 0 and self.q2 == 0 and self.q6 == 0:
             raise ParameterError(
                 f"{name}.q1, q2, q6: expected at least one positive weight, got all 0"
             )
-        _positive(f"{name}.r", self.r)
-        _positive(f"{name}.design_grid_deg", self.design_grid_deg)
+        finite(f"{name}.r", self.r, positive=True)
+        finite(f"{name}.design_grid_deg", self.design_grid_deg, positive=True)
         if self.integral not in INTEGRAL_MODES:
             raise ParameterError(
                 f"{name}.integral: expected one of {', '.join(INTEGRAL_MODES)}, got "
                 f"{self.integral!r}"
             )
-        _positive(f"{name}.integral_limit", self.integral_limit)
-        _positive(f"{name}.integral_band_deg", self.integral_band_deg)
+        finite(f"{name}.integral_limit", self.integral_limit, positive=True)
+        finite(f"{name}.integral_band_deg", self.integral_band_deg, positive=True)
 
     def weights_meta(self) -> dict[str, Any]:
         """The game's weights and integral settings, JSON-ready (for info())."""

@@ -1,36 +1,12 @@
 """Figures from the outputs of ``fjr-mj run``, laid out like the paper's §6, and the analyses
 behind them (pure numpy on the ``summary.json`` and ``<id>.npz`` of a run folder).
 
-    fjr-mj report DIR [--out FIGDIR]
-
-Which figures a folder gets follows from what its runs are (the outputs of ``fjr-mj run``):
-
-- a ``multisine`` / ``sine`` reference: a Bode plot (``<name>_bode.png``, magnitude in dB and
-  phase in degrees against Hz) of the measured q_ref → q_link response, with the theory of the
-  linearized loop (four repeated poles, from the outer loop's gains in the controller's info)
-  and the loop linearised by python-control (:func:`fjr_mj.linear.closed_loop_statespace` of
-  the run's plant and controller) — paper Fig. 9;
-- Monte Carlo samples: overlays of every sample, one panel per controller × target
-  (``<name>_monte_carlo.png``);
-- a parameter sweep: robustness overlays, one panel per controller × target, one line per
-  sweep point (``<name>_sweep.png``) — paper Fig. 10–12;
-- impacts: link angle and tracking error around each impact, one column per target
-  (``<name>_impacts.png``) — paper Fig. 8;
-- otherwise steps: link angle (``<name>_link_angle.png``), tracking error
-  (``<name>_tracking_error.png``) and motor voltage (``<name>_voltage.png``) — Fig. 5–7.
-
-Units as in the paper: link angle and error in degrees, voltage in V, time in s. The first
-controller of a scenario is drawn solid, the second dashed (the paper's proposal / comparator
-convention), further ones dash-dotted and dotted. Every link of an n-link run is drawn, one
-axes (or row) per link, with that link's targets in the title. A diverged run is drawn up to
-where it diverged, clipped to the range of the completed runs on the same axes (plus 10 %),
-and marked ``diverged at t = … s``; a failed run (no npz) is skipped and listed.
-
-:func:`figure` returns the matplotlib Figure of one kind, for inspection or further styling.
-
-Analyses used by the figures and by :mod:`fjr_mj.reproduce`: :func:`time_to_fraction`,
-:func:`impact_recovery`, :func:`frequency_response`, :func:`chain_theory`,
-:func:`linear_model_response`.
+:func:`write_report` (``fjr-mj report DIR [--out FIGDIR]``) draws the figures a folder's runs
+call for (:func:`figure_kinds`: steps, impacts, sweeps, Monte Carlo, Bode); :func:`figure`
+returns one as a matplotlib Figure. Analyses used by the figures and by :mod:`fjr_mj.reproduce`:
+:func:`time_to_fraction`, :func:`impact_recovery`, :func:`frequency_response`,
+:func:`chain_theory`, :func:`linear_model_response`. Which figure shows what, and how:
+docs/design.md, section 'Report figures'.
 """
 
 from __future__ import annotations
@@ -75,6 +51,9 @@ __all__ = [
     "bode_figure",
     "PNG_MAGIC",
     "ANALYSIS_FILE",
+    "agg_pyplot",
+    "line_colors",
+    "save_figure",
 ]
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -615,7 +594,8 @@ def poles_zeros_hz(run: RunData) -> dict[str, list[float]]:
 # --------------------------------------------------------------------------------------------
 
 
-def _plt():
+def agg_pyplot() -> Any:
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -628,8 +608,9 @@ def _style(ctrls: Sequence[str], name: str) -> Any:
     return _STYLES[ctrls.index(name) % len(_STYLES)] if name in ctrls else "-"
 
 
-def _colors(n: int) -> list[Any]:
-    plt = _plt()
+def line_colors(n: int) -> list[Any]:
+    """``n`` line colours of the report's figures (matplotlib's tab10, repeating)."""
+    plt = agg_pyplot()
     cmap = plt.get_cmap("tab10")
     return [cmap(i % 10) for i in range(max(n, 1))]
 
@@ -735,10 +716,11 @@ class _Panel:
                                  color=c)  # fmt: skip
 
 
-def _save(fig: Any, path: Path) -> Path:
+def save_figure(fig: Any, path: Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (creating its folder), close it, return ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
+    agg_pyplot().close(fig)
     return path
 
 
@@ -769,13 +751,13 @@ def steps_figure(
     """Link angle (deg) or tracking error q_ref − q (deg) against time, one axes per link,
     every run (paper Fig. 5, 6). Colour = target, line style = controller (first solid,
     second dashed); each axes' title lists that link's targets."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     tgts = list(targets) if targets is not None else rs.targets()
     runs = [r for r in _plotted(rs.runs) if r.controller in ctrls]
     runs = [r for r in runs if r.target_deg is None or r.target_deg in tgts]
     keys = _keys_of(runs)
-    cols = _colors(len(keys))
+    cols = line_colors(len(keys))
     n = rs.n_links()
     fig, axes = plt.subplots(n, 1, figsize=(8, 4.5 if n == 1 else 2.6 * n + 0.8), sharex=True,
                              squeeze=False)  # fmt: skip
@@ -812,7 +794,7 @@ def steps_figure(
 
 def plot_steps(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`steps_figure` written to ``path`` (PNG)."""
-    return _save(steps_figure(rs, **kw), Path(path))
+    return save_figure(steps_figure(rs, **kw), Path(path))
 
 
 def voltage_figure(
@@ -826,12 +808,12 @@ def voltage_figure(
     """Motor voltage (V) against time (paper Fig. 7): one row per controller (their ranges
     differ by orders of magnitude), or with ``overlay`` one row (the paper's layout); one
     column per link."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     tgts = list(targets) if targets is not None else rs.targets()
     plotted = [r for r in _plotted(rs.runs) if r.target_deg is None or r.target_deg in tgts]
     keys = _keys_of(plotted)
-    cols, ctrl_cols = _colors(len(keys)), _colors(len(ctrls))
+    cols, ctrl_cols = line_colors(len(keys)), line_colors(len(ctrls))
     rows, n = (1 if overlay else max(len(ctrls), 1)), rs.n_links()
     fig, axes = plt.subplots(rows, n, figsize=(8 if n == 1 else 5.5 * n, 2.2 * rows + 1.0),
                              sharex=True, squeeze=False)  # fmt: skip
@@ -868,15 +850,15 @@ def voltage_figure(
 
 def plot_voltage(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`voltage_figure` written to ``path`` (PNG)."""
-    return _save(voltage_figure(rs, **kw), Path(path))
+    return save_figure(voltage_figure(rs, **kw), Path(path))
 
 
 def impacts_figure(rs: RunSet, *, title: str | None = None) -> Any:
     """Link angle and tracking error (deg) of every link with the impacts shaded, one column
     per target (paper Fig. 8)."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls, keys = rs.controllers(), rs.target_keys() or [None]  # type: ignore[list-item]
-    cols = _colors(len(ctrls))
+    cols = line_colors(len(ctrls))
     n = rs.n_links()
     fig, axes = plt.subplots(2 * n, len(keys), figsize=(4.2 * len(keys) + 1.5, 3.0 * n + 3.0),
                              sharex=True, squeeze=False)  # fmt: skip
@@ -928,7 +910,7 @@ def impacts_figure(rs: RunSet, *, title: str | None = None) -> Any:
 
 def plot_impacts(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`impacts_figure` written to ``path`` (PNG)."""
-    return _save(impacts_figure(rs, **kw), Path(path))
+    return save_figure(impacts_figure(rs, **kw), Path(path))
 
 
 def sweep_figure(
@@ -936,7 +918,7 @@ def sweep_figure(
 ) -> Any:
     """Robustness overlays (paper Fig. 10–12): link angle (deg) per sweep point or Monte Carlo
     sample, one row per controller and link, one column per target."""
-    plt = _plt()
+    plt = agg_pyplot()
     ctrls = list(controllers) if controllers is not None else rs.controllers()
     keys = rs.target_keys() or [None]  # type: ignore[list-item]
     n = rs.n_links()
@@ -946,7 +928,7 @@ def sweep_figure(
         lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
         if lab not in labels:
             labels.append(lab)
-    cols = _colors(len(labels))
+    cols = line_colors(len(labels))
     rows = len(ctrls) * n
     fig, axes = plt.subplots(
         rows, len(keys), figsize=(4.0 * len(keys) + 1.5, 2.3 * rows + 0.8),
@@ -990,7 +972,7 @@ def sweep_figure(
 
 def plot_sweep(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`sweep_figure` written to ``path`` (PNG)."""
-    return _save(sweep_figure(rs, **kw), Path(path))
+    return save_figure(sweep_figure(rs, **kw), Path(path))
 
 
 def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) -> Any:
@@ -998,12 +980,12 @@ def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) 
     measured q_ref → q_link (markers; fitted from ``settle_s``, see
     :func:`frequency_response`), theory of the linearized loop (four repeated poles, solid
     black) and the loop linearised by python-control (dashed), per controller."""
-    plt = _plt()
+    plt = agg_pyplot()
     n = rs.n_links()
     fig, axes = plt.subplots(2, n, figsize=(8 if n == 1 else 5.5 * n, 6.5), sharex=True,
                              squeeze=False)  # fmt: skip
     ctrls = rs.controllers()
-    cols = _colors(len(ctrls))
+    cols = line_colors(len(ctrls))
     notes: list[str] = []
     for k in range(n):
         am, ap = axes[0, k], axes[1, k]
@@ -1064,14 +1046,14 @@ def bode_figure(rs: RunSet, *, title: str | None = None, settle_s: float = 2.0) 
 
 def plot_bode(rs: RunSet, path: str | Path, **kw: Any) -> Path:
     """:func:`bode_figure` written to ``path`` (PNG)."""
-    return _save(bode_figure(rs, **kw), Path(path))
+    return save_figure(bode_figure(rs, **kw), Path(path))
 
 
 _KINDS = ("bode", "monte_carlo", "sweep", "impacts", "link_angle", "tracking_error", "voltage")
 
 
 def figure_kinds(rs: RunSet) -> list[str]:
-    """The figures a folder gets (see the module docstring): a subset of ``bode``,
+    """The figures a folder gets (docs/design.md, section 'Report figures'): a subset of ``bode``,
     ``monte_carlo``, ``sweep``, ``impacts``, ``link_angle``, ``tracking_error``, ``voltage``."""
     if any(r.reference.get("type") in ("multisine", "sine") for r in rs.runs):
         return ["bode"]
@@ -1103,7 +1085,7 @@ def write_report(
     rs = load_runs(run_dir)
     out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
     name = prefix or _safe(rs.scenario)
-    return [_save(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
+    return [save_figure(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
 
 
 def figure(rs: RunSet, kind: str) -> Any:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -26,7 +28,8 @@ def sec6():
 def _table_iv(params, x):
     """Table IV written out by hand from the physical parameters (independent of the code).
 
-    b1N = K mgl/(JI), b3N = mgl/I, c1 = D/I, and (general fv form, docs/design.md §4)
+    b1N = K mgl/(JI), b3N = mgl/I, c1 = D/I, and (general fv form, docs/design.md, section
+    'Feedback linearization')
     a1N = Bm/J + (fv + D)/I, a2N = (K(J + I) + Bm(fv + D))/(JI), a3N = K(Bm + fv)/(JI),
     b2N = mgl Bm/(JI), c2 = D Bm/(JI).
     """
@@ -99,6 +102,20 @@ def test_alpha_defaults_and_overrides():
 def test_bad_uncertain_settings(spec, match):
     with pytest.raises(ParameterError, match=match):
         parse_uncertain(spec, allowed="chain")
+
+
+@pytest.mark.parametrize("bad", [True, "0.1", math.nan, math.inf, 0, 1, -0.2])
+def test_bad_alpha_names_the_entry_and_the_range(bad):
+    with pytest.raises(
+        ParameterError, match=r"^uncertain\[1\].alpha: expected a (finite )?relative deviation in"
+    ):
+        parse_uncertain(["a1N", {"name": "link.mass", "alpha": bad}], allowed="chain")
+
+
+@pytest.mark.parametrize("bad", [True, "0.1", math.nan, math.inf, 0, -0.2])
+def test_bad_signal_bound_names_the_entry(bad):
+    with pytest.raises(ParameterError, match=r"^uncertain\[0\].alpha: expected a (finite )?"):
+        parse_uncertain([{"name": "w7", "alpha": bad}], allowed="chain")
 
 
 def test_plant_rejects_chain_coefficients():
