@@ -23,6 +23,10 @@ __all__ = ["canonical", "canonical_json", "run_hash", "scenario_hash"]
 UNHASHED_FIELDS = frozenset({"id", "index"})
 
 
+#: field names per dataclass type (dataclasses.fields is slow, and a spec has ~150 values)
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
 def canonical(x: Any) -> Any:
     """A JSON-ready, order-independent image of ``x`` that tells apart what simulates apart.
 
@@ -30,10 +34,18 @@ def canonical(x: Any) -> Any:
     lists become lists; arrays keep dtype and shape; floats keep every bit (``repr``), and
     non-finite floats are spelled out. Objects of any other type fall back to ``repr``.
     """
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        out: dict[str, Any] = {"__class__": type(x).__qualname__}
-        for f in dataclasses.fields(x):
-            out[f.name] = canonical(getattr(x, f.name))
+    t = type(x)
+    if t is float:  # the common cases first, in the order of the general rules below
+        return x if math.isfinite(x) else {"__float__": repr(x)}
+    if t is str or t is int or t is bool or x is None:
+        return x
+    names = _FIELDS.get(t)
+    if names is None and dataclasses.is_dataclass(x) and not isinstance(x, type):
+        names = _FIELDS[t] = tuple(f.name for f in dataclasses.fields(x))
+    if names is not None:
+        out: dict[str, Any] = {"__class__": t.__qualname__}
+        for name in names:
+            out[name] = canonical(getattr(x, name))
         return out
     if isinstance(x, enum.Enum):
         return {"__enum__": type(x).__qualname__, "value": canonical(x.value)}

@@ -312,20 +312,27 @@ def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
 
 #: Bytes of logged arrays one batch may hold while it runs (bounds a chunk's size).
 BATCH_LOG_BYTES = 64 * 2**20
-#: Runs per batch at most by default: a batch in progress when a sweep is interrupted is lost,
-#: and a batch holds its runs' arrays in memory until it is written.
-MAX_BATCH_RUNS = 64
+#: Physics steps (runs x steps per run) of one batch at most by default: a batch in progress
+#: when a sweep is interrupted is lost, so this bounds the work lost (2^21 steps: about 5 s of
+#: the single link on 2 cores, 256 runs of 4 s at 0.5 ms).
+BATCH_STEPS = 2**21
+#: Runs per batch at most by default. Larger batches share each control step's Python and the
+#: thread pool's wake-up among more runs (per run, the closed loop of 256 costs about 10 % less
+#: than that of 64; `fjr-mj bench sweep`); beyond a few hundred, nothing more is gained.
+MAX_BATCH_RUNS = 256
 
 
 def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
-    """Runs per batch: at most :data:`MAX_BATCH_RUNS`, and few enough that one batch's logs
-    stay near :data:`BATCH_LOG_BYTES`."""
+    """Runs per batch: at most :data:`MAX_BATCH_RUNS`, few enough that one batch's physics
+    steps stay within :data:`BATCH_STEPS` and its logs near :data:`BATCH_LOG_BYTES`."""
     if not specs:
         return 1
     s = specs[0]
     samples = max(1, round(s.duration_s / s.control_dt_s))
     per_run = samples * 5 * s.n_links * 8  # positions, speeds (2n each) and commands (n)
-    return int(max(1, min(len(specs), MAX_BATCH_RUNS, BATCH_LOG_BYTES // per_run)))
+    steps = samples * max(1, round(s.control_dt_s / s.timestep_s))
+    by_steps = max(1, BATCH_STEPS // (steps * s.n_links))
+    return int(max(1, min(len(specs), MAX_BATCH_RUNS, by_steps, BATCH_LOG_BYTES // per_run)))
 
 
 def _plan(specs: Sequence[RunSpec], batch_size: int | None, parallel: int) -> list[list[RunSpec]]:
