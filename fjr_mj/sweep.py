@@ -12,9 +12,9 @@ An exception inside a run becomes a ``failed`` outcome with its reason; the othe
 batch whose controller raises is rerun one run at a time, so that only the run that raised
 fails). A batch whose worker dies, or whose task raises, is retried once run by run.
 
-:func:`run_sweep` (``fjr-mj run``) writes each batch's runs as soon as the batch finishes (in
-a background thread, while the next batch steps) and keeps only their summary entries, so
-memory is bounded by two batches per worker whatever the sweep's size; it stops cleanly on SIGINT or SIGTERM and resumes by run hash
+:func:`run_sweep` (``fjr-mj run``) writes each batch's runs as soon as the batch finishes and
+keeps only their summary entries, so memory is bounded by one batch per worker whatever the
+sweep's size; it stops cleanly on SIGINT or SIGTERM and resumes by run hash
 (:mod:`fjr_mj.runhash`, :mod:`fjr_mj.outdir`).
 """
 
@@ -968,51 +968,6 @@ class _Writer:
         self._interval = max(SUMMARY_INTERVAL_S, (self._last_flush - t0) / SUMMARY_SHARE)
 
 
-class _BackgroundWriter:
-    """Writes each finished batch (:meth:`_Writer.add`) in one background thread while the
-    next batch steps.
-
-    Writing a batch is single-threaded Python and file I/O; done in between batches it leaves
-    one of two cores idle, done beside the next batch's stepping it shares the cores with it
-    (about half its cost saved on 2 cores). At most one batch waits to be written: handing
-    over the next waits for it, so the parent holds at most two batches' arrays.
-    """
-
-    def __init__(self, writer: _Writer) -> None:
-        self.writer = writer
-        self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="fjr-mj-writer")
-        self._pending: cf.Future[None] | None = None
-
-    def _write(self, outcomes: Sequence[RunOutcome]) -> None:
-        self.writer.add(outcomes)
-        del outcomes
-        release_memory()
-
-    def _wait(self) -> None:
-        if self._pending is not None:
-            pending, self._pending = self._pending, None
-            pending.result()  # re-raises the write's error (OutputWriteError) here
-
-    def submit(self, outcomes: Sequence[RunOutcome]) -> None:
-        """Write ``outcomes`` in the background, once the previous batch is written.
-
-        Raises:
-            OutputWriteError: the previous batch's write failed (this one is not written).
-        """
-        self._wait()
-        self._pending = self._pool.submit(self._write, outcomes)
-
-    def close(self) -> BaseException | None:
-        """Wait for the last write and stop the thread; the write's error, if any."""
-        try:
-            self._wait()
-        except Exception as e:
-            return e
-        finally:
-            self._pool.shutdown(wait=True)
-        return None
-
-
 def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
     """(id, lazily read npz result, or None without arrays) per run, for the recording."""
     from fjr_mj.recording import load_run
@@ -1089,7 +1044,6 @@ def run_sweep(
                 writer = _Writer(folder, name, specs, hashes, plan.kept)
                 writer.flush()
             bar = _progress(len(todo), progress)
-            background = _BackgroundWriter(writer)
             try:
                 gen = iter_chunks(
                     todo, executor=executor, workers=workers, batch_size=batch_size,
@@ -1097,19 +1051,15 @@ def run_sweep(
                 )  # fmt: skip
                 with contextlib.closing(gen):
                     for outcomes in gen:
-                        # a finished batch is handed over whole, even if a signal comes now
                         with stop.deferred():
-                            background.submit(outcomes)
+                            writer.add(outcomes)
                         if bar is not None:
                             bar.update(len(outcomes))
-                        del outcomes  # the writer's now: the parent holds at most two batches
+                        del outcomes  # written: the parent keeps no arrays
+                        release_memory()
             finally:
-                with stop.deferred():
-                    error = background.close()  # every batch handed over is written
                 if bar is not None:
                     bar.close()
-            if error is not None:
-                raise error
         except Interrupted as e:
             result.state, result.signum = "interrupted", e.signum
         except KeyboardInterrupt:

@@ -157,9 +157,7 @@ def test_parent_keeps_no_result_once_a_batch_is_written(tmp_path, monkeypatch):
     monkeypatch.setattr(sweep, "run_batch", watched)
     res = run_sweep("robust", _specs(), tmp_path, batch_size=2, progress=False)
     assert res.state == "done" and len(alive_at_start) == 3
-    # a batch is written while the next one steps: when a batch starts, at most the previous
-    # batch's results (2) are still held, never older ones
-    assert alive_at_start[0] == 0 and max(alive_at_start) <= 2, alive_at_start
+    assert alive_at_start == [0, 0, 0]  # each batch's results freed before the next ran
     gc.collect()
     assert all(r() is None for r in refs)
     assert all(isinstance(r, sweep.RunRecord) for r in res.records)
@@ -179,12 +177,9 @@ def test_summary_is_written_as_runs_finish(tmp_path, monkeypatch):
     monkeypatch.setattr(sweep, "run_batch", peek)
     monkeypatch.setattr(sweep, "SUMMARY_INTERVAL_S", 0.0)
     monkeypatch.setattr(sweep, "SUMMARY_SHARE", 1e9)  # rewritten after every batch
-    run_sweep("robust", _specs(), tmp_path, batch_size=2, progress=False, recording=False)
+    run_sweep("robust", _specs(), tmp_path, batch_size=3, progress=False, recording=False)
     assert seen[0] == ["not run"] * 6
-    # batch 1 is written while batch 2 steps (it may or may not be on disk when batch 2
-    # starts); batch 3 starts only once batch 1's write is done
-    assert seen[1] in (["not run"] * 6, ["completed"] * 2 + ["not run"] * 4)
-    assert seen[2][:2] == ["completed"] * 2 and seen[2][4:] == ["not run"] * 2
+    assert seen[1] == ["completed"] * 3 + ["not run"] * 3
 
 
 # -- resume ------------------------------------------------------------------------------------
