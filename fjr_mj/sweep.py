@@ -312,14 +312,15 @@ def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
 
 #: Bytes of logged arrays one batch may hold while it runs (bounds a chunk's size).
 BATCH_LOG_BYTES = 64 * 2**20
-#: Physics steps (runs x steps per run) of one batch at most by default: a batch in progress
-#: when a sweep is interrupted is lost, so this bounds the work lost (2^21 steps: about 5 s of
-#: the single link on 2 cores, 256 runs of 4 s at 0.5 ms).
-BATCH_STEPS = 2**21
+#: Physics steps (runs x steps per run x links) of one batch at most by default: a batch in
+#: progress when a sweep is interrupted is lost, so this bounds the work lost (2^20 steps:
+#: about 3 s of the single link on 2 cores, 128 runs of 4 s at 0.5 ms).
+BATCH_STEPS = 2**20
 #: Runs per batch at most by default. Larger batches share each control step's Python and the
-#: thread pool's wake-up among more runs (per run, the closed loop of 256 costs about 10 % less
-#: than that of 64; `fjr-mj bench sweep`); beyond a few hundred, nothing more is gained.
-MAX_BATCH_RUNS = 256
+#: thread pool's wake-up among more runs: measured on 2 cores, a pd Monte Carlo's time per run
+#: is about 9 % lower in batches of 128 than of 64, and 2 % lower again in batches of 256, which
+#: hold twice the memory (a batch's arrays stay in memory until it is written).
+MAX_BATCH_RUNS = 128
 
 
 def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
