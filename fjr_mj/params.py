@@ -179,8 +179,7 @@ class FrictionParams:
         _check_finite(self, "friction")
         _check_nonnegative(self, "friction", ("coulomb", "beta"))
         _check_positive(self, "friction", ("alpha",))
-        if not 0.0 <= self.mu_k <= 1.0:
-            raise ParameterError(f"friction.mu_k: expected a number in [0, 1], got {self.mu_k!r}")
+        finite("friction.mu_k", self.mu_k, nonneg=True, at_most=1.0)
 
 
 @dataclass(frozen=True)
