@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="runs stepped together per batch (default: up to 128, about a million physics "
+        help="runs stepped together per batch (default: up to 256, about 2 million physics "
         "steps in all); a batch in progress when the sweep is interrupted is lost",
     )
     r.add_argument(

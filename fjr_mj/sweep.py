@@ -313,14 +313,16 @@ def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
 #: Bytes of logged arrays one batch may hold while it runs (bounds a chunk's size).
 BATCH_LOG_BYTES = 64 * 2**20
 #: Physics steps (runs x steps per run x links) of one batch at most by default: a batch in
-#: progress when a sweep is interrupted is lost, so this bounds the work lost (2^20 steps:
-#: about 3 s of the single link on 2 cores, 128 runs of 4 s at 0.5 ms).
-BATCH_STEPS = 2**20
-#: Runs per batch at most by default. Larger batches share each control step's Python and the
-#: thread pool's wake-up among more runs: measured on 2 cores, a pd Monte Carlo's time per run
-#: is about 9 % lower in batches of 128 than of 64, and 2 % lower again in batches of 256, which
-#: hold twice the memory (a batch's arrays stay in memory until it is written).
-MAX_BATCH_RUNS = 128
+#: progress when a sweep is interrupted is lost, so this bounds the work lost (2^21 steps:
+#: about 6 s of the single link on 2 cores, 256 runs of 4 s at 0.5 ms).
+BATCH_STEPS = 2**21
+#: Runs per batch at most by default. Larger batches share each control step's Python (a
+#: fixed cost per call, ~0.3 ms for fl_hinf whether it serves 64 rows or 256) and the thread
+#: pool's wake-up among more runs. Measured on 2 cores: fl_hinf costs 5.0, 2.7, 1.4 and 1.2 µs
+#: per run and control step in batches of 64, 128, 256 and 512; a pd Monte Carlo's time per run
+#: is ~9 % lower at 128 than at 64 and ~2 % lower again at 256. A batch holds its runs' arrays
+#: until it is written (~0.4 MB per 4 s run of one link), hence no more than 256.
+MAX_BATCH_RUNS = 256
 
 
 def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
