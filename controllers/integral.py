@@ -106,39 +106,40 @@ class NominalLoop:
         self.reset_batch(1)
 
     def reset_batch(self, nsim: int) -> None:
-        self.state: tuple[np.ndarray, ...] | None = None  # q, q', θ, θ' (nsim,) each
+        self.state: np.ndarray | None = None  # rows q, q', θ, θ', (4, nsim)
         self._t: float | None = None
         self._v = np.zeros(nsim)
 
-    def _rhs(self, s: tuple[np.ndarray, ...], v: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _rhs(self, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The state's derivative (4, nsim) at s (4, nsim) under the voltages v (nsim,)."""
         k, d, mgl, fv, inv_i, inv_j, gain, bm, f_kin, f_static, alpha, beta = self._c
         q, dq, th, dth = s
+        out = np.empty_like(s)
         uc = k * (th - q) + d * (dth - dq)
         # Feeny–Moon f2(θ') = fc (mu_k + (1 − mu_k) sech(β θ')) tanh(α θ') (paper eq. 9).
         f2 = (f_kin + f_static / np.cosh(beta * dth)) * np.tanh(alpha * dth)
-        ddq = (uc - mgl * np.sin(q) - fv * dq) * inv_i
-        ddth = (gain * v - bm * dth - f2 - uc) * inv_j
-        return dq, ddq, dth, ddth
+        out[0] = dq
+        out[1] = (uc - mgl * np.sin(q) - fv * dq) * inv_i
+        out[2] = dth
+        out[3] = (gain * v - bm * dth - f2 - uc) * inv_j
+        return out
 
     def advance(self, t: float, meas: BatchMeasurement) -> BatchMeasurement:
         """The nominal loop's state at time t (from the measured one at the first call)."""
         if self.state is None or self._t is None:
-            self.state = tuple(
-                np.array(x[:, 0], dtype=float) for x in (meas.q, meas.dq, meas.theta, meas.dtheta)
-            )
+            self.state = np.array([x[:, 0] for x in (meas.q, meas.dq, meas.theta, meas.dtheta)])
         elif t > self._t:
             steps = max(1, math.ceil((t - self._t) / NOMINAL_STEP_S - 1e-9))
             h = (t - self._t) / steps
             s, v = self.state, self._v
+            # the four states stacked: each RK4 stage is one operation on all of them, with
+            # the same elementwise arithmetic (and so the same bits) as state by state
             for _ in range(steps):
                 k1 = self._rhs(s, v)
-                k2 = self._rhs(tuple(x + (0.5 * h) * y for x, y in zip(s, k1, strict=True)), v)
-                k3 = self._rhs(tuple(x + (0.5 * h) * y for x, y in zip(s, k2, strict=True)), v)
-                k4 = self._rhs(tuple(x + h * y for x, y in zip(s, k3, strict=True)), v)
-                s = tuple(
-                    x + (h / 6.0) * (a + 2.0 * b + 2.0 * c + e)
-                    for x, a, b, c, e in zip(s, k1, k2, k3, k4, strict=True)
-                )
+                k2 = self._rhs(s + (0.5 * h) * k1, v)
+                k3 = self._rhs(s + (0.5 * h) * k2, v)
+                k4 = self._rhs(s + h * k3, v)
+                s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             self.state = s
         self._t = t
         s = self.state
