@@ -122,11 +122,19 @@ def measure_sweep(
     total_steps = samples * steps_per_run
     model = build_model(preset("paper_sec6", 1), timestep_s=timestep)
 
-    def bare_serial() -> None:
+    def bare_serial(runs: int = samples) -> None:
         data = mujoco.MjData(model)
-        for _ in range(samples):
+        for _ in range(runs):
             mujoco.mj_resetData(model, data)
             mujoco.mj_step(model, data, nstep=steps_per_run)
+
+    # A shared machine's speed drifts over the minutes a Monte Carlo takes: each one's ratio is
+    # also taken against bare serial stepping timed just before and just after it (an eighth
+    # of the steps each time), the mean of the two.
+    probe_runs = max(1, samples // 8)
+
+    def bare_probe() -> float:
+        return _best(lambda: bare_serial(probe_runs), 1) / (probe_runs * steps_per_run)
 
     def bare_batch() -> None:
         b = mujoco.batch.Batch(model, samples, nthread=threads)
@@ -139,6 +147,7 @@ def measure_sweep(
 
     timings = {"bare_serial": float("inf"), "bare_batch": float("inf")}
     timings |= {k: float("inf") for k in laws}
+    adjacent: dict[str, float] = {}  # law -> bare serial s/step around its best run
     with tempfile.TemporaryDirectory(prefix="fjr_mj_bench_") as tmp:
         for _ in range(repeat):  # interleaved, best of each
             timings["bare_serial"] = min(timings["bare_serial"], _best(bare_serial, 1))
@@ -149,7 +158,11 @@ def measure_sweep(
                 def run(scn: Any = scn, out: str = out) -> None:
                     run_scenario(scn, out_dir=out, progress=False)
 
-                timings[k] = min(timings[k], _best(run, 1))
+                before = bare_probe()
+                t = _best(run, 1)
+                after = bare_probe()
+                if t < timings[k]:
+                    timings[k], adjacent[k] = t, 0.5 * (before + after)
     per_step = {k: v / total_steps for k, v in timings.items()}
     serial = per_step["bare_serial"]
     return {
@@ -162,6 +175,8 @@ def measure_sweep(
         "runs_per_s": {k: samples / timings[k] for k in laws},
         "per_step_us": {k: v * 1e6 for k, v in per_step.items()},
         "ratio_vs_bare_serial": {k: v / serial for k, v in per_step.items()},
+        "bare_serial_adjacent_us": {k: v * 1e6 for k, v in adjacent.items()},
+        "ratio_vs_adjacent_bare": {k: per_step[k] / v for k, v in adjacent.items()},
     }
 
 
@@ -317,6 +332,13 @@ def main_sweep(quick: bool = False) -> int:
         if target is not None:
             line += f"  (target <= {target}x)"
         print(line)
+    print("  against bare serial stepping timed just before and after each Monte Carlo:")
+    for key, bare_us in r["bare_serial_adjacent_us"].items():
+        target = SWEEP_TARGETS[key]
+        print(
+            f"  {key + ' Monte Carlo':28s}{'':9s}{bare_us:10.2f}{'':9s}"
+            f"{r['ratio_vs_adjacent_bare'][key]:8.2f}x  (target <= {target}x)"
+        )
     sizes, dur = ((20, 100), 1.0) if quick else ((200, 1000), r["duration_s"])
     mem = measure_memory(sizes, duration_s=dur)
     print(

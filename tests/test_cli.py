@@ -321,6 +321,10 @@ def test_bench_measure_smoke():
     assert s["ratio_vs_bare_serial"]["bare_serial"] == 1.0
     for k in ("pd", "fl_hinf"):
         assert s["runs_per_s"][k] == 3 / s["seconds"][k]
+        # the drift-corrected ratio is the Monte Carlo's per-step time over the bare serial
+        # per-step time measured beside it
+        us = s["seconds"][k] / s["physics_steps"] * 1e6
+        assert abs(s["ratio_vs_adjacent_bare"][k] - us / s["bare_serial_adjacent_us"][k]) < 1e-9
 
 
 def test_view_opens_the_viewer_on_a_model_or_a_scenario_run(monkeypatch, capsys):
