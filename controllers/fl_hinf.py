@@ -397,16 +397,28 @@ class FLHinfController(BatchControllerBase):
             return (v - alpha) / beta[:, 0]
         return solve_stacked(beta, v - alpha)
 
+    #: Evaluate the measured rows and the nominal loop's rows as one stack where possible
+    #: (:meth:`_batch_beside_nominal`; the same bits, fewer calls).
+    stack_nominal = True
+
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         lin = self.lin
-        jet, alpha, beta = lin.evaluate(meas)  # (m, r, n), (m, n), (m, n, n)
         yd = lin.desired(ref, meas.t)  # (m, r + 1, n)
+        self._update_laws(ref)
+        loop = self._loop
+        if (
+            self.stack_nominal
+            and self.integral
+            and isinstance(loop, NominalLoop)
+            and self.n == 1
+            and len(self._row_laws[0].groups) == 1
+        ):
+            return self._batch_beside_nominal(meas, yd, loop)
+        jet, alpha, beta = lin.evaluate(meas)  # (m, r, n), (m, n), (m, n, n)
         r = self.order
         err = jet - yd[:, :r]  # (m, r, n)
-        self._update_laws(ref)
         if not self.integral:
             return self._voltage(self._input(err, None), err, alpha, beta, yd)
-        loop = self._loop
         if isinstance(loop, NominalLoop):
             nominal = loop.advance(meas.t, meas)
             integrand = meas.q - nominal.q
@@ -427,4 +439,33 @@ class FLHinfController(BatchControllerBase):
             loop.hold(self._voltage(self._input(err_m, zero), err_m, alpha_m, beta_m, yd)[:, 0])
         elif isinstance(loop, ChainLoop):
             loop.hold(self._input(e_m, zero))
+        return volts
+
+    def _batch_beside_nominal(
+        self, meas: BatchMeasurement, yd: np.ndarray, loop: NominalLoop
+    ) -> np.ndarray:
+        """:meth:`_batch` with the nominal loop of one link and one law for every row: the
+        measured rows and the nominal loop's rows go through the linearization and the law as
+        one stack of 2m rows (every row's arithmetic is its own, so the bits are those of the
+        two passes of :meth:`_batch`; half its calls, the calls being what costs)."""
+        m, r = meas.q.shape[0], self.order
+        nominal = loop.advance(meas.t, meas)
+        both = BatchMeasurement(
+            meas.t,
+            np.concatenate((meas.q, nominal.q)),
+            np.concatenate((meas.dq, nominal.dq)),
+            np.concatenate((meas.theta, nominal.theta)),
+            np.concatenate((meas.dtheta, nominal.dtheta)),
+        )
+        jet, alpha, beta = self.lin.evaluate(both)  # (2m, r, 1), (2m, 1), (2m, 1, 1)
+        yd2 = np.concatenate((yd, yd))
+        err = jet - yd2[:, :r]
+        dv_de = self._k_int / beta[:m, :, 0]
+        e_int = self._integ.update(meas.t, meas.q - nominal.q, dv_de)
+        # the nominal loop holds the law's input at its own state, without the integral
+        e_int2 = np.concatenate((e_int, np.zeros_like(e_int)))
+        volts2 = self._voltage(self._input(err, e_int2), err, alpha, beta, yd2)
+        volts = volts2[:m]
+        self._integ.record(volts)
+        loop.hold(volts2[m:, 0])
         return volts

@@ -121,3 +121,27 @@ def test_bad_integral_mode(sec6):
         build_controller("fl_hinf", sec6, 1e-3, {"integral": "always"})
     with pytest.raises(ParameterError, match="nl_hinf.integral_limit: expected a positive"):
         build_controller("nl_hinf", sec6, 1e-3, {"integral_limit": 0})
+
+
+def test_fl_hinf_stacks_the_nominal_loop_with_the_same_bits(monkeypatch):
+    # fl_hinf evaluates the measured rows and its nominal loop's rows as one stack when one
+    # law serves every row; the two separate passes must give exactly the same numbers (every
+    # row's arithmetic is its own), over a batch of distinct plants with a voltage limit
+    from fjr_mj.controllers.fl_hinf import FLHinfController
+
+    nominal = preset("paper_sec6", 1)
+    rng = np.random.default_rng(3)
+    plants = [nominal.scaled(nominal.sample_tolerances(rng)) for _ in range(5)]
+
+    def run() -> list:
+        ctrl = build_controller("fl_hinf", nominal, 1e-3, {})
+        sim = BatchSimulator(plants)
+        refs = [StepReference((math.radians(90.0),))] * len(plants)
+        return sim.run([ctrl] * len(plants), refs, duration_s=1.0)
+
+    stacked = run()
+    monkeypatch.setattr(FLHinfController, "stack_nominal", False)
+    separate = run()
+    for a, b in zip(stacked, separate, strict=True):
+        assert a.status == b.status == RunStatus.COMPLETED
+        assert np.array_equal(a.q_link, b.q_link) and np.array_equal(a.voltage, b.voltage)
