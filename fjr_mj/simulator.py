@@ -1,39 +1,13 @@
 """Closed-loop simulation of FJRs in MuJoCo: many runs of one model structure stepped as one batch.
 
-The plant (paper eq. 9–11, 40) for joint i::
-
-    M(q) q'' + C(q, q') + g(q) + fv q' = K (θ - q) + K3 (θ - q)³ + D (θ' - q') + τ_impact
-    J θ'' + (B + Km Kb / R) θ' + f2(θ') + K (θ - q) + K3 (θ - q)³ + D (θ' - q') = (Km / R) V
-
-The controller is called every ``control_dt_s`` with the measured state and the reference; its
-voltage, saturated at ``motor.voltage_limit``, is held (zero-order) over the next control
-interval, which is a whole number of physics steps.
-
-:class:`BatchSimulator` steps nsim closed loops in a ``mujoco.batch.Batch`` (a thread pool that
-releases the GIL, bit-identical to one MjData per simulation): each simulation has its own plant
-parameters (its own compiled model, friction plugin configuration included), initial state,
+:class:`BatchSimulator` steps nsim closed loops in a ``mujoco.batch.Batch``, each simulation
+with its own plant (its compiled model, friction configuration included), initial state,
 reference and impacts; each distinct controller object is evaluated once per control step on
-the (nsim, n) arrays of the simulations it drives. :class:`Simulator` is the batch of one, so
-a single run and a sweep go through the same loop.
-
-Integrator: RK4 by default. The Feeny–Moon friction (the ``fjr.feeny_moon`` plugin) is explicit
-in every MuJoCo integrator, and spring tendon 1 spans two kinematic trees (rotor1 and link1 are
-both children of the world), for which ``implicitfast`` does not treat the tendon damping
-implicitly either; so an implicit scheme buys little stability here, while a 4th-order explicit
-one buys accuracy: the plant matches an independent ODE solution to ~1e-11 rad over 10 s at
-0.5 ms (tests/test_simulator.py). The paper's plants are not stiff: the fastest linearized mode
-is the link-side one, λ ≈ -(fv + D)/I ≈ -32 s⁻¹ (paper_table and paper_sec6, hanging or
-upright), and the friction's slope adds α fc / J ≈ 2.3 s⁻¹, so h |λ| ≈ 0.016 at 0.5 ms, far
-inside RK4's stability limit (h |λ| ≲ 2.8).
-
-Divergence, per simulation: a simulation stops, with status DIVERGED and a readable reason, when
-its state or its controller output is NaN/inf, when one of its MuJoCo warning counters
-increases (MuJoCo then resets that state itself) or MuJoCo raises an error in it, or when the
-Euclidean norm of all its angles (q, θ) exceeds :data:`ANGLE_BOUND_RAD` (1e3 rad, ~160 turns)
-or that of all its speeds (q', θ') exceeds :data:`SPEED_BOUND_RAD_S` (1e4 rad/s); the state is
-checked at every control sample. The others go on. The arrays then hold every sample whose
-state and command were valid (for a MuJoCo warning, up to the interval in which it fired). A
-diverged run is a result, not an exception.
+the (nsim, n) arrays of the simulations it drives, and its voltage, saturated at
+``motor.voltage_limit``, is held over the control interval. :class:`Simulator` is the batch of
+one. A simulation that diverges stops with status DIVERGED and a reason; the others go on.
+The plant, the integrator (RK4) and the divergence rules: docs/design.md, sections 'Physics'
+and 'Batched stepping'.
 """
 
 from __future__ import annotations
