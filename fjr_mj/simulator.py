@@ -579,9 +579,9 @@ class BatchSimulator:
             for k, (t, pk, vk, ql, dql, qm, dqm, uk, pf, vf, uf) in enumerate(rows):
                 qpos.take(pos_idx, axis=1, out=pk)
                 qvel.take(vel_idx, axis=1, out=vk)
-                if dead is not None:  # diverged simulations: zeros, out of every check below
-                    pk[dead] = 0.0
-                    vk[dead] = 0.0
+                # Diverged simulations read as zeros, out of every check and of the controller.
+                if dead is not None:
+                    pk[dead] = vk[dead] = 0.0
                 # The sum of squares over every simulation bounds each one's: one dot product
                 # per array passes the whole batch (NaN fails the comparison, inf exceeds it);
                 # only when it does not are the simulations checked one by one.
@@ -589,9 +589,7 @@ class BatchSimulator:
                     new = [i for i in _out_of_bounds(pk, vk, a2_max, v2_max) if alive[i]]
                     if new:
                         kill(new, k, lambda i, t=t: self._state_reason(i, t))
-                        if dead is not None:
-                            pk[dead] = 0.0
-                            vk[dead] = 0.0
+                        pk[dead] = vk[dead] = 0.0  # the ones just found too
                     if not alive.any():
                         break
                 meas = BatchMeasurement(t, ql, dql, qm, dqm)

@@ -625,18 +625,15 @@ def summary(name: str, outcomes: Sequence[Any]) -> dict[str, Any]:
     return _jsonable({"scenario": name, "runs": [_entry(o) for o in outcomes]})
 
 
-def _summary_text(name: str, outcomes: Sequence[Any]) -> str:
-    return json.dumps(summary(name, outcomes), indent=2) + "\n"
-
-
 def _entry_text(item: Any) -> str:
-    """One run's entry as it appears inside :func:`_summary_text` (indented to its depth)."""
+    """One run's entry of :func:`summary` as JSON text, indented to its depth in the file."""
     text = json.dumps(_jsonable(_entry(item)), indent=2)
     return "    " + text.replace("\n", "\n    ")
 
 
 def _summary_from_entries(name: str, entries: Sequence[str]) -> str:
-    """:func:`_summary_text` assembled from :func:`_entry_text` of each run (the same text)."""
+    """The text of ``summary.json`` (``json.dumps(summary(...), indent=2)``) from the runs'
+    :func:`_entry_text`, so that a sweep rewriting it formats each run once."""
     head = '{\n  "scenario": ' + json.dumps(_jsonable(name)) + ',\n  "runs": '
     if not entries:
         return head + "[]\n}\n"
@@ -645,7 +642,8 @@ def _summary_from_entries(name: str, entries: Sequence[str]) -> str:
 
 def write_summary(name: str, outcomes: Sequence[Any], out_dir: str | Path) -> Path:
     """Write ``summary.json`` into out_dir (atomically)."""
-    return atomic_write_text(Path(out_dir) / "summary.json", _summary_text(name, outcomes))
+    text = _summary_from_entries(name, [_entry_text(o) for o in outcomes])
+    return atomic_write_text(Path(out_dir) / "summary.json", text)
 
 
 # Columns of the terminal table: (header, metric key, format).

@@ -641,12 +641,12 @@ def test_bench_memory_and_executor_figures_smoke():
 
 
 def test_the_summary_rewritten_from_cached_entries_is_the_summary(tmp_path):
-    # the sweep's writer rewrites summary.json from each run's entry text, cached: the file must
-    # be exactly what summary() of the same runs dumps (for none, one and several runs)
+    # summary.json is assembled from each run's entry text (a sweep caches them): the file must
+    # be exactly the JSON dump of summary() of the same runs (for none, one and several runs)
     outcomes = run_all(_specs()[:3], progress=False)
     for k in (0, 1, 3):
         texts = [sweep._entry_text(o) for o in outcomes[:k]]
-        assert sweep._summary_from_entries("scn", texts) == sweep._summary_text(
-            "scn", outcomes[:k]
-        )
-    json.loads(sweep._summary_from_entries("scn", [sweep._entry_text(outcomes[0])]))
+        dumped = json.dumps(sweep.summary("scn", outcomes[:k]), indent=2) + "\n"
+        assert sweep._summary_from_entries("scn", texts) == dumped
+        sweep.write_summary("scn", outcomes[:k], tmp_path)
+        assert (tmp_path / "summary.json").read_text(encoding="utf-8") == dumped
