@@ -85,7 +85,7 @@ class NpzRun:
     kept, so holding many of these costs only their paths; ``meta`` (the JSON) is read once.
     """
 
-    #: the arrays of an npz (fjr_mj.sweep.ARRAY_NAMES, which this module must not import)
+    #: the arrays of an npz besides ``meta`` (also ``fjr_mj.sweep.ARRAY_NAMES``, which writes them)
     ARRAYS = (
         "t",
         "q_link",

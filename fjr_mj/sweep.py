@@ -48,6 +48,7 @@ from fjr_mj.outdir import (
     atomic_write_text,
 )
 from fjr_mj.pool import release_memory
+from fjr_mj.recording import NpzRun
 from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec
 from fjr_mj.scenario import jsonable as _jsonable
@@ -79,17 +80,9 @@ __all__ = [
     "run_scenario",
 ]
 
-#: Arrays of ``<id>.npz`` besides ``meta`` (``t`` is (N,), the others (N, n_links)).
-ARRAY_NAMES = (
-    "t",
-    "q_link",
-    "dq_link",
-    "q_motor",
-    "dq_motor",
-    "voltage",
-    "voltage_command",
-    "q_ref",
-)
+#: Arrays of ``<id>.npz`` besides ``meta`` (``t`` is (N,), the others (N, n_links)): those
+#: its reader, :class:`fjr_mj.recording.NpzRun`, reads.
+ARRAY_NAMES = NpzRun.ARRAYS
 
 COMPLETED, DIVERGED, FAILED, NOT_RUN = "completed", "diverged", "failed", "not run"
 
