@@ -115,10 +115,11 @@ def measure_sweep(
     from fjr_mj.model import build_model
     from fjr_mj.params import preset
     from fjr_mj.scenario import expand
+    from fjr_mj.simulator import steps_per_control
     from fjr_mj.sweep import run_scenario
 
     control_dt, timestep = 0.001, 0.0005
-    steps_per_run = round(duration_s / control_dt) * round(control_dt / timestep)
+    steps_per_run = round(duration_s / control_dt) * steps_per_control(timestep, control_dt)
     total_steps = samples * steps_per_run
     model = build_model(preset("paper_sec6", 1), timestep_s=timestep)
 

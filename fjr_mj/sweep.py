@@ -52,6 +52,7 @@ from fjr_mj.recording import NpzRun
 from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec
 from fjr_mj.scenario import jsonable as _jsonable
+from fjr_mj.simulator import steps_per_control
 
 __all__ = [
     "RunOutcome",
@@ -326,7 +327,7 @@ def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
     s = specs[0]
     samples = max(1, round(s.duration_s / s.control_dt_s))
     per_run = samples * 5 * s.n_links * 8  # positions, speeds (2n each) and commands (n)
-    steps = samples * max(1, round(s.control_dt_s / s.timestep_s))
+    steps = samples * steps_per_control(s.timestep_s, s.control_dt_s)
     by_steps = max(1, BATCH_STEPS // (steps * s.n_links))
     return int(max(1, min(len(specs), MAX_BATCH_RUNS, by_steps, BATCH_LOG_BYTES // per_run)))
 
