@@ -1,4 +1,4 @@
-"""Shared fixtures: parameter presets and a step reference."""
+"""Shared fixtures: parameter presets, a step reference and a controller that raises."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from fjr_mj.controllers.base import ReferenceSample
+from fjr_mj.controllers.pd import PDSettings
+from fjr_mj.controllers.registry import CONTROLLERS, ControllerType
 from fjr_mj.params import RobotParams, preset
 
 
@@ -47,6 +49,32 @@ def step_reference() -> type[StepReference]:
 
 # The longest cases of the default run, kept to `pytest -m slow` (CI's second step runs them)
 # so that the README's `pytest` stays near 90 s on 2 cores: each entry is a test id prefix.
+@pytest.fixture
+def register_raising_controller(monkeypatch: pytest.MonkeyPatch) -> object:
+    """``register(after_s)``: registers controller type ``raises`` for this test, which
+    commands 0 V and raises ``RuntimeError("controller exploded")`` once t > after_s."""
+
+    def register(after_s: float) -> None:
+        class Raises:
+            def __init__(self, nominal: object, settings: object, control_dt: float) -> None:
+                pass
+
+            def reset(self) -> None:
+                pass
+
+            def __call__(self, meas: object, ref: object) -> np.ndarray:
+                if meas.t > after_s:  # type: ignore[attr-defined]
+                    raise RuntimeError("controller exploded")
+                return np.zeros(1)
+
+            def info(self) -> dict[str, str]:
+                return {"type": "raises"}
+
+        monkeypatch.setitem(CONTROLLERS, "raises", ControllerType("raises", PDSettings, Raises, ""))
+
+    return register
+
+
 SLOW_IN_DEFAULT_RUN = (
     "tests/test_scenario_files.py::test_scenario_file[paper/fig05_07_matched.yaml]",
     "tests/test_integral.py::test_constant_mismatch_is_removed_from_a_start_outside_any_band",

@@ -9,8 +9,6 @@ import json
 import numpy as np
 import pytest
 
-from fjr_mj.controllers.pd import PDSettings
-from fjr_mj.controllers.registry import CONTROLLERS, ControllerType
 from fjr_mj.scenario import expand, parse_scenario
 from fjr_mj.sweep import ARRAY_NAMES, format_table, run_all, run_one, save_npz, summary
 
@@ -74,25 +72,9 @@ def test_failing_run_does_not_lose_the_others(specs):
     assert out[1].result is None and out[1].metrics is None and out[1].traceback
 
 
-class _Raises:
-    def __init__(self, nominal, settings, control_dt):
-        pass
-
-    def reset(self):
-        pass
-
-    def __call__(self, meas, ref):
-        if meas.t > 0.1:
-            raise RuntimeError("controller exploded")
-        return np.zeros(1)
-
-    def info(self):
-        return {"type": "raises"}
-
-
 @pytest.mark.parametrize("mode", ["serial", "threads"])
-def test_controller_that_raises(specs, monkeypatch, mode):
-    monkeypatch.setitem(CONTROLLERS, "raises", ControllerType("raises", PDSettings, _Raises, ""))
+def test_controller_that_raises(specs, monkeypatch, mode, register_raising_controller):
+    register_raising_controller(0.1)
     bad = dataclasses.replace(specs[0], controller_type="raises")
     todo = [bad, specs[1]]
     if mode == "serial":

@@ -199,9 +199,11 @@ def test_resume_after_edit_redoes_exactly_the_changed_runs(tmp_path, monkeypatch
     _same_outputs(first, fresh)
 
 
-def test_resume_redoes_failed_and_drops_runs_no_longer_there(tmp_path, monkeypatch):
+def test_resume_redoes_failed_and_drops_runs_no_longer_there(
+    tmp_path, monkeypatch, register_raising_controller
+):
     specs = _specs()
-    monkeypatch.setitem(CONTROLLERS, "raises", ControllerType("raises", PDSettings, _Raises, ""))
+    register_raising_controller(0.05)
     broken = [dataclasses.replace(specs[0], controller_type="raises")] + specs[1:]
     res = run_sweep("robust", broken, tmp_path, progress=False)
     assert [r.status for r in res.records][:2] == ["failed", "completed"]
@@ -214,22 +216,6 @@ def test_resume_redoes_failed_and_drops_runs_no_longer_there(tmp_path, monkeypat
 
 
 # -- faults ------------------------------------------------------------------------------------
-
-
-class _Raises:
-    def __init__(self, nominal, settings, control_dt):
-        pass
-
-    def reset(self):
-        pass
-
-    def __call__(self, meas, ref):
-        if meas.t > 0.05:
-            raise RuntimeError("controller exploded")
-        return np.zeros(1)
-
-    def info(self):
-        return {"type": "raises"}
 
 
 class _Kills:
@@ -309,8 +295,10 @@ def test_pool_reports_the_task_a_killed_worker_held(tmp_path):
     assert str(err) == "the worker process died (killed by SIGKILL)"
 
 
-def test_errors_log_one_traceback_per_distinct_failure(tmp_path, monkeypatch):
-    monkeypatch.setitem(CONTROLLERS, "raises", ControllerType("raises", PDSettings, _Raises, ""))
+def test_errors_log_one_traceback_per_distinct_failure(
+    tmp_path, monkeypatch, register_raising_controller
+):
+    register_raising_controller(0.05)
     specs = _specs()
     todo = [dataclasses.replace(s, controller_type="raises") for s in specs[:3]]
     todo += [dataclasses.replace(specs[3], controller_type="no_such_law")] + specs[4:]
