@@ -19,6 +19,8 @@ import tempfile
 import time
 from typing import Any
 
+from fjr_mj.pool import usable_cpus
+
 __all__ = [
     "measure",
     "measure_sweep",
@@ -43,13 +45,6 @@ def _best(fn: Any, repeat: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
-
-
-def _cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return os.cpu_count() or 1
 
 
 def measure(*, duration_s: float = 10.0, repeat: int = 5) -> dict[str, Any]:
@@ -86,7 +81,7 @@ def measure(*, duration_s: float = 10.0, repeat: int = 5) -> dict[str, Any]:
         "closed_loop_s": closed,
         "bare_step_s": t_bare,
         "ratio_vs_bare": closed / t_bare,
-        "cpu_count": _cpus(),
+        "cpu_count": usable_cpus(),
     }
 
 
@@ -171,7 +166,7 @@ def measure_sweep(
         "duration_s": duration_s,
         "physics_steps": total_steps,
         "threads": threads,
-        "cpu_count": _cpus(),
+        "cpu_count": usable_cpus(),
         "seconds": timings,
         "runs_per_s": {k: samples / timings[k] for k in laws},
         "per_step_us": {k: v * 1e6 for k, v in per_step.items()},
@@ -220,7 +215,10 @@ def _peak_mb() -> float:
 
 
 def memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
-    """In a fresh process: peak RSS growth over one pd Monte Carlo of ``samples`` runs."""
+    """In a fresh process: peak RSS growth over one pd Monte Carlo of ``samples`` runs, and
+    the largest peak RSS of a worker process it started (0 when it ran in this one)."""
+    import resource
+
     from fjr_mj.scenario import expand
     from fjr_mj.sweep import run_all, run_sweep
 
@@ -237,15 +235,23 @@ def memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
             n = len(res.records)
         else:
             n = len(run_all(specs, progress=False))
-        return {"samples": n, "mode": mode, "peak_growth_MB": _peak_mb() - before}
+        worker = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0  # kB on Linux
+        return {
+            "samples": n,
+            "mode": mode,
+            "peak_growth_MB": _peak_mb() - before,
+            "worker_peak_MB": worker,
+        }
 
 
 def measure_memory(
     sizes: tuple[int, ...] = (200, 1000), *, duration_s: float = 4.0
 ) -> dict[str, dict[int, float]]:
-    """Parent peak RSS growth (MB) per sweep size, streamed and held: one subprocess each."""
+    """Parent peak RSS growth (MB) per sweep size, streamed and held, and the largest worker
+    process's peak RSS (``worker_streamed``, ``worker_held``): one subprocess each."""
     out: dict[str, dict[int, float]] = {"streamed": {}, "held": {}}
-    for mode in out:
+    workers: dict[str, dict[int, float]] = {"worker_streamed": {}, "worker_held": {}}
+    for mode in ("streamed", "held"):
         for n in sizes:
             code = (
                 "import json, sys\nfrom fjr_mj.bench import memory_probe\n"
@@ -254,8 +260,10 @@ def measure_memory(
             proc = subprocess.run(
                 [sys.executable, "-c", code], capture_output=True, text=True, check=True
             )
-            out[mode][n] = json.loads(proc.stdout.strip().splitlines()[-1])["peak_growth_MB"]
-    return out
+            got = json.loads(proc.stdout.strip().splitlines()[-1])
+            out[mode][n] = got["peak_growth_MB"]
+            workers[f"worker_{mode}"][n] = got["worker_peak_MB"]
+    return out | workers
 
 
 def measure_executors(
@@ -350,6 +358,9 @@ def main_sweep(quick: bool = False) -> int:
     labels = {"streamed": "streamed (fjr-mj run)", "held": "held in memory (run_all)"}
     for mode, label in labels.items():
         print(f"  {label:28s}" + "".join(f"{mem[mode][n]:9.1f}" for n in sizes))
+    print("largest worker process's peak RSS (MB; 0: the runs stepped in the parent):")
+    for mode, label in labels.items():
+        print(f"  {label:28s}" + "".join(f"{mem['worker_' + mode][n]:9.1f}" for n in sizes))
     n_ex, d_ex = (50, 1.0) if quick else (400, r["duration_s"])
     rates = measure_executors(samples=n_ex, duration_s=d_ex)
     print(f"pd Monte Carlo, {n_ex} runs x {d_ex:g} s, npz and summary written, runs/s:")

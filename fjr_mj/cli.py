@@ -17,7 +17,6 @@ import dataclasses
 import importlib
 import importlib.resources
 import json
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -63,8 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="processes for the batches (default 1: one process, its batches stepped on one "
-        "thread per CPU)",
+        help="processes for the batches (default: one per CPU, each stepping on one thread, "
+        "for a sweep of 2^19 physics steps or more; else 1: this process, one thread per CPU)",
     )
     r.add_argument(
         "--duration",
@@ -344,14 +343,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from fjr_mj.scenario import validate_out_path
 
     out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
-    workers = args.workers if args.workers is not None else 1
+    from fjr_mj.pool import usable_cpus
+    from fjr_mj.sweep import default_workers
+
+    workers = args.workers if args.workers is not None else default_workers(specs)
     if not args.quiet:
         if dask is not None:
             where = dask.label
         elif workers > 1:
             where = f"{workers} processes"
         else:
-            where = f"{os.cpu_count() or 1} thread(s)"
+            where = f"{usable_cpus()} thread(s)"
         print(
             f"scenario {name!r}: {len(specs)} run(s), {scn.duration_s:g} s each, "
             f"stepped as batches on {where}",

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import re
 import signal
 import threading
@@ -23,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fjr_mj.errors import FjrError
+from fjr_mj.pool import usable_cpus
 
 __all__ = ["ExecutorError", "DaskExecutor", "parse_executor", "open_executor"]
 
@@ -58,7 +58,7 @@ def parse_executor(text: str) -> DaskExecutor:
     """
     m = _LOCAL.match(text)
     if m:
-        n = int(m.group(1)) if m.group(1) else (os.cpu_count() or 1)
+        n = int(m.group(1)) if m.group(1) else usable_cpus()
         if n < 1:
             raise ExecutorError(f"--executor {text}: expected at least 1 worker")
         return DaskExecutor(local_workers=n)
@@ -130,7 +130,7 @@ def open_executor(
         try:
             if cluster is not None:
                 workers = which.local_workers or 1
-                threads: int | None = max(1, (os.cpu_count() or 1) // workers)
+                threads: int | None = max(1, usable_cpus() // workers)
             else:
                 workers = max(1, sum(client.nthreads().values()))
                 threads = None

@@ -33,6 +33,8 @@ __all__ = [
     "Plan",
     "STATE_DIR",
     "TMP_PREFIX",
+    "stage_write",
+    "commit_staged",
 ]
 
 STATE_DIR = ".fjr_mj"
@@ -74,11 +76,9 @@ def _file_mode() -> int:
     return 0o666 & ~_UMASK
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """A temporary path beside ``path`` to write; renamed onto ``path`` when the block ends
-    without an exception, removed otherwise. OSErrors become :class:`OutputWriteError`."""
-    path = Path(path)
+def _temp_beside(path: Path) -> str:
+    """A new empty temporary file beside ``path`` (``TMP_PREFIX`` name, the mode ``open()``
+    would give)."""
     suffix = "".join(path.suffixes[-1:])
     try:
         fd, tmp = tempfile.mkstemp(
@@ -89,6 +89,15 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         os.close(fd)
     except OSError as e:
         raise OutputWriteError(path, e) from None
+    return tmp
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write; renamed onto ``path`` when the block ends
+    without an exception, removed otherwise. OSErrors become :class:`OutputWriteError`."""
+    path = Path(path)
+    tmp = _temp_beside(path)
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -105,6 +114,35 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             write(f)
+    return Path(path)
+
+
+def stage_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    """The first half of :func:`atomic_write`, for another process to finish: ``write(f)``
+    fills a temporary file beside ``path``, whose name is returned (not renamed; removed if
+    the write fails). :func:`commit_staged` renames it; a folder's :meth:`OutputFolder.close`
+    removes any left behind."""
+    path = Path(path)
+    tmp = _temp_beside(path)
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+    except OSError as e:
+        _unlink(tmp)
+        raise OutputWriteError(path, e) from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+    return Path(tmp)
+
+
+def commit_staged(tmp: str | Path, path: str | Path) -> Path:
+    """Rename a :func:`stage_write` file onto ``path`` (atomic on one filesystem)."""
+    try:
+        os.replace(tmp, path)
+    except OSError as e:
+        _unlink(tmp)
+        raise OutputWriteError(Path(path), e) from None
     return Path(path)
 
 
@@ -178,16 +216,22 @@ class OutputFolder:
         except OSError as e:
             raise OutputError(f"{where}: cannot take its lock: {e.strerror or e}") from None
         self._lock = lock
+        self._remove_temporary()
+
+    def _remove_temporary(self) -> None:
         for p in list(self.path.glob(TMP_PREFIX + "*")) + list(self.state.glob(TMP_PREFIX + "*")):
             _unlink(p)
 
     def close(self) -> None:
-        """Close the journal and release the lock."""
+        """Close the journal, remove temporary files left in the folder (files staged by
+        worker processes that were stopped before their runs were recorded), and release the
+        lock."""
         if self._journal is not None:
             with contextlib.suppress(OSError):
                 self._journal.close()
             self._journal = None
         if self._lock is not None:
+            self._remove_temporary()
             with contextlib.suppress(OSError):
                 self._lock.release()
             self._lock = None

@@ -19,7 +19,7 @@ from collections import deque
 from collections.abc import Callable, Hashable, Iterator
 from typing import Any
 
-__all__ = ["WorkerDied", "TaskError", "WorkerPool", "release_memory"]
+__all__ = ["WorkerDied", "TaskError", "WorkerPool", "release_memory", "usable_cpus"]
 
 
 class WorkerDied(Exception):
@@ -43,6 +43,14 @@ class TaskError(Exception):
     def __init__(self, message: str, tb: str) -> None:
         super().__init__(message)
         self.traceback = tb
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
 
 
 _TRIM: Any = None

@@ -1193,8 +1193,9 @@ def reproduce(
         out_dir: the output folder (created).
         quick: short horizons for CI (see :func:`quick_scenario`); no studies.
         quick_s: the quick horizon, s.
-        workers: processes for all batches together (default 1: one process, each batch
-            stepped on one thread per CPU).
+        workers: processes for all batches together (default:
+            :func:`fjr_mj.sweep.default_workers`, one per CPU for all but the smallest sets
+            of runs).
         scenarios: built-in names or paths (default :data:`PAPER_SCENARIOS`). Claims are
             evaluated from every scenario folder under ``out_dir/runs``, so running a subset
             into an existing reproduction refreshes those folders and keeps the others (the
@@ -1215,7 +1216,7 @@ def reproduce(
     """
     from fjr_mj.errors import ScenarioError
     from fjr_mj.scenario import expand, load_scenario
-    from fjr_mj.sweep import run_all, write_outputs
+    from fjr_mj.sweep import default_workers, run_all, write_outputs
 
     say = log or (lambda s: None)
     out = Path(out_dir)
@@ -1247,7 +1248,7 @@ def reproduce(
             continue
         loaded.append((folder, scn, specs))
     all_specs = [s for _, _, sp in loaded for s in sp]
-    n = workers if workers is not None else 1
+    n = workers if workers is not None else default_workers(all_specs)
     n = max(1, min(n, len(all_specs) or 1))
     say(f"reproduce: {len(loaded)} scenario(s), {len(all_specs)} run(s) as batches, {n} "
         "process(es)" + (f", quick ({quick_s:g} s horizons)" if quick else ""))  # fmt: skip

@@ -16,7 +16,6 @@ import contextlib
 import copy
 import enum
 import math
-import os
 import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -38,6 +37,7 @@ from fjr_mj.errors import ParameterError
 from fjr_mj.model import ModelIndex, build_model
 from fjr_mj.numbers import finite
 from fjr_mj.params import RobotParams
+from fjr_mj.pool import usable_cpus
 
 __all__ = [
     "ANGLE_BOUND_RAD",
@@ -219,11 +219,7 @@ def steps_per_control(timestep_s: float, control_dt_s: float) -> int:
 
 
 def _default_threads(nsim: int) -> int:
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        cpus = os.cpu_count() or 1
-    return max(1, min(nsim, cpus))
+    return max(1, min(nsim, usable_cpus()))
 
 
 class _ReferenceGrid:

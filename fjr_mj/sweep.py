@@ -26,7 +26,6 @@ import dataclasses
 import io
 import itertools
 import json
-import os
 import signal
 import sys
 import threading
@@ -46,8 +45,10 @@ from fjr_mj.outdir import (
     atomic_path,
     atomic_write,
     atomic_write_text,
+    commit_staged,
+    stage_write,
 )
-from fjr_mj.pool import release_memory
+from fjr_mj.pool import release_memory, usable_cpus
 from fjr_mj.recording import NpzRun
 from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec
@@ -66,11 +67,15 @@ __all__ = [
     "NOT_RUN",
     "run_one",
     "run_batch",
+    "run_batch_staged",
+    "StagedNpz",
     "batch_key",
+    "default_workers",
     "iter_chunks",
     "run_all",
     "run_meta",
     "save_npz",
+    "npz_path",
     "load_npz_result",
     "summary",
     "write_summary",
@@ -332,6 +337,36 @@ def _auto_batch_size(specs: Sequence[RunSpec]) -> int:
     return int(max(1, min(len(specs), MAX_BATCH_RUNS, by_steps, BATCH_LOG_BYTES // per_run)))
 
 
+#: Physics steps (runs x steps per run x links) from which a sweep runs in a pool of worker
+#: processes by default (:func:`default_workers`): 2^19 steps, about 2.6 s of the single link
+#: on one core. Below it the pool's start (~20-30 ms) and a batch's pickling back cost about
+#: what they save; measured on 2 cores for pd runs of 4 s: 32 runs 1.25 s in one process vs
+#: 1.27 s in two, 64 runs 2.19 s vs 1.98 s.
+POOL_MIN_STEPS = 2**19
+
+
+def default_workers(specs: Sequence[RunSpec], cpus: int | None = None) -> int:
+    """Worker processes for a sweep when none are asked for: one per CPU (each stepping its
+    batches on one thread) for a sweep of at least :data:`POOL_MIN_STEPS` physics steps and
+    two runs, else 1 (every batch in this process, on one thread per CPU).
+
+    Processes beat threads here because a batch's Python (the controller, the bookkeeping of
+    each control step, and each run's model, metrics and files) runs on one core at a time in
+    one process, while the physics waits: in a pool, one worker's Python overlaps the other's
+    physics. docs/design.md, section 'Worker processes', has the measurements.
+    """
+    cpus = usable_cpus() if cpus is None else int(cpus)
+    if cpus < 2 or len(specs) < 2:
+        return 1
+    steps = sum(
+        round(s.duration_s / s.control_dt_s)
+        * steps_per_control(s.timestep_s, s.control_dt_s)
+        * s.n_links
+        for s in specs
+    )
+    return min(cpus, len(specs)) if steps >= POOL_MIN_STEPS else 1
+
+
 def _plan(specs: Sequence[RunSpec], batch_size: int | None, parallel: int) -> list[list[RunSpec]]:
     size = batch_size if batch_size is not None else _auto_batch_size(specs)
     if size < 1:
@@ -339,13 +374,6 @@ def _plan(specs: Sequence[RunSpec], batch_size: int | None, parallel: int) -> li
     if batch_size is None and parallel > 1:
         size = max(1, min(size, -(-len(specs) // parallel)))  # every worker busy
     return _chunks(specs, size)
-
-
-def _cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return os.cpu_count() or 1
 
 
 def _own(chunk: list[RunSpec], outcomes: list[RunOutcome]) -> list[RunOutcome]:
@@ -377,6 +405,7 @@ def iter_chunks(
     workers: int | None = None,
     batch_size: int | None = None,
     nthread: int | None = None,
+    stage: tuple[str | Path, Sequence[str]] | None = None,
 ) -> Iterator[list[RunOutcome]]:
     """Run every spec as batches; yield each batch's outcomes as it finishes (any order).
 
@@ -389,17 +418,26 @@ def iter_chunks(
             ``get_executor()``); each task is one batch (:func:`run_batch`). Used as is and not
             shut down. A task that raises is retried once run by run; a broken executor's
             runs are ``not run``.
-        workers: without an executor: None or 1: every batch in this process; N > 1: a
+        workers: without an executor: 1: every batch in this process; N > 1: a
             :class:`~fjr_mj.pool.WorkerPool` of N processes (a dead worker costs the batch it
-            held, retried once run by run). With an executor: how many tasks it runs at once
-            (sizes the batches).
+            held, retried once run by run); None: :func:`default_workers` (1 when ``nthread``
+            is given). With an executor: how many tasks it runs at once (sizes the batches;
+            None: 1).
         batch_size: runs per batch (default: see :func:`_auto_batch_size`, and at most an
             equal share per worker).
         nthread: threads per batch (default: one per CPU in this process, CPUs / N in a pool
             of N, the worker's choice on an executor).
+        stage: ``(out_dir, hashes)`` (one hash per spec): in a local pool, the workers write
+            their runs' npz files into ``out_dir`` under temporary names
+            (:func:`run_batch_staged`); elsewhere ignored.
     """
     specs = list(specs)
-    n = workers if workers is not None else 1
+    if workers is not None:
+        n = workers
+    elif executor is None and nthread is None:
+        n = default_workers(specs)
+    else:
+        n = 1
     if n < 1:
         raise ValueError(f"workers: expected a positive number of processes, got {n}")
     chunks = _plan(specs, batch_size, n)
@@ -411,21 +449,34 @@ def iter_chunks(
         for chunk in chunks:
             yield run_batch(chunk, nthread=nthread)
     else:
-        threads = nthread if nthread is not None else max(1, _cpus() // n)
-        yield from _on_pool(min(n, len(chunks)), chunks, threads)
+        threads = nthread if nthread is not None else max(1, usable_cpus() // n)
+        yield from _on_pool(min(n, len(chunks)), chunks, threads, stage, specs)
 
 
-def _on_pool(n: int, chunks: list[list[RunSpec]], threads: int) -> Iterator[list[RunOutcome]]:
+def _on_pool(
+    n: int,
+    chunks: list[list[RunSpec]],
+    threads: int,
+    stage: tuple[str | Path, Sequence[str]] | None = None,
+    specs: Sequence[RunSpec] = (),
+) -> Iterator[list[RunOutcome]]:
     from fjr_mj.pool import WorkerDied, WorkerPool
 
     tasks: dict[int, tuple[list[RunSpec], int]] = {}
     keys = itertools.count()
+    if stage is not None:
+        out_dir, hashes = str(stage[0]), stage[1]
+        hash_of = {id(s): h for s, h in zip(specs, hashes, strict=True)}
     with WorkerPool(n) as pool:
 
         def submit(chunk: list[RunSpec], attempt: int) -> None:
             key = next(keys)
             tasks[key] = (chunk, attempt)
-            pool.submit(key, run_batch, chunk, nthread=threads)
+            if stage is None:
+                pool.submit(key, run_batch, chunk, nthread=threads)
+            else:
+                own = [hash_of[id(s)] for s in chunk]
+                pool.submit(key, run_batch_staged, chunk, out_dir, own, nthread=threads)
 
         for c in chunks:
             submit(c, 1)
@@ -579,14 +630,59 @@ def save_npz(outcome: RunOutcome, out_dir: str | Path, hash_: str | None = None)
     res = outcome.result
     if res is None:
         return None
-    path = Path(out_dir) / f"{outcome.id}.npz"
+    buf = _npz_buffer(outcome, hash_)
+    return atomic_write(npz_path(out_dir, outcome.id), lambda f: f.write(buf.getbuffer()))
+
+
+def npz_path(out_dir: str | Path, run_id: str) -> Path:
+    """Where run ``run_id``'s npz goes in ``out_dir``."""
+    return Path(out_dir) / f"{run_id}.npz"
+
+
+def _npz_buffer(outcome: RunOutcome, hash_: str | None) -> io.BytesIO:
+    res = outcome.result
     arrays = {name: np.asarray(getattr(res, name), dtype=float) for name in ARRAY_NAMES}
     meta = np.array(json.dumps(run_meta(outcome, hash_)))
     # zipfile seeks back over every member's header: in memory, then one write (~4x cheaper
     # than np.savez into the file itself; an npz is a few hundred kB)
     buf = io.BytesIO()
     np.savez(buf, **arrays, meta=meta)
-    return atomic_write(path, lambda f: f.write(buf.getbuffer()))
+    return buf
+
+
+@dataclass(frozen=True)
+class StagedNpz:
+    """The ``result`` of an outcome whose npz a worker process already wrote, under a
+    temporary name (``path``) in the output folder: the sweep renames it into place when it
+    records the run, so that a run's npz appears together with its journal line."""
+
+    path: str
+
+
+def run_batch_staged(
+    specs: Sequence[RunSpec], out_dir: str, hashes: Sequence[str], *, nthread: int | None = None
+) -> list[RunOutcome]:
+    """:func:`run_batch`, then each run's npz written here, in the worker, under a temporary
+    name in ``out_dir`` (its outcome's ``result`` becomes a :class:`StagedNpz`): the arrays
+    never travel back to the parent, and the writing of a worker's batch overlaps the others'
+    stepping. ``hashes``: the runs' hashes, in order.
+
+    A write that fails (a full disk) stops the staging: that run and the ones after it come
+    back with their arrays, for the parent to write and to report the failure as its own.
+    """
+    outcomes = run_batch(specs, nthread=nthread)
+    staged: list[RunOutcome] = []
+    for i, (o, h) in enumerate(zip(outcomes, hashes, strict=True)):
+        if o.result is None:
+            staged.append(o)
+            continue
+        buf = _npz_buffer(o, h)
+        try:
+            tmp = stage_write(npz_path(out_dir, o.id), lambda f, b=buf: f.write(b.getbuffer()))
+        except OutputWriteError:
+            return staged + outcomes[i:]
+        staged.append(dataclasses.replace(o, result=StagedNpz(str(tmp))))
+    return staged
 
 
 def load_npz_result(path: str | Path) -> Any:
@@ -930,7 +1026,9 @@ class _Writer:
     def add(self, outcomes: Sequence[RunOutcome]) -> None:
         for o in outcomes:
             i = self.position[id(o.spec)]
-            if o.result is not None:
+            if isinstance(o.result, StagedNpz):
+                commit_staged(o.result.path, npz_path(self.folder.path, o.id))
+            elif o.result is not None:
                 save_npz(o, self.folder.path, self.records[i].hash)
             rec = RunRecord(o.spec, o.status, o.reason, _jsonable(o.metrics), self.records[i].hash)
             if o.status != NOT_RUN:
@@ -1040,9 +1138,10 @@ def run_sweep(
                 writer.flush()
             bar = _progress(len(todo), progress)
             try:
+                todo_hashes = [writer.records[writer.position[id(s)]].hash for s in todo]
                 gen = iter_chunks(
                     todo, executor=executor, workers=workers, batch_size=batch_size,
-                    nthread=nthread,
+                    nthread=nthread, stage=(folder.path, todo_hashes),
                 )  # fmt: skip
                 with contextlib.closing(gen):
                     for outcomes in gen:

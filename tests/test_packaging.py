@@ -196,6 +196,7 @@ def test_mypy_resolves_the_public_names(tmp_path: Path) -> None:
     # a user's script outside the checkout, as a user would type-check it; the deliberate
     # wrong assignment proves mypy saw the real class (an unresolved import would be Any)
     import mypy.api as mypy  # a dev dependency: absent, the test fails rather than skips
+
     snippet = tmp_path / "user.py"
     snippet.write_text(
         "from fjr_mj.controllers.pd import PDController\n"

@@ -58,6 +58,43 @@ def test_default_workers_equals_serial(specs, serial):
     _same(run_all(specs, workers=2, progress=False), serial)
 
 
+def test_default_workers_rule(specs):
+    """A pool of one process per CPU only for sweeps of POOL_MIN_STEPS physics steps or more
+    (and at least two runs); the count is capped by the runs."""
+    from fjr_mj import sweep
+
+    # 3 runs x 0.4 s at 0.5 ms = 2400 steps, far below 2^19
+    assert sweep.default_workers(specs, cpus=2) == 1
+    long = [dataclasses.replace(s, duration_s=100.0) for s in specs]  # 3 x 200 000 steps
+    assert sweep.default_workers(long, cpus=2) == 2
+    assert sweep.default_workers(long, cpus=16) == 3
+    assert sweep.default_workers(long, cpus=1) == 1
+    assert sweep.default_workers(long[:1], cpus=16) == 1  # one run: nothing to share
+    # the threshold itself: steps counted as runs x samples x steps per sample x links
+    per_run = round(100.0 / long[0].control_dt_s) * 2 * long[0].n_links
+    assert per_run * 2 < sweep.POOL_MIN_STEPS <= per_run * 3
+    assert sweep.default_workers(long[:2], cpus=2) == 1
+
+
+def test_no_workers_given_runs_the_default_pool(specs, serial, monkeypatch):
+    """workers=None takes default_workers' answer; the pool's outcomes equal serial ones."""
+    from fjr_mj import sweep
+
+    pools = []
+    real = sweep._on_pool
+    monkeypatch.setattr(sweep, "POOL_MIN_STEPS", 1)
+    monkeypatch.setattr(sweep, "usable_cpus", lambda: 2)
+    monkeypatch.setattr(
+        sweep, "_on_pool", lambda n, c, t, *a: pools.append((n, t)) or real(n, c, t, *a)
+    )
+    _same(run_all(specs, progress=False), serial)
+    assert pools == [(2, 1)]  # two processes, one thread each
+    pools.clear()
+    run_all(specs, progress=False, nthread=1)  # threads asked for: this process
+    run_all(specs, progress=False, workers=1)
+    assert pools == []
+
+
 def test_thread_pool_plugs_in(specs, serial):
     with cf.ThreadPoolExecutor(max_workers=2) as pool:
         threaded = run_all(specs, executor=pool, progress=False)

@@ -479,6 +479,73 @@ def test_disk_full_during_the_sweep_exits_1_and_keeps_what_was_written(
     _same_outputs(out, fresh)
 
 
+# -- workers write their own npz ---------------------------------------------------------------
+
+
+def test_pool_workers_stage_the_npz_the_parent_would_write(tmp_path, monkeypatch):
+    """In a local pool each worker writes its runs' npz (staged, renamed by the parent as it
+    records them): the folder equals an in-process run's, and no arrays reach the parent."""
+    seen = []
+    real_add = sweep._Writer.add
+
+    def add(self, outcomes):
+        seen.extend(type(o.result).__name__ for o in outcomes)
+        return real_add(self, outcomes)
+
+    monkeypatch.setattr(sweep._Writer, "add", add)
+    specs = _specs()
+    pooled = run_sweep("robust", specs, tmp_path / "pool", workers=2, batch_size=2, progress=False)
+    assert pooled.state == "done" and seen == ["StagedNpz"] * len(specs)
+    seen.clear()
+    alone = run_sweep("robust", specs, tmp_path / "one", workers=1, progress=False)
+    assert alone.state == "done" and seen == ["SimResult"] * len(specs)
+    _same_outputs(tmp_path / "pool", tmp_path / "one")
+    assert not list((tmp_path / "pool").glob(TMP_PREFIX + "*"))
+
+
+@fork_only
+def test_a_worker_that_cannot_write_hands_its_arrays_to_the_parent(tmp_path, monkeypatch):
+    """A staging write that fails in a worker (its disk full, say) sends the runs back with
+    their arrays: the parent writes them, and a disk full there too is the sweep's
+    write failure, with what was written kept and no temporary file left."""
+    from fjr_mj.outdir import OutputWriteError
+
+    def full(path, write):
+        raise OutputWriteError(Path(path), OSError(errno.ENOSPC, "No space left on device"))
+
+    monkeypatch.setattr(sweep, "stage_write", full)  # reaches the workers by fork
+    specs = _specs()
+    res = run_sweep("robust", specs, tmp_path / "a", workers=2, batch_size=2, progress=False)
+    assert res.state == "done"
+    run_sweep("robust", specs, tmp_path / "b", workers=1, progress=False)
+    _same_outputs(tmp_path / "a", tmp_path / "b")
+
+    real, calls = sweep.atomic_write, []
+
+    def filling(path, write):  # the parent's own writes: the first batch's two, then full
+        calls.append(1)
+        if len(calls) <= 2 or not str(path).endswith(".npz"):
+            return real(path, write)
+        raise OutputWriteError(Path(path), OSError(errno.ENOSPC, "No space left on device"))
+
+    monkeypatch.setattr(sweep, "atomic_write", filling)
+    res = run_sweep("robust", specs, tmp_path / "c", workers=2, batch_size=2, progress=False)
+    assert res.state == "write_failed" and "No space left on device" in res.error
+    runs = json.loads((tmp_path / "c" / "summary.json").read_text())["runs"]
+    done = [r["id"] for r in runs if r["status"] == "completed"]
+    assert len(done) == 2 and {r["status"] for r in runs} == {"completed", "not run"}
+    assert sorted(p.stem for p in (tmp_path / "c").glob("*.npz")) == sorted(done)
+
+
+def test_closing_the_folder_removes_files_staged_but_never_recorded(tmp_path):
+    from fjr_mj.outdir import stage_write
+
+    with OutputFolder(tmp_path / "o") as folder:
+        staged = stage_write(folder.path / "run.npz", lambda f: f.write(b"data"))
+        assert staged.name.startswith(TMP_PREFIX) and staged.read_bytes() == b"data"
+    assert not staged.exists() and not (tmp_path / "o" / "run.npz").exists()
+
+
 # -- interrupts: a real fjr-mj process ---------------------------------------------------------
 
 MC = """\
@@ -514,7 +581,9 @@ def _interrupt(tmp_path, sig, *, to_group, where):
     p = subprocess.Popen(cmd, start_new_session=True, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while not list(out.glob("*.npz")):
+        # a run's npz under its own name (pathlib's glob also sees the workers' staged
+        # temporary files, which are not runs yet)
+        while not [f for f in out.glob("*.npz") if not f.name.startswith(TMP_PREFIX)]:
             assert p.poll() is None, p.stderr.read()
             assert time.monotonic() < deadline
             time.sleep(0.02)
@@ -536,7 +605,7 @@ def _interrupt(tmp_path, sig, *, to_group, where):
     assert done and rest, "the interrupt came before the first or after the last batch"
     assert {r["status"] for r in rest} == {"not run"}
     assert rest[0]["reason"] == f"not run: interrupted by {signal.Signals(sig).name}"
-    assert sorted(p.stem for p in out.glob("*.npz")) == sorted(done)
+    assert sorted(p.stem for p in out.glob("*.npz")) == sorted(done)  # no staged file left
     assert f"continue with: fjr-mj run {scn} --out {out} --resume" in err
     return scn, out
 
@@ -623,7 +692,8 @@ def test_bench_memory_and_executor_figures_smoke():
     from fjr_mj.bench import measure_executors, measure_memory
 
     mem = measure_memory((4, 8), duration_s=0.05)
-    assert set(mem) == {"streamed", "held"} and all(set(v) == {4, 8} for v in mem.values())
+    assert set(mem) == {"streamed", "held", "worker_streamed", "worker_held"}
+    assert all(set(v) == {4, 8} for v in mem.values())
     rates = measure_executors(samples=4, duration_s=0.05)
     assert len(rates) == 3 and all(v > 0 for v in rates.values())
 
