@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from fjr_mj.controllers.base import Measurement
+from fjr_mj.controllers.base import BatchMeasurement, BatchReference, Measurement
 from fjr_mj.controllers.fl import FLController, FLSettings
 from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain
 from fjr_mj.controllers.registry import build_controller
@@ -318,6 +318,29 @@ def test_paper_mode_with_held_voltage_jerk_diverges_at_the_predicted_rate() -> N
     ratios = v[4:9] / v[3:8]
     np.testing.assert_allclose(ratios, gain, rtol=0.05)
     assert abs(v[-1]) > 1e6 * abs(v[0])
+
+
+def test_held_jerk_loop_gain_of_the_default_gains() -> None:
+    """The held-voltage trap's gain, ∂V_k/∂V_(k-1) at a fixed measurement, is exactly
+    (a1N - k3)·D/K: ≈ 3.5 for the default gains (poles at -6, k3 = 24), the value the docs
+    give. The law is affine in the held voltage, so a finite difference is exact up to
+    rounding (relative 1e-8 for a 1e-3 V step on ~1e2 V terms)."""
+    from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+
+    nominal = preset("paper_sec6")
+    ctrl = build_controller("fl", nominal, 1e-3, {"linearization": "paper", "paper_jerk": "held"})
+    ctrl.reset_batch(1)
+    meas = BatchMeasurement(0.0, *(np.array([[x]]) for x in (0.3, 0.1, 0.31, 0.12)))
+    ref = BatchReference(np.array([[1.0]]), np.zeros((1, 0, 1)))
+    volts = []
+    for held in (0.0, 1e-3):
+        ctrl._v_held = np.array([[held]])
+        volts.append(ctrl.batch(meas, ref)[0, 0])
+    c = SingleLinkFJR.from_params(nominal).paper_coefficients()
+    assert ctrl.gains[3] == pytest.approx(24.0)
+    expected = (c.a1N - ctrl.gains[3]) * 1.2 / 3.33
+    assert (volts[1] - volts[0]) / 1e-3 == pytest.approx(expected, rel=1e-6)
+    assert 3.4 < expected < 3.6
 
 
 def test_hinf_and_lqr_outer_loops() -> None:
