@@ -332,6 +332,7 @@ class FLHinfController(BatchControllerBase):
         # Per law (one per link, or the coupled one) the rows' laws, refreshed on new cells;
         # per row and joint the law's linear gain on e_I (for conditional integration).
         self._row_laws: list[RowLaws] = []
+        self._row_laws_beside: list[RowLaws] = []  # over 2 nsim rows (_batch_beside_nominal)
         self._k_int = np.zeros(self._shape)
 
     def info(self) -> dict[str, Any]:
@@ -365,6 +366,13 @@ class FLHinfController(BatchControllerBase):
             RowLaws([(rows, designs[j].law) for rows, designs in groups], self.nsim)
             for j in range(len(groups[0][1]))
         ]
+        if isinstance(self._loop, NominalLoop):
+            # the same laws over the measured rows stacked on the nominal loop's rows
+            m = self.nsim
+            self._row_laws_beside = [
+                RowLaws([(_doubled(rows, m), designs[j].law) for rows, designs in groups], 2 * m)
+                for j in range(len(groups[0][1]))
+            ]
         if self.integral:
             ns, r = self.n_state, self.order
             for rows, designs in groups:
@@ -374,11 +382,14 @@ class FLHinfController(BatchControllerBase):
                 else:
                     self._k_int[rows] = [d.gain[0, r] for d in designs]
 
-    def _input(self, err: np.ndarray, e_int: np.ndarray | None) -> np.ndarray:
-        """The chain input u (m, n) of the rows' laws at the error jets err (m, r, n)."""
+    def _input(
+        self, err: np.ndarray, e_int: np.ndarray | None, laws: list[RowLaws] | None = None
+    ) -> np.ndarray:
+        """The chain input u (m, n) of the rows' laws (``laws``, default the batch's rows') at
+        the error jets err (m, r, n)."""
         # Per link the game's state [e, e', ..., e^(r-1) (, e_I)]: (m, n_state, n).
         states = err if e_int is None else np.concatenate((err, e_int[:, None, :]), axis=1)
-        laws = self._row_laws
+        laws = self._row_laws if laws is None else laws
         if self.n > 1 and self.settings.coupled:
             # One game on the stacked states [link 1 | link 2 | ...].
             return laws[0](states.transpose(0, 2, 1).reshape(states.shape[0], -1))
@@ -397,32 +408,19 @@ class FLHinfController(BatchControllerBase):
             return (v - alpha) / beta[:, 0]
         return solve_stacked(beta, v - alpha)
 
-    #: Evaluate the measured rows and the nominal loop's rows as one stack where possible
-    #: (:meth:`_batch_beside_nominal`; the same bits, fewer calls).
-    stack_nominal = True
-
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         lin = self.lin
         yd = lin.desired(ref, meas.t)  # (m, r + 1, n)
         self._update_laws(ref)
         loop = self._loop
-        if (
-            self.stack_nominal
-            and self.integral
-            and isinstance(loop, NominalLoop)
-            and self.n == 1
-            and len(self._row_laws[0].groups) == 1
-        ):
+        if self.integral and isinstance(loop, NominalLoop):
             return self._batch_beside_nominal(meas, yd, loop)
         jet, alpha, beta = lin.evaluate(meas)  # (m, r, n), (m, n), (m, n, n)
         r = self.order
         err = jet - yd[:, :r]  # (m, r, n)
         if not self.integral:
             return self._voltage(self._input(err, None), err, alpha, beta, yd)
-        if isinstance(loop, NominalLoop):
-            nominal = loop.advance(meas.t, meas)
-            integrand = meas.q - nominal.q
-        elif isinstance(loop, ChainLoop):
+        if isinstance(loop, ChainLoop):
             e_m = loop.advance(meas.t, err)
             integrand = meas.q - ref.q - e_m[:, 0]
         else:
@@ -431,23 +429,18 @@ class FLHinfController(BatchControllerBase):
         e_int = self._integ.update(meas.t, integrand, dv_de)
         volts = self._voltage(self._input(err, e_int), err, alpha, beta, yd)
         self._integ.record(volts)
-        # The nominal loop holds the law's input at its own state, without the integral.
-        zero = np.zeros_like(e_int)
-        if isinstance(loop, NominalLoop):
-            jet_m, alpha_m, beta_m = lin.evaluate(nominal)
-            err_m = jet_m - yd[:, :r]
-            loop.hold(self._voltage(self._input(err_m, zero), err_m, alpha_m, beta_m, yd)[:, 0])
-        elif isinstance(loop, ChainLoop):
-            loop.hold(self._input(e_m, zero))
+        if isinstance(loop, ChainLoop):  # it holds the law's input without the integral
+            loop.hold(self._input(e_m, np.zeros_like(e_int)))
         return volts
 
     def _batch_beside_nominal(
         self, meas: BatchMeasurement, yd: np.ndarray, loop: NominalLoop
     ) -> np.ndarray:
-        """:meth:`_batch` with the nominal loop of one link and one law for every row: the
-        measured rows and the nominal loop's rows go through the linearization and the law as
-        one stack of 2m rows (every row's arithmetic is its own, so the bits are those of the
-        two passes of :meth:`_batch`; half its calls, the calls being what costs)."""
+        """:meth:`_batch` with the integral's nominal loop: the measured rows and the nominal
+        loop's rows go through the linearization and the laws as one stack of 2m rows, each
+        nominal row m + i under row i's law and without the integral (every row's arithmetic
+        is its own, so a row's bits do not depend on what it is stacked with; half the calls
+        of two passes, the calls being what costs)."""
         m, r = meas.q.shape[0], self.order
         nominal = loop.advance(meas.t, meas)
         both = BatchMeasurement(
@@ -457,15 +450,24 @@ class FLHinfController(BatchControllerBase):
             np.concatenate((meas.theta, nominal.theta)),
             np.concatenate((meas.dtheta, nominal.dtheta)),
         )
-        jet, alpha, beta = self.lin.evaluate(both)  # (2m, r, 1), (2m, 1), (2m, 1, 1)
+        jet, alpha, beta = self.lin.evaluate(both)  # (2m, r, n), (2m, n), (2m, n, n)
         yd2 = np.concatenate((yd, yd))
         err = jet - yd2[:, :r]
-        dv_de = self._k_int / beta[:m, :, 0]
+        dv_de = self._k_int / np.diagonal(beta[:m], axis1=1, axis2=2)
         e_int = self._integ.update(meas.t, meas.q - nominal.q, dv_de)
         # the nominal loop holds the law's input at its own state, without the integral
         e_int2 = np.concatenate((e_int, np.zeros_like(e_int)))
-        volts2 = self._voltage(self._input(err, e_int2), err, alpha, beta, yd2)
+        u = self._input(err, e_int2, self._row_laws_beside)
+        volts2 = self._voltage(u, err, alpha, beta, yd2)
         volts = volts2[:m]
         self._integ.record(volts)
         loop.hold(volts2[m:, 0])
         return volts
+
+
+def _doubled(rows: Any, m: int) -> Any:
+    """Rows of a batch of m, and the same rows of a second stack of m below it."""
+    if isinstance(rows, slice) and rows == slice(None):
+        return rows
+    idx = np.arange(m)[rows]
+    return np.concatenate((idx, idx + m))

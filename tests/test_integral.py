@@ -123,25 +123,28 @@ def test_bad_integral_mode(sec6):
         build_controller("nl_hinf", sec6, 1e-3, {"integral_limit": 0})
 
 
-def test_fl_hinf_stacks_the_nominal_loop_with_the_same_bits(monkeypatch):
-    # fl_hinf evaluates the measured rows and its nominal loop's rows as one stack when one
-    # law serves every row; the two separate passes must give exactly the same numbers (every
-    # row's arithmetic is its own), over a batch of distinct plants with a voltage limit
-    from fjr_mj.controllers.fl_hinf import FLHinfController
+@pytest.mark.parametrize("looped", [False, True], ids=["stacked_laws", "looped_laws"])
+def test_fl_hinf_nominal_loop_stacked_beside_the_rows_keeps_each_rows_bits(monkeypatch, looped):
+    # fl_hinf evaluates the measured rows and its nominal loop's rows as one stack of 2m rows,
+    # each nominal row under its own row's law: over a batch of distinct plants whose
+    # set-points select three different designs (several laws: RowLaws' per-row coefficient
+    # stack, or with ``looped`` its loop over the groups), every row must keep exactly the
+    # bits of the same run alone, where the stack is its own 2 rows and one law.
+    from fjr_mj.controllers.hinf_game import RowLaws
+    from fjr_mj.simulator import Simulator
 
+    if looped:
+        monkeypatch.setattr(RowLaws, "MAX_STACK", 0)
     nominal = preset("paper_sec6", 1)
     rng = np.random.default_rng(3)
     plants = [nominal.scaled(nominal.sample_tolerances(rng)) for _ in range(5)]
-
-    def run() -> list:
-        ctrl = build_controller("fl_hinf", nominal, 1e-3, {})
-        sim = BatchSimulator(plants)
-        refs = [StepReference((math.radians(90.0),))] * len(plants)
-        return sim.run([ctrl] * len(plants), refs, duration_s=1.0)
-
-    stacked = run()
-    monkeypatch.setattr(FLHinfController, "stack_nominal", False)
-    separate = run()
-    for a, b in zip(stacked, separate, strict=True):
+    targets = [90.0, 30.0, 90.0, 60.0, 30.0]
+    refs = [StepReference((math.radians(d),)) for d in targets]
+    ctrl = build_controller("fl_hinf", nominal, 1e-3, {})
+    batch = BatchSimulator(plants).run([ctrl] * len(plants), refs, duration_s=0.5)
+    assert len(ctrl._row_laws[0].groups) == 3  # three design cells in one batch
+    for plant, ref, a in zip(plants, refs, batch, strict=True):
+        alone = build_controller("fl_hinf", nominal, 1e-3, {})
+        b = Simulator(plant).run(alone, ref, duration_s=0.5)
         assert a.status == b.status == RunStatus.COMPLETED
         assert np.array_equal(a.q_link, b.q_link) and np.array_equal(a.voltage, b.voltage)
