@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections import OrderedDict
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,6 +88,9 @@ class RunData:
         metrics: the metrics of summary.json (None for a failed run).
         mc_sample: the Monte Carlo sample index (None outside Monte Carlo).
         arrays: the npz arrays (``t`` (N,), the others (N, n)); None when there is no npz.
+            From a folder (:func:`load_runs`) a mapping that reads the file when first used
+            and keeps the arrays of the runs read last (:data:`ARRAY_CACHE_BYTES`), so that
+            a large Monte Carlo is not held in memory at once.
         meta: the npz's ``meta`` (None when there is no npz).
         calibration: the run's calibration record (``controller.calibration`` of summary.json,
             :mod:`fjr_mj.calibration`; None when its settings were not calibrated).
@@ -104,7 +108,7 @@ class RunData:
     reason: str | None
     metrics: dict[str, Any] | None
     mc_sample: int | None
-    arrays: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    arrays: Mapping[str, np.ndarray] | None = field(default=None, repr=False)
     meta: dict[str, Any] | None = field(default=None, repr=False)
     calibration: dict[str, Any] | None = None
     analysis: dict[str, Any] | None = field(default=None, repr=False)
@@ -126,14 +130,16 @@ class RunData:
 
     @property
     def n_links(self) -> int:
-        """Links of the run (from its arrays, else its meta or reference; 1 if unknown)."""
-        if self.arrays is not None and np.asarray(self.arrays["q_link"]).ndim == 2:
-            return int(np.asarray(self.arrays["q_link"]).shape[1])
+        """Links of the run (from its meta, else its arrays or reference; 1 if unknown). The
+        meta first: it is read with the folder, the arrays only when used."""
         try:
             return len(self.meta["params"]["link"])  # type: ignore[index]
         except (KeyError, TypeError):
-            tgt = self.reference.get("target_deg", self.reference.get("offset_deg"))
-            return len(tgt) if isinstance(tgt, list) else 1
+            pass
+        if self.arrays is not None and np.asarray(self.arrays["q_link"]).ndim == 2:
+            return int(np.asarray(self.arrays["q_link"]).shape[1])
+        tgt = self.reference.get("target_deg", self.reference.get("offset_deg"))
+        return len(tgt) if isinstance(tgt, list) else 1
 
     @property
     def targets_deg(self) -> tuple[float, ...] | None:
@@ -350,19 +356,71 @@ def _load_analysis(root: Path) -> dict[str, Any]:
     return runs
 
 
-def _load_npz(path: Path) -> tuple[dict[str, np.ndarray] | None, dict[str, Any] | None]:
+#: Bytes of npz arrays the runs of :func:`load_runs` keep in memory together: the runs read
+#: last (least recently used dropped first). 64 MiB: some 250 single-link runs of 4 s.
+ARRAY_CACHE_BYTES = 64 * 2**20
+
+_ARRAY_CACHE: OrderedDict[Path, dict[str, np.ndarray]] = OrderedDict()
+_ARRAY_CACHE_SIZE = [0]
+
+
+def _read_arrays(path: Path) -> dict[str, np.ndarray]:
+    got = _ARRAY_CACHE.get(path)
+    if got is not None:
+        _ARRAY_CACHE.move_to_end(path)
+        return got
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            got = {k: np.asarray(z[k]) for k in z.files if k != "meta"}
+    except Exception as e:  # changed or removed since it was listed
+        raise ReportError(f"{path}: unreadable npz ({type(e).__name__}: {e})") from None
+    for a in got.values():
+        a.setflags(write=False)  # shared by every reader of the cache
+    _ARRAY_CACHE[path] = got
+    _ARRAY_CACHE_SIZE[0] += sum(a.nbytes for a in got.values())
+    while _ARRAY_CACHE_SIZE[0] > ARRAY_CACHE_BYTES and len(_ARRAY_CACHE) > 1:
+        _, old = _ARRAY_CACHE.popitem(last=False)
+        _ARRAY_CACHE_SIZE[0] -= sum(a.nbytes for a in old.values())
+    return got
+
+
+class _NpzArrays(Mapping[str, np.ndarray]):
+    """The arrays of one ``<id>.npz``, read from the file when first used (read-only)."""
+
+    def __init__(self, path: Path, names: Sequence[str]) -> None:
+        self.path = path
+        self._names = tuple(names)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._names:
+            raise KeyError(name)
+        return _read_arrays(self.path)[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+
+def _load_npz(path: Path) -> tuple[Mapping[str, np.ndarray] | None, dict[str, Any] | None]:
+    """The run's arrays (read on first use) and its meta (read now, with the file's list of
+    arrays: a truncated or foreign file is reported here)."""
     if not path.is_file():
         return None, None
     try:
         with np.load(path, allow_pickle=False) as z:
-            arrays = {k: np.asarray(z[k]) for k in z.files if k != "meta"}
+            names = [k for k in z.files if k != "meta"]
             meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
     except Exception as e:  # a truncated or foreign file: report it, do not crash
         raise ReportError(f"{path}: unreadable npz ({type(e).__name__}: {e})") from None
     for k in ("t", "q_link", "q_ref", "voltage"):
-        if k not in arrays:
-            raise ReportError(f"{path}: expected array {k!r}, found {sorted(arrays)}")
-    return arrays, meta
+        if k not in names:
+            raise ReportError(f"{path}: expected array {k!r}, found {sorted(names)}")
+    stale = _ARRAY_CACHE.pop(path, None)  # a rewritten file is read again
+    if stale is not None:
+        _ARRAY_CACHE_SIZE[0] -= sum(a.nbytes for a in stale.values())
+    return _NpzArrays(path, names), meta
 
 
 # --------------------------------------------------------------------------------------------
@@ -940,7 +998,11 @@ def sweep_figure(
             for k in range(n):
                 ax = axes[i * n + k, j]
                 panel = _Panel(ax)
-                for r in (r for r in runs if k < r.n_links):
+                mine = [r for r in runs if k < r.n_links]
+                if mc and len(mine) > MAX_TRACES:
+                    _band_panel(panel, mine, k)
+                    mine = []
+                for r in mine:
                     lab = f"sample {r.mc_sample}" if mc else rs.sweep_label(r)
                     lab_r = None if mc else _label(r, lab).replace(f"{name} ", "", 1)
                     panel.plot(r, r.series("t", k), np.degrees(r.series("q_link", k)),
@@ -968,6 +1030,45 @@ def sweep_figure(
     fig.suptitle(title or f"{rs.scenario}: {what}")
     fig.tight_layout()
     return fig
+
+
+#: Monte Carlo samples of one panel drawn as traces; beyond it the completed ones are drawn
+#: as bands (median, 5–95 %, min–max) and only the runs that stopped early as traces (at most
+#: this many), so that a figure of thousands of samples stays readable and small.
+MAX_TRACES = 50
+#: Time points of a band (a figure is about a thousand pixels wide).
+BAND_POINTS = 1000
+
+
+def _band_panel(panel: _Panel, runs: Sequence[RunData], k: int) -> None:
+    """Link k of many Monte Carlo samples: bands of the completed runs over the first one's
+    time grid (thinned to :data:`BAND_POINTS`), traces of the others."""
+    ax = panel.ax
+    done = [r for r in runs if r.status == "completed"]
+    stopped = [r for r in runs if r.status != "completed"]
+    if done:
+        t_all = done[0].series("t", k)
+        pick = np.unique(np.linspace(0, t_all.size - 1, min(t_all.size, BAND_POINTS)).round())
+        pick = pick.astype(np.intp)
+        t = t_all[pick]
+        ys = np.empty((len(done), t.size))
+        for row, r in enumerate(done):
+            tr, y = r.series("t", k), np.degrees(r.series("q_link", k))
+            same = tr.size == t_all.size and np.array_equal(tr, t_all)
+            ys[row] = y[pick] if same else np.interp(t, tr, y)
+        lo, p5, med, p95, hi = np.percentile(ys, [0, 5, 50, 95, 100], axis=0)
+        ax.fill_between(t, lo, hi, color="C0", alpha=0.15, lw=0, label="min–max")
+        ax.fill_between(t, p5, p95, color="C0", alpha=0.35, lw=0, label="5–95 %")
+        ax.plot(t, med, color="C0", lw=1.0, label=f"median of {len(done)} completed")
+        panel.context += [lo, hi]
+    colors = line_colors(max(1, min(len(stopped), MAX_TRACES)))
+    for c, r in zip(colors, stopped[:MAX_TRACES], strict=False):
+        panel.plot(r, r.series("t", k), np.degrees(r.series("q_link", k)), c, lw=0.9)
+    if stopped:
+        more = len(stopped) - MAX_TRACES
+        extra = f"; {more} more not drawn" if more > 0 else ""
+        ax.plot([], [], color="0.4", lw=0.9, label=f"{len(stopped)} stopped early{extra}")
+    ax.legend(fontsize=6, loc="lower right")
 
 
 def plot_sweep(rs: RunSet, path: str | Path, **kw: Any) -> Path:

@@ -449,3 +449,64 @@ def test_impacts_of_two_links(tmp_path):
     (legend,) = fig.legends  # both runs, though each appears in one column only
     assert [t.get_text() for t in legend.get_texts()] == ["pd", "pd (diverged at t = 0.6 s)"]
     plt.close(fig)
+
+
+MONTE_CARLO = """\
+name: tiny_mc
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: pd, kp: 80, kd: 15}
+reference: {type: step, target_deg: 30}
+duration_s: 0.2
+monte_carlo: {samples: 6, seed: 2}
+"""
+
+
+def test_arrays_are_read_when_used_and_the_cache_is_bounded(tmp_path, monkeypatch):
+    """load_runs reads each npz's meta only; the arrays come from the file on first use
+    (equal to np.load's, read-only) and the cache keeps the runs read last within its bytes."""
+    from fjr_mj import report
+
+    folder = _run_folder(tmp_path, MONTE_CARLO, "tiny_mc")
+    report._ARRAY_CACHE.clear()
+    report._ARRAY_CACHE_SIZE[0] = 0
+    rs = load_runs(folder)
+    assert not report._ARRAY_CACHE  # nothing read yet
+    per_run = 8 * 200 * 8  # 8 arrays of 200 samples
+    monkeypatch.setattr(report, "ARRAY_CACHE_BYTES", 2 * per_run)
+    for r in rs.runs:
+        with np.load(folder / f"{r.id}.npz") as z:
+            assert sorted(r.arrays) == sorted(k for k in z.files if k != "meta")
+            np.testing.assert_array_equal(r.arrays["q_link"], z["q_link"])
+        assert not r.arrays["q_link"].flags.writeable
+        assert len(report._ARRAY_CACHE) <= 2
+        assert report._ARRAY_CACHE_SIZE[0] <= 2 * per_run
+    assert list(report._ARRAY_CACHE) == [folder / f"{r.id}.npz" for r in rs.runs[-2:]]
+    with pytest.raises(KeyError):
+        rs.runs[0].arrays["nope"]
+
+
+def test_a_large_monte_carlo_is_drawn_as_bands(tmp_path, monkeypatch):
+    """Beyond MAX_TRACES samples a panel shows the completed runs' median, 5-95 % and min-max
+    over time (checked against the samples themselves), not one line per sample."""
+    import matplotlib.pyplot as plt
+
+    from fjr_mj import report
+
+    folder = _run_folder(tmp_path, MONTE_CARLO, "tiny_mc")
+    rs = load_runs(folder)
+    fig = figure(rs, "monte_carlo")
+    assert len(_data_axes(fig)[0].lines) == 6 + 1  # the samples and the reference
+    plt.close(fig)
+    monkeypatch.setattr(report, "MAX_TRACES", 4)
+    fig = figure(rs, "monte_carlo")
+    (ax,) = _data_axes(fig)
+    labels = [str(a.get_label()) for a in ax.lines + ax.collections]
+    assert "median of 6 completed" in labels and "min–max" in labels and "5–95 %" in labels
+    ys = np.array([np.degrees(r.arrays["q_link"][:, 0]) for r in rs.runs])
+    median = next(ln for ln in ax.lines if ln.get_label() == "median of 6 completed")
+    np.testing.assert_allclose(median.get_ydata(), np.median(ys, axis=0), rtol=0, atol=1e-12)
+    band = next(c for c in ax.collections if c.get_label() == "min–max")
+    verts = band.get_paths()[0].vertices[:, 1]
+    assert verts.min() == pytest.approx(ys.min()) and verts.max() == pytest.approx(ys.max())
+    plt.close(fig)
