@@ -93,14 +93,16 @@ def _temp_beside(path: Path) -> str:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, *, rename: bool = True) -> Iterator[Path]:
     """A temporary path beside ``path`` to write; renamed onto ``path`` when the block ends
-    without an exception, removed otherwise. OSErrors become :class:`OutputWriteError`."""
+    without an exception (kept under its temporary name with ``rename=False``), removed
+    otherwise. OSErrors become :class:`OutputWriteError`."""
     path = Path(path)
     tmp = _temp_beside(path)
     try:
         yield Path(tmp)
-        os.replace(tmp, path)
+        if rename:
+            os.replace(tmp, path)
     except OSError as e:
         _unlink(tmp)
         raise OutputWriteError(path, e) from None
@@ -111,10 +113,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     """Write ``path`` atomically: ``write(f)`` fills a temporary file, renamed when done."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            write(f)
-    return Path(path)
+    return commit_staged(stage_write(path, write), path)
 
 
 def stage_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
@@ -122,18 +121,10 @@ def stage_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     fills a temporary file beside ``path``, whose name is returned (not renamed; removed if
     the write fails). :func:`commit_staged` renames it; a folder's :meth:`OutputFolder.close`
     removes any left behind."""
-    path = Path(path)
-    tmp = _temp_beside(path)
-    try:
+    with atomic_path(path, rename=False) as tmp:
         with open(tmp, "wb") as f:
             write(f)
-    except OSError as e:
-        _unlink(tmp)
-        raise OutputWriteError(path, e) from None
-    except BaseException:
-        _unlink(tmp)
-        raise
-    return Path(tmp)
+    return tmp
 
 
 def commit_staged(tmp: str | Path, path: str | Path) -> Path:
