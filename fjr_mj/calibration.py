@@ -13,8 +13,10 @@ the record in each run's meta: docs/design.md, section 'Matched-effort calibrati
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,6 +31,8 @@ __all__ = [
     "knob_for",
     "describe",
     "calibrate",
+    "remember",
+    "records",
 ]
 
 #: Search rounds at most (each one batch of at most two runs per controller).
@@ -406,6 +410,87 @@ def _cache_key(spec: Any, metric: str, target: float, tol: float) -> Any:
 
 
 _CACHE: dict[Any, Calibrated] = {}
+#: key text (:func:`_key_text`) -> record, of calibrations found in an output folder
+_KNOWN: dict[str, dict[str, Any]] = {}
+
+
+def _key_text(key: Any) -> str:
+    """A calibration's inputs as a stable hash (16 hex digits), fjr_mj's version included."""
+    from fjr_mj import __version__
+    from fjr_mj.runhash import canonical_json
+
+    text = canonical_json({"fjr_mj": __version__, "calibration": key})
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def remember(entries: Mapping[str, Any]) -> None:
+    """Take calibrations recorded by :func:`records` (an output folder keeps them): a later
+    :func:`calibrate` whose inputs hash the same rebuilds the settings from the record (its
+    knob and scale) instead of searching again. Entries that do not fit are ignored there."""
+    for k, rec in entries.items():
+        if isinstance(k, str) and isinstance(rec, dict):
+            _KNOWN[k] = rec
+
+
+def records(scenario: Any) -> dict[str, dict[str, Any]]:
+    """The calibrations of ``scenario`` this process holds (after :func:`calibrate`), as
+    ``{key hash: record}`` for :func:`remember`."""
+    res = scenario.resolved()
+    plan: CalibrationPlan | None = res.calibration
+    if plan is None:
+        return {}
+    out = {}
+    for key in _plan_keys(scenario, res, plan).values():
+        if key is not None and key in _CACHE:
+            out[_key_text(key)] = json.loads(json.dumps(_CACHE[key].record, allow_nan=False))
+    return out
+
+
+def _plan_keys(scenario: Any, res: Any, plan: CalibrationPlan) -> dict[int, Any]:
+    by_index = {c.index: c for c in res.controllers}
+    return {
+        i: _cache_key(
+            _spec_for(scenario, res, plan, by_index[i], by_index[i].settings, 0),
+            plan.metric,
+            plan.target,
+            plan.tolerance,
+        )  # fmt: skip
+        for i in plan.indices
+    }
+
+
+def _spec_for(scenario: Any, res: Any, plan: CalibrationPlan, ctrl: Any, settings: Any,
+              k: int) -> Any:  # fmt: skip
+    """The calibration run of one controller with ``settings`` (the k-th of its batch)."""
+    from fjr_mj.scenario.expand import RunSpec
+
+    return RunSpec(
+        id=f"calibrate-{ctrl.label}-{k:03d}", index=k, scenario=res.name,
+        n_links=scenario.n_links, preset=scenario.model.preset, nominal=res.nominal,
+        plant=res.nominal, applied_set=tuple(scenario.overrides.items()), applied_scale=(),
+        mc_sample=None, mc_scale=(), controller_type=ctrl.type, controller_label=ctrl.label,
+        controller_settings=settings, reference=plan.reference,
+        initial_q_rad=plan.initial_q_rad, disturbances=res.disturbances,
+        duration_s=scenario.duration_s, timestep_s=scenario.timestep_s,
+        control_dt_s=scenario.control_dt_s, integrator=scenario.integrator,
+        seed=scenario.seed,
+    )  # fmt: skip
+
+
+def _rebuilt(ctrl: Any, record: dict[str, Any], res: Any, control_dt: float) -> Any:
+    """The :class:`Calibrated` a recorded search found, or None when the record does not fit
+    the controller (another knob, a value the knob does not give back)."""
+    try:
+        knob = knob_for(ctrl.type, ctrl.settings)
+        if knob is None or record.get("knob") != knob.name:
+            return None
+        base = knob.base(ctrl.settings, res.nominal, control_dt)
+        settings = knob.apply(ctrl.settings, base, float(record["scale"]))
+        if json.dumps(knob.value(settings)) != json.dumps(record.get("value")):
+            return None
+    except Exception:  # a damaged record: search again
+        return None
+    return Calibrated(settings=settings, record=dict(record))
 
 
 def calibrate(scenario: Any) -> dict[int, Calibrated]:
@@ -418,7 +503,6 @@ def calibrate(scenario: Any) -> dict[int, Calibrated]:
         ScenarioError: at ``calibrate.target``: the target is out of a knob's reach, the
             metric is not monotone, or the search did not converge.
     """
-    from fjr_mj.scenario.expand import RunSpec
     from fjr_mj.scenario.problems import Problems
     from fjr_mj.sweep import run_batch
 
@@ -430,26 +514,20 @@ def calibrate(scenario: Any) -> dict[int, Calibrated]:
     by_index = {c.index: c for c in res.controllers}
 
     def spec_for(ctrl: Any, settings: Any, k: int) -> Any:
-        return RunSpec(
-            id=f"calibrate-{ctrl.label}-{k:03d}", index=k, scenario=res.name,
-            n_links=scenario.n_links, preset=scenario.model.preset, nominal=res.nominal,
-            plant=res.nominal, applied_set=tuple(scenario.overrides.items()), applied_scale=(),
-            mc_sample=None, mc_scale=(), controller_type=ctrl.type, controller_label=ctrl.label,
-            controller_settings=settings, reference=plan.reference,
-            initial_q_rad=plan.initial_q_rad, disturbances=res.disturbances,
-            duration_s=scenario.duration_s, timestep_s=scenario.timestep_s,
-            control_dt_s=scenario.control_dt_s, integrator=scenario.integrator,
-            seed=scenario.seed,
-        )  # fmt: skip
+        return _spec_for(scenario, res, plan, ctrl, settings, k)
 
     out: dict[int, Calibrated] = {}
     searches: dict[int, _Search] = {}
     keys: dict[int, Any] = {}
-    for i in plan.indices:
+    for i, key in _plan_keys(scenario, res, plan).items():
         ctrl = by_index[i]
-        key = _cache_key(spec_for(ctrl, ctrl.settings, 0), plan.metric, plan.target, plan.tolerance)
         if key is not None and key in _CACHE:
             out[i] = _CACHE[key]
+            continue
+        known = _KNOWN.get(_key_text(key)) if key is not None else None
+        cal = _rebuilt(ctrl, known, res, scenario.control_dt_s) if known is not None else None
+        if cal is not None:
+            out[i] = _CACHE[key] = cal
             continue
         knob = knob_for(ctrl.type, ctrl.settings)
         assert knob is not None  # resolve checked it

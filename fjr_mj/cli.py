@@ -222,12 +222,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_BAD_INPUT  # pragma: no cover
 
 
-def _load(name: str, duration: float | None = None):
+def _load(name: str, duration: float | None = None, resume_from: str | None = None):
+    """The scenario and its runs; ``resume_from``: a folder whose calibrations to reuse."""
     from fjr_mj.scenario import expand, load_scenario, with_duration
 
     scn = load_scenario(name)
     if duration is not None:
         scn = with_duration(scn, duration)
+    if resume_from is not None:
+        from fjr_mj.calibration import remember
+        from fjr_mj.sweep import known_calibrations
+
+        remember(known_calibrations(resume_from))
     return scn, expand(scn)
 
 
@@ -338,8 +344,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.executor is not None and args.workers is not None:
         return bad("--workers is for local processes; with --executor use dask-local:N")
     dask = parse_executor(args.executor) if args.executor is not None else None
-    scn, specs = _load(args.scenario, args.duration)
+    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
     name = scn.resolved().name
+    from fjr_mj.calibration import records
     from fjr_mj.scenario import validate_out_path
 
     out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
@@ -360,6 +367,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     common = dict(
+        calibrations=records(scn),
         resume=args.resume,
         overwrite=args.overwrite,
         batch_size=args.batch_size,

@@ -84,6 +84,8 @@ __all__ = [
     "estimate_bytes",
     "run_sweep",
     "run_scenario",
+    "known_calibrations",
+    "CALIBRATION_FILE",
 ]
 
 #: Arrays of ``<id>.npz`` besides ``meta`` (``t`` is (N,), the others (N, n_links)): those
@@ -1072,6 +1074,23 @@ def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
     ]
 
 
+#: The calibrations of a folder's scenario, in its state folder (``.fjr_mj/``):
+#: ``{key hash: record}`` (:func:`fjr_mj.calibration.records`).
+CALIBRATION_FILE = "calibration.json"
+
+
+def known_calibrations(out_dir: str | Path) -> dict[str, Any]:
+    """The calibrations a folder keeps (:data:`CALIBRATION_FILE`); {} when it has none or the
+    file does not read (the controllers are then calibrated again)."""
+    from fjr_mj.outdir import STATE_DIR
+
+    try:
+        data = json.loads((Path(out_dir) / STATE_DIR / CALIBRATION_FILE).read_text("utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
 def run_sweep(
     name: str,
     specs: Sequence[RunSpec],
@@ -1087,6 +1106,7 @@ def run_sweep(
     max_series_runs: int | None = None,
     progress: bool = True,
     signals: bool = True,
+    calibrations: dict[str, Any] | None = None,
 ) -> SweepResult:
     """Run a scenario's specs into ``out_dir``, writing every batch as it finishes.
 
@@ -1109,6 +1129,9 @@ def run_sweep(
         progress: a tqdm bar on a TTY.
         signals: in the main thread, turn SIGINT and SIGTERM into a clean stop (finished
             runs kept, the summary written) followed by ``state == "interrupted"``.
+        calibrations: the scenario's calibrations (:func:`fjr_mj.calibration.records`),
+            kept in the folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse
+            (:func:`known_calibrations`).
 
     Returns:
         A :class:`SweepResult` (interrupts and write failures are reported there, not raised).
@@ -1134,6 +1157,9 @@ def run_sweep(
                 folder.apply(
                     plan, name, runs, scenario_hash(name, runs), outputs | set(plan.remove)
                 )
+                if calibrations:
+                    text = json.dumps(calibrations, indent=1, allow_nan=False) + "\n"
+                    atomic_write_text(folder.state / CALIBRATION_FILE, text)
                 writer = _Writer(folder, name, specs, hashes, plan.kept)
                 writer.flush()
             bar = _progress(len(todo), progress)
@@ -1230,17 +1256,21 @@ def run_scenario(
         Interrupted: SIGINT or SIGTERM stopped it (the finished runs are written).
         OutputWriteError: writing failed part way (what was written is kept).
     """
+    from fjr_mj.calibration import records, remember
     from fjr_mj.scenario import Scenario, expand, load_scenario, with_duration
 
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration_s is not None:
         scn = with_duration(scn, duration_s)
+    if resume and out_dir is not None:
+        remember(known_calibrations(out_dir))
     specs = expand(scn)
     if out_dir is None:
         return run_all(specs, executor=executor, workers=workers, progress=progress)
     res = run_sweep(
         scn.resolved().name, specs, out_dir, resume=resume, overwrite=overwrite,
         executor=executor, workers=workers, recording=recording, progress=progress,
+        calibrations=records(scn),
     )  # fmt: skip
     if res.state == "interrupted":
         raise Interrupted(res.signum or signal.SIGINT)

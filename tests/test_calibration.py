@@ -47,8 +47,10 @@ def _scenario(tmp_path: Path, text: str, name: str = "s.yaml"):
 @pytest.fixture(autouse=True)
 def _no_cache():
     cal._CACHE.clear()
+    cal._KNOWN.clear()
     yield
     cal._CACHE.clear()
+    cal._KNOWN.clear()
 
 
 def test_every_controller_hits_the_target_within_the_tolerance(tmp_path):
@@ -286,3 +288,50 @@ def test_a_metric_that_jumps_over_the_target_fails_after_the_last_round(tmp_path
     _fake(monkeypatch, lambda s: 10.0 * s if s < 1.5 else 24.0)
     with pytest.raises(ScenarioError, match=r"after 12 rounds \(nearest .* it jumps from 1"):
         cal.calibrate(_pd(tmp_path, 20.0))
+
+
+TWO_CALIBRATED = """\
+model: {links: 1, preset: paper_sec6}
+controllers:
+  - {type: lqr}
+  - {type: pd, kp: 80, kd: 15}
+reference: {type: step, target_deg: [90]}
+duration_s: 0.2
+calibrate: {metric: peak_voltage_V, target: 120, on: {target_deg: 90}}
+"""
+
+
+def test_resume_takes_the_calibration_the_folder_keeps(tmp_path, monkeypatch):
+    """--resume in a new process rebuilds the calibrated settings from the folder's records
+    (no search, no run: the outputs stay as they were); a record that does not fit the
+    controller any more is searched again, to the same settings."""
+    import fjr_mj.sweep as sweep
+
+    path = tmp_path / "cal.yaml"
+    path.write_text(TWO_CALIBRATED, encoding="utf-8")
+    out = tmp_path / "out"
+    args = ["run", str(path), "--out", str(out), "--quiet", "--no-recording", "--workers", "1"]
+    assert main(args) == 0
+    kept = json.loads((out / ".fjr_mj" / sweep.CALIBRATION_FILE).read_text())
+    assert len(kept) == 2 and {r["knob"] for r in kept.values()} == {"r", "kp, kd"}
+    summary = (out / "summary.json").read_bytes()
+
+    simulated: list[int] = []
+    real = sweep.run_batch
+
+    def counting(specs, **kw):
+        simulated.append(len(specs))
+        return real(specs, **kw)
+
+    monkeypatch.setattr(sweep, "run_batch", counting)
+    cal._CACHE.clear()  # as a new process
+    assert main(args + ["--resume"]) == 0
+    assert simulated == [] and (out / "summary.json").read_bytes() == summary
+
+    cal._CACHE.clear()
+    cal._KNOWN.clear()
+    bad = {k: dict(r, scale=r["scale"] * 1.5) for k, r in kept.items()}  # value != knob(scale)
+    (out / ".fjr_mj" / sweep.CALIBRATION_FILE).write_text(json.dumps(bad))
+    assert main(args + ["--resume"]) == 0
+    assert simulated  # searched again
+    assert (out / "summary.json").read_bytes() == summary
