@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -94,6 +94,14 @@ class _Base(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
+def _one_of(v: str, choices: Sequence[str]) -> str:
+    """``v`` if it is one of ``choices`` (the error's position and value are added by the
+    scenario's problem report)."""
+    if v not in choices:
+        raise ValueError(f"expected one of {', '.join(choices)}")
+    return v
+
+
 class ModelSpec(_Base):
     """``model``: the number of links and the parameter preset."""
 
@@ -103,9 +111,7 @@ class ModelSpec(_Base):
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str) -> str:
-        if v not in PRESETS:
-            raise ValueError(f"expected one of {', '.join(PRESETS)}")
-        return v
+        return _one_of(v, PRESETS)
 
 
 class StepSpec(_Base):
@@ -231,9 +237,7 @@ class CalibrateSpec(_Base):
     @field_validator("metric")
     @classmethod
     def _known_metric(cls, v: str) -> str:
-        if v not in CALIBRATION_METRICS:
-            raise ValueError(f"expected one of {', '.join(CALIBRATION_METRICS)}, got {v!r}")
-        return v
+        return _one_of(v, CALIBRATION_METRICS)
 
 
 class Scenario(_Base):
