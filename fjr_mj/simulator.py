@@ -500,6 +500,12 @@ class BatchSimulator:
         warn_flat = warn.reshape(-1)
         pos_idx = np.concatenate([idx.link_qpos, idx.motor_qpos])
         vel_idx = np.concatenate([idx.link_dof, idx.motor_dof])
+        # the logs' order is the model's (the single link: [link, motor]): a plain copy, a
+        # third of take's cost
+        in_order = bool(
+            np.array_equal(pos_idx, np.arange(qpos.shape[1]))
+            and np.array_equal(vel_idx, np.arange(qvel.shape[1]))
+        )
         lv = idx.link_dof
         act = idx.actuator
         ctrl_all = bool(np.array_equal(act, np.arange(self.model.nu)))
@@ -573,8 +579,12 @@ class BatchSimulator:
         # dead rows may hold inf (outputs are checked below); MuJoCo's warnings become reasons
         with np.errstate(all="ignore"), quiet_mujoco():
             for k, (t, pk, vk, ql, dql, qm, dqm, uk, pf, vf, uf) in enumerate(rows):
-                qpos.take(pos_idx, axis=1, out=pk)
-                qvel.take(vel_idx, axis=1, out=vk)
+                if in_order:
+                    pk[...] = qpos
+                    vk[...] = qvel
+                else:
+                    qpos.take(pos_idx, axis=1, out=pk)
+                    qvel.take(vel_idx, axis=1, out=vk)
                 # Diverged simulations read as zeros, out of every check and of the controller.
                 if dead is not None:
                     pk[dead] = vk[dead] = 0.0
