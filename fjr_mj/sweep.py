@@ -373,8 +373,12 @@ def _plan(specs: Sequence[RunSpec], batch_size: int | None, parallel: int) -> li
     size = batch_size if batch_size is not None else _auto_batch_size(specs)
     if size < 1:
         raise ValueError(f"batch_size: expected a positive number of runs, got {size}")
-    if batch_size is None and parallel > 1:
-        size = max(1, min(size, -(-len(specs) // parallel)))  # every worker busy
+    if batch_size is None and parallel > 1 and specs:
+        # whole rounds of equal batches: every worker busy, and none left with a longer
+        # last batch while the others wait (1000 runs on 2 workers: 4 x 250, not
+        # 3 x 256 + 232)
+        rounds = -(-len(specs) // (size * parallel))
+        size = max(1, -(-len(specs) // (rounds * parallel)))
     return _chunks(specs, size)
 
 

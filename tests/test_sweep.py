@@ -76,6 +76,20 @@ def test_default_workers_rule(specs):
     assert sweep.default_workers(long[:2], cpus=2) == 1
 
 
+def test_pool_batches_come_in_whole_rounds_of_equal_size(specs):
+    """With N workers the runs are cut into whole rounds of N near-equal batches of at most
+    MAX_BATCH_RUNS (no worker left with a longer last batch); in one process, full batches."""
+    from fjr_mj import sweep
+
+    many = [dataclasses.replace(specs[0], id=f"r{i}", index=i) for i in range(1000)]
+    assert [len(c) for c in sweep._plan(many, None, 2)] == [250] * 4
+    assert [len(c) for c in sweep._plan(many[:600], None, 2)] == [150] * 4
+    assert [len(c) for c in sweep._plan(many[:64], None, 2)] == [32, 32]
+    assert [len(c) for c in sweep._plan(many[:3], None, 2)] == [2, 1]
+    assert [len(c) for c in sweep._plan(many[:600], None, 1)] == [256, 256, 88]
+    assert [len(c) for c in sweep._plan(many[:600], 100, 2)] == [100] * 6  # as asked
+
+
 def test_no_workers_given_runs_the_default_pool(specs, serial, monkeypatch):
     """workers=None takes default_workers' answer; the pool's outcomes equal serial ones."""
     from fjr_mj import sweep
