@@ -315,7 +315,7 @@ def _chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
 BATCH_LOG_BYTES = 64 * 2**20
 #: Physics steps (runs x steps per run x links) of one batch at most by default: a batch in
 #: progress when a sweep is interrupted is lost, so this bounds the work lost (2^21 steps:
-#: about 6 s of the single link on 2 cores, 256 runs of 4 s at 0.5 ms).
+#: about 11 s of the single link on one core, 256 runs of 4 s at 0.5 ms).
 BATCH_STEPS = 2**21
 #: Runs per batch at most by default. Larger batches share each control step's Python (a
 #: fixed cost per call, ~0.3 ms for fl_hinf whether it serves 64 rows or 256) and the thread
