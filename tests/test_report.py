@@ -510,3 +510,38 @@ def test_a_large_monte_carlo_is_drawn_as_bands(tmp_path, monkeypatch):
     verts = band.get_paths()[0].vertices[:, 1]
     assert verts.min() == pytest.approx(ys.min()) and verts.max() == pytest.approx(ys.max())
     plt.close(fig)
+
+
+def test_bands_keep_the_runs_that_stopped_early_as_traces(tmp_path, monkeypatch):
+    """In band mode the diverged samples stay visible (each its own trace, clipped to the
+    band's range and marked), at most MAX_TRACES of them, and the legend counts the rest."""
+    import matplotlib.pyplot as plt
+
+    from fjr_mj import report
+
+    runs = [
+        {"id": f"00{i}-pd-30_10deg-mc00{i}", "target_deg": (30.0, 10.0), "tau": 0.1 + 0.02 * i,
+         "diverged": i in (1, 4)}
+        for i in range(6)
+    ]  # fmt: skip
+    folder = _write_folder(tmp_path / "mc", "mc_div", runs)
+    summary = json.loads((folder / "summary.json").read_text())
+    for i, e in enumerate(summary["runs"]):
+        e["mc_sample"] = i
+    (folder / "summary.json").write_text(json.dumps(summary))
+    rs = load_runs(folder)
+    monkeypatch.setattr(report, "MAX_TRACES", 3)
+    fig = figure(rs, "monte_carlo")
+    ax = _data_axes(fig)[0]  # link 1
+    labels = [str(ln.get_label()) for ln in ax.lines]
+    assert "median of 4 completed" in labels and "2 stopped early" in labels
+    drawn = [ln for ln in ax.lines if len(ln.get_xdata()) > 1 and ln.get_color() != "C0"]
+    assert len(drawn) == 2 + 1  # the two diverged samples and the reference
+    hi = max(np.degrees(r.arrays["q_link"][:, 0]).max() for r in rs.runs if not r.reason)
+    assert ax.get_ylim()[1] < hi + 0.2 * 30.0  # clipped near the completed range
+    plt.close(fig)
+    monkeypatch.setattr(report, "MAX_TRACES", 1)
+    fig = figure(rs, "monte_carlo")
+    labels = [str(ln.get_label()) for ln in _data_axes(fig)[0].lines]
+    assert "2 stopped early; 1 more not drawn" in labels
+    plt.close(fig)
