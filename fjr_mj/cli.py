@@ -62,8 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="processes for the batches (default: one per CPU, each stepping on one thread, "
-        "for a sweep of 2^19 physics steps or more; else 1: this process, one thread per CPU)",
+        help="processes for the batches (default on Linux: one per CPU, each stepping on one "
+        "thread, for a sweep of 2^19 physics steps or more; else 1: this process, one thread "
+        "per CPU)",
     )
     r.add_argument(
         "--duration",

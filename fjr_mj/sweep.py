@@ -26,6 +26,7 @@ import dataclasses
 import io
 import itertools
 import json
+import multiprocessing
 import signal
 import sys
 import threading
@@ -356,9 +357,15 @@ def default_workers(specs: Sequence[RunSpec], cpus: int | None = None) -> int:
     each control step, and each run's model, metrics and files) runs on one core at a time in
     one process, while the physics waits: in a pool, one worker's Python overlaps the other's
     physics. docs/design.md, section 'Worker processes', has the measurements.
+
+    Only where workers are forked (Linux up to Python 3.13): a worker started by ``spawn`` or
+    ``forkserver`` (macOS, Windows, Linux from 3.14) costs a fresh interpreter and imports the
+    caller's ``__main__`` again, so a script that starts a sweep without an ``if __name__ ==
+    "__main__":`` guard would start it again in every worker. There the default is 1; ask for
+    ``workers`` (``--workers N``) explicitly.
     """
     cpus = usable_cpus() if cpus is None else int(cpus)
-    if cpus < 2 or len(specs) < 2:
+    if cpus < 2 or len(specs) < 2 or multiprocessing.get_start_method() != "fork":
         return 1
     steps = sum(
         round(s.duration_s / s.control_dt_s)

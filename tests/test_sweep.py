@@ -76,6 +76,19 @@ def test_default_workers_rule(specs):
     assert sweep.default_workers(long[:2], cpus=2) == 1
 
 
+def test_default_workers_stay_in_process_where_workers_are_not_forked(specs, monkeypatch):
+    """Under spawn or forkserver a worker re-imports the caller's __main__ (an unguarded script
+    would start its sweep again): the default is then this process."""
+    import multiprocessing
+
+    from fjr_mj import sweep
+
+    long = [dataclasses.replace(s, duration_s=100.0) for s in specs]
+    for method, want in (("fork", 2), ("spawn", 1), ("forkserver", 1)):
+        monkeypatch.setattr(multiprocessing, "get_start_method", lambda *a, m=method: m)
+        assert sweep.default_workers(long, cpus=2) == want
+
+
 def test_pool_batches_come_in_whole_rounds_of_equal_size(specs):
     """With N workers the runs are cut into whole rounds of N near-equal batches of at most
     MAX_BATCH_RUNS (no worker left with a longer last batch); in one process, full batches."""
