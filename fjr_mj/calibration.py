@@ -13,7 +13,6 @@ the record in each run's meta: docs/design.md, section 'Matched-effort calibrati
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -416,11 +415,9 @@ _KNOWN: dict[str, dict[str, Any]] = {}
 
 def _key_text(key: Any) -> str:
     """A calibration's inputs as a stable hash (16 hex digits), fjr_mj's version included."""
-    from fjr_mj import __version__
-    from fjr_mj.runhash import canonical_json
+    from fjr_mj.runhash import content_hash
 
-    text = canonical_json({"fjr_mj": __version__, "calibration": key})
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+    return content_hash("calibration", key)
 
 
 def remember(entries: Mapping[str, Any]) -> None:

@@ -17,7 +17,7 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["canonical", "canonical_json", "run_hash", "scenario_hash"]
+__all__ = ["canonical", "canonical_json", "content_hash", "run_hash", "scenario_hash"]
 
 #: RunSpec fields left out of the hash: the run's name and position, not its content.
 UNHASHED_FIELDS = frozenset({"id", "index"})
@@ -85,17 +85,23 @@ def canonical_json(x: Any) -> str:
     return json.dumps(canonical(x), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def run_hash(spec: Any) -> str:
-    """The content hash of one run (16 hex digits of SHA-256), from its spec's fields."""
+def content_hash(kind: str, value: Any) -> str:
+    """16 hex digits of SHA-256 of ``{"fjr_mj": version, kind: value}`` (:func:`canonical_json`):
+    what a value of this kind simulates, under this fjr_mj version."""
     from fjr_mj import __version__
 
+    text = canonical_json({"fjr_mj": __version__, kind: value})
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def run_hash(spec: Any) -> str:
+    """The content hash of one run (:func:`content_hash`), from its spec's fields."""
     fields = {
         f.name: getattr(spec, f.name)
         for f in dataclasses.fields(spec)
         if f.name not in UNHASHED_FIELDS
     }
-    text = canonical_json({"fjr_mj": __version__, "run": fields})
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+    return content_hash("run", fields)
 
 
 def scenario_hash(name: str, runs: Iterable[tuple[str, str]]) -> str:
