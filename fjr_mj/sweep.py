@@ -32,7 +32,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -418,7 +418,7 @@ def iter_chunks(
     workers: int | None = None,
     batch_size: int | None = None,
     nthread: int | None = None,
-    stage: tuple[str | Path, Sequence[str]] | None = None,
+    stage: tuple[str | Path, Mapping[str, str]] | None = None,
 ) -> Iterator[list[RunOutcome]]:
     """Run every spec as batches; yield each batch's outcomes as it finishes (any order).
 
@@ -440,7 +440,7 @@ def iter_chunks(
             equal share per worker).
         nthread: threads per batch (default: one per CPU in this process, CPUs / N in a pool
             of N, the worker's choice on an executor).
-        stage: ``(out_dir, hashes)`` (one hash per spec): in a local pool, the workers write
+        stage: ``(out_dir, {run id: hash})``: in a local pool, the workers write
             their runs' npz files into ``out_dir`` under temporary names
             (:func:`run_batch_staged`); elsewhere ignored.
     """
@@ -463,23 +463,19 @@ def iter_chunks(
             yield run_batch(chunk, nthread=nthread)
     else:
         threads = nthread if nthread is not None else max(1, usable_cpus() // n)
-        yield from _on_pool(min(n, len(chunks)), chunks, threads, stage, specs)
+        yield from _on_pool(min(n, len(chunks)), chunks, threads, stage)
 
 
 def _on_pool(
     n: int,
     chunks: list[list[RunSpec]],
     threads: int,
-    stage: tuple[str | Path, Sequence[str]] | None = None,
-    specs: Sequence[RunSpec] = (),
+    stage: tuple[str | Path, Mapping[str, str]] | None = None,
 ) -> Iterator[list[RunOutcome]]:
     from fjr_mj.pool import WorkerDied, WorkerPool
 
     tasks: dict[int, tuple[list[RunSpec], int]] = {}
     keys = itertools.count()
-    if stage is not None:
-        out_dir, hashes = str(stage[0]), stage[1]
-        hash_of = {id(s): h for s, h in zip(specs, hashes, strict=True)}
     with WorkerPool(n) as pool:
 
         def submit(chunk: list[RunSpec], attempt: int) -> None:
@@ -488,8 +484,9 @@ def _on_pool(
             if stage is None:
                 pool.submit(key, run_batch, chunk, nthread=threads)
             else:
-                own = [hash_of[id(s)] for s in chunk]
-                pool.submit(key, run_batch_staged, chunk, out_dir, own, nthread=threads)
+                out_dir, hashes = stage
+                own = [hashes[s.id] for s in chunk]
+                pool.submit(key, run_batch_staged, chunk, str(out_dir), own, nthread=threads)
 
         for c in chunks:
             submit(c, 1)
@@ -1175,10 +1172,9 @@ def run_sweep(
                 writer.flush()
             bar = _progress(len(todo), progress)
             try:
-                todo_hashes = [writer.records[writer.position[id(s)]].hash for s in todo]
                 gen = iter_chunks(
                     todo, executor=executor, workers=workers, batch_size=batch_size,
-                    nthread=nthread, stage=(folder.path, todo_hashes),
+                    nthread=nthread, stage=(folder.path, dict(runs)),
                 )  # fmt: skip
                 with contextlib.closing(gen):
                     for outcomes in gen:
