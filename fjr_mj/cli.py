@@ -531,7 +531,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from fjr_mj.report import load_runs, write_report
 
     rs = load_runs(args.dir)  # ReportError (an FjrError) -> exit 2
-    paths = write_report(args.dir, args.out)
+    paths = write_report(rs, args.out)
     for r in rs.runs:
         if r.arrays is None:
             print(f"{r.id}: no npz ({r.status}: {r.reason}); not drawn", file=sys.stderr)

@@ -360,15 +360,22 @@ def _load_analysis(root: Path) -> dict[str, Any]:
 #: last (least recently used dropped first). 64 MiB: some 250 single-link runs of 4 s.
 ARRAY_CACHE_BYTES = 64 * 2**20
 
-_ARRAY_CACHE: OrderedDict[Path, dict[str, np.ndarray]] = OrderedDict()
+#: path -> (its arrays, their bytes), least recently used first
+_ARRAY_CACHE: OrderedDict[Path, tuple[dict[str, np.ndarray], int]] = OrderedDict()
 _ARRAY_CACHE_SIZE = [0]
 
 
+def _forget_arrays(path: Path) -> None:
+    dropped = _ARRAY_CACHE.pop(path, None)
+    if dropped is not None:
+        _ARRAY_CACHE_SIZE[0] -= dropped[1]
+
+
 def _read_arrays(path: Path) -> dict[str, np.ndarray]:
-    got = _ARRAY_CACHE.get(path)
-    if got is not None:
+    hit = _ARRAY_CACHE.get(path)
+    if hit is not None:
         _ARRAY_CACHE.move_to_end(path)
-        return got
+        return hit[0]
     try:
         with np.load(path, allow_pickle=False) as z:
             got = {k: np.asarray(z[k]) for k in z.files if k != "meta"}
@@ -376,11 +383,11 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
         raise ReportError(f"{path}: unreadable npz ({type(e).__name__}: {e})") from None
     for a in got.values():
         a.setflags(write=False)  # shared by every reader of the cache
-    _ARRAY_CACHE[path] = got
-    _ARRAY_CACHE_SIZE[0] += sum(a.nbytes for a in got.values())
+    size = sum(a.nbytes for a in got.values())
+    _ARRAY_CACHE[path] = (got, size)
+    _ARRAY_CACHE_SIZE[0] += size
     while _ARRAY_CACHE_SIZE[0] > ARRAY_CACHE_BYTES and len(_ARRAY_CACHE) > 1:
-        _, old = _ARRAY_CACHE.popitem(last=False)
-        _ARRAY_CACHE_SIZE[0] -= sum(a.nbytes for a in old.values())
+        _forget_arrays(next(iter(_ARRAY_CACHE)))
     return got
 
 
@@ -417,9 +424,7 @@ def _load_npz(path: Path) -> tuple[Mapping[str, np.ndarray] | None, dict[str, An
     for k in ("t", "q_link", "q_ref", "voltage"):
         if k not in names:
             raise ReportError(f"{path}: expected array {k!r}, found {sorted(names)}")
-    stale = _ARRAY_CACHE.pop(path, None)  # a rewritten file is read again
-    if stale is not None:
-        _ARRAY_CACHE_SIZE[0] -= sum(a.nbytes for a in stale.values())
+    _forget_arrays(path)  # a rewritten file is read again
     return _NpzArrays(path, names), meta
 
 
@@ -1168,12 +1173,12 @@ def figure_kinds(rs: RunSet) -> list[str]:
 
 
 def write_report(
-    run_dir: str | Path, fig_dir: str | Path | None = None, *, prefix: str | None = None
+    run_dir: str | Path | RunSet, fig_dir: str | Path | None = None, *, prefix: str | None = None
 ) -> list[Path]:
     """Write the PNG figures of one run folder.
 
     Args:
-        run_dir: the ``--out`` folder of ``fjr-mj run``.
+        run_dir: the ``--out`` folder of ``fjr-mj run``, or its :func:`load_runs` already read.
         fig_dir: where to write (default ``run_dir/figures``).
         prefix: file name prefix (default: the scenario name).
 
@@ -1183,7 +1188,7 @@ def write_report(
     Raises:
         ReportError: no summary.json, unreadable outputs.
     """
-    rs = load_runs(run_dir)
+    rs = run_dir if isinstance(run_dir, RunSet) else load_runs(run_dir)
     out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
     name = prefix or _safe(rs.scenario)
     return [save_figure(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
