@@ -12,6 +12,7 @@ These tests copy only those JSON files, so they judge exactly what a checkout ho
 - the matched-effort calibration hit its target to its stated tolerance, and the 180° run
   shows the achieved value.
 
+Floats recomputed here are compared at a relative tolerance (``RTOL``), never bit for bit.
 After changing a rule or a scenario, regenerate: ``fjr-mj reproduce --out docs/reproduction``.
 """
 
@@ -34,7 +35,32 @@ from fjr_mj.reproduce import (
 )
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "reproduction"
-REGENERATE = "regenerate with `fjr-mj reproduce --out docs/reproduction`"
+REGENERATE = (
+    "the committed report disagrees with this code beyond rounding; on a plain clone this is a "
+    "bug in the commit, not in your setup (please report it); whoever changed a rule or a "
+    "scenario regenerates it with `fjr-mj reproduce --out docs/reproduction`"
+)
+# Recomputed floats go through numpy/scipy reductions, whose last bits depend on the versions
+# pip resolves (numpy 2.4.6 rounds one committed value 1 ulp differently): they are compared
+# at this relative tolerance, well above rounding (1e-16 per operation, a few hundred
+# operations) and far below the report's printed precision (3-4 significant digits).
+RTOL = 1e-12
+
+
+def assert_json_close(got: object, want: object, path: str = "") -> None:
+    """``got == want`` for JSON values, with floats compared at ``RTOL``."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and sorted(got) == sorted(want), path
+        for k in want:
+            assert_json_close(got[k], want[k], f"{path}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            assert_json_close(g, w, f"{path}[{i}]")
+    elif isinstance(want, float) and not isinstance(got, bool) and isinstance(got, int | float):
+        assert got == pytest.approx(want, rel=RTOL, abs=0.0), path
+    else:
+        assert got == want, path
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +94,12 @@ def test_the_committed_verdicts_are_recomputed_from_the_committed_runs(committed
     assert [r["key"] for r in rows] == [c[0] for c in CLAIMS], REGENERATE
     again = [c.to_json() for c in evaluate_claims(committed / "runs")]
     for want, got in zip(rows, again, strict=True):
-        assert got == want, f"{want['key']}: claims.json differs from its runs; " + REGENERATE
+        try:
+            assert_json_close(got, want, want["key"])
+        except AssertionError as err:
+            raise AssertionError(
+                f"{want['key']}: claims.json differs from its runs at {err}; " + REGENERATE
+            ) from None
 
 
 def test_the_committed_markdown_is_rendered_from_the_committed_files(committed):
