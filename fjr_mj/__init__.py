@@ -49,7 +49,8 @@ _EXPORTS: dict[str, str] = {
     "load_scenario": "fjr_mj.scenario",
     "parse_scenario": "fjr_mj.scenario",
     "expand": "fjr_mj.scenario",
-    "run_scenario": "fjr_mj.sweep",
+    "run_scenario": "fjr_mj.workflow",
+    "Loaded": "fjr_mj.scenario",
     "run_all": "fjr_mj.sweep",
     # one closed loop, or many in lock-step
     "simulate": "fjr_mj.simulator",

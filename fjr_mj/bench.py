@@ -109,9 +109,8 @@ def measure_sweep(
 
     from fjr_mj.model import build_model
     from fjr_mj.params import preset
-    from fjr_mj.scenario import expand
     from fjr_mj.simulator import steps_per_control
-    from fjr_mj.sweep import run_scenario
+    from fjr_mj.workflow import prepare, run_scenario
 
     control_dt, timestep = 0.001, 0.0005
     steps_per_run = round(duration_s / control_dt) * steps_per_control(timestep, control_dt)
@@ -139,7 +138,7 @@ def measure_sweep(
     laws = {"pd": dict(_PD), "fl_hinf": {"type": "fl_hinf"}}
     scenarios = {k: _monte_carlo(v, samples, duration_s) for k, v in laws.items()}
     for scn in scenarios.values():
-        assert len(expand(scn)) == samples
+        assert len(prepare(scn)) == samples
 
     timings = {"bare_serial": float("inf"), "bare_batch": float("inf")}
     timings |= {k: float("inf") for k in laws}
@@ -219,13 +218,13 @@ def memory_probe(samples: int, duration_s: float, mode: str) -> dict[str, Any]:
     the largest peak RSS of a worker process it started (0 when it ran in this one)."""
     import resource
 
-    from fjr_mj.scenario import expand
     from fjr_mj.sweep import run_all, run_sweep
+    from fjr_mj.workflow import prepare
 
     with tempfile.TemporaryDirectory(prefix="fjr_mj_bench_mem_") as tmp:
-        warm = expand(_monte_carlo(_PD, 2, 0.05))  # imports, plugin, first batch
+        warm = prepare(_monte_carlo(_PD, 2, 0.05))  # imports, plugin, first batch
         run_sweep("warm", warm, os.path.join(tmp, "warm"), recording=False, progress=False)
-        specs = expand(_monte_carlo(_PD, samples, duration_s))
+        specs = prepare(_monte_carlo(_PD, samples, duration_s))
         before = _reset_peak()
         if mode == "streamed":
             res = run_sweep(
@@ -271,10 +270,10 @@ def measure_executors(
 ) -> dict[str, float]:
     """Runs/s of the pd Monte Carlo written to a folder: in this process, a local pool, and a
     Dask LocalCluster (omitted when Dask is not installed)."""
-    from fjr_mj.scenario import expand
     from fjr_mj.sweep import run_sweep
+    from fjr_mj.workflow import prepare
 
-    specs = expand(_monte_carlo(_PD, samples, duration_s))
+    specs = prepare(_monte_carlo(_PD, samples, duration_s))
     rates: dict[str, float] = {}
 
     def timed(label: str, **kw: Any) -> None:

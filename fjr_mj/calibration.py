@@ -2,12 +2,15 @@
 the scenario runs.
 
 A scenario asks for it with ``calibrate: {metric, target, on: {target_deg}, tolerance,
-controllers}``. :func:`calibrate` searches each calibrated controller's effort knob
-(:data:`KNOBS`: ``r``, the outer poles, or a gain scale) until the metric of the calibration
-run (the scenario's run at ``on.target_deg`` on the nominal plant) is within the tolerance of
-the target, and raises a :class:`~fjr_mj.errors.ScenarioError` at ``calibrate.target`` when it
-cannot; :func:`describe` says what ``fjr-mj check`` would calibrate. The knobs, the search and
-the record in each run's meta: docs/design.md, section 'Matched-effort calibration'.
+controllers}``. :func:`calibrate`, a stage of :mod:`fjr_mj.workflow`, takes the expanded runs
+and returns them with calibrated settings: it searches each calibrated controller's effort
+knob (:data:`KNOBS`: ``r``, the outer poles, or a gain scale) until the metric of the
+calibration run (the scenario's run at ``on.target_deg`` on the nominal plant) is within the
+tolerance of the target, and raises a :class:`~fjr_mj.errors.ScenarioError` at
+``calibrate.target`` when it cannot; :func:`describe` says what ``fjr-mj check`` would
+calibrate. What was found is kept in a :class:`CalibrationStore` the caller passes in (and an
+output folder keeps, ``DIR/.fjr_mj/calibration.json``). The knobs, the search and the record in
+each run's meta: docs/design.md, section 'Matched-effort calibration'.
 """
 
 from __future__ import annotations
@@ -15,8 +18,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,9 +34,10 @@ __all__ = [
     "Calibrated",
     "knob_for",
     "describe",
+    "CALIBRATION_FILE",
+    "CalibrationStore",
+    "calibrate_controllers",
     "calibrate",
-    "remember",
-    "records",
 ]
 
 #: Search rounds at most (each one batch of at most two runs per controller).
@@ -225,8 +231,8 @@ def _fmt(v: Any) -> str:
 
 def describe(scenario: Any) -> list[str]:
     """What ``calibrate`` will do, in lines of text, without running anything (empty when the
-    scenario has no ``calibrate``)."""
-    res = scenario.resolved()
+    scenario, a :class:`~fjr_mj.scenario.Loaded`, has no ``calibrate``)."""
+    res = scenario.resolution
     plan = res.calibration
     if plan is None:
         return []
@@ -408,11 +414,6 @@ def _cache_key(spec: Any, metric: str, target: float, tol: float) -> Any:
     return key
 
 
-_CACHE: dict[Any, Calibrated] = {}
-#: key text (:func:`_key_text`) -> record, of calibrations found in an output folder
-_KNOWN: dict[str, dict[str, Any]] = {}
-
-
 def _key_text(key: Any) -> str:
     """A calibration's inputs as a stable hash (16 hex digits), fjr_mj's version included."""
     from fjr_mj.runhash import content_hash
@@ -420,57 +421,85 @@ def _key_text(key: Any) -> str:
     return content_hash("calibration", key)
 
 
-def remember(entries: Mapping[str, Any]) -> None:
-    """Take calibrations recorded by :func:`records` (an output folder keeps them): a later
-    :func:`calibrate` whose inputs hash the same rebuilds the settings from the record (its
-    knob and scale) instead of searching again. Entries that do not fit are ignored there."""
-    for k, rec in entries.items():
-        if isinstance(k, str) and isinstance(rec, dict):
-            _KNOWN[k] = rec
+# --------------------------------------------------------------------------------------------
+# The store
+# --------------------------------------------------------------------------------------------
+
+#: The store's file in an output folder's state folder: ``DIR/.fjr_mj/calibration.json``.
+CALIBRATION_FILE = "calibration.json"
 
 
-def records(scenario: Any) -> dict[str, dict[str, Any]]:
-    """The calibrations of ``scenario`` this process holds (after :func:`calibrate`), as
-    ``{key hash: record}`` for :func:`remember`."""
-    res = scenario.resolved()
-    plan: CalibrationPlan | None = res.calibration
-    if plan is None:
-        return {}
-    out = {}
-    for key in _plan_keys(scenario, res, plan).values():
-        if key is not None and key in _CACHE:
-            out[_key_text(key)] = json.loads(json.dumps(_CACHE[key].record, allow_nan=False))
-    return out
+class CalibrationStore:
+    """Calibrations, by the hash of their inputs: ``{key hash: record}``.
+
+    :func:`calibrate` looks a controller's calibration up here before searching (a record is
+    turned back into settings by its knob and scale, and used only when its knob gives back
+    the recorded value), and puts what it finds here. One store shared by several calls in a
+    process searches each calibration once; one :meth:`load`-ed from an output folder gives
+    ``--resume`` the calibrations of the run before.
+    """
+
+    def __init__(self, entries: dict[str, dict[str, Any]] | None = None) -> None:
+        self._entries: dict[str, dict[str, Any]] = {}
+        for k, rec in (entries or {}).items():
+            if isinstance(k, str) and isinstance(rec, dict):
+                self._entries[k] = rec
+        self._used: dict[str, None] = {}  # the keys asked for or found, in order
+
+    @staticmethod
+    def path(folder: str | os.PathLike[str]) -> Path:
+        """The store's file in an output folder."""
+        from fjr_mj.outdir import STATE_DIR
+
+        return Path(folder) / STATE_DIR / CALIBRATION_FILE
+
+    @classmethod
+    def load(cls, folder: str | os.PathLike[str]) -> CalibrationStore:
+        """The store an output folder keeps; empty when it has none or the file does not read
+        (the controllers are then calibrated again)."""
+        try:
+            data = json.loads(cls.path(folder).read_text("utf-8"))
+        except (OSError, ValueError):
+            return cls()
+        return cls(data if isinstance(data, dict) else {})
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        """The record kept under ``key`` (None: none); marks it as used."""
+        self._used[key] = None
+        return self._entries.get(key)
+
+    def put(self, key: str, record: dict[str, Any]) -> None:
+        """Keep a record (as JSON data) under ``key``."""
+        self._entries[key] = json.loads(json.dumps(record, allow_nan=False))
+        self._used[key] = None
+
+    def used(self) -> dict[str, dict[str, Any]]:
+        """The records asked for or found through this store, in that order: what an output
+        folder keeps of its scenario (written by :func:`fjr_mj.sweep.run_sweep`)."""
+        return {k: self._entries[k] for k in self._used if k in self._entries}
 
 
-def _plan_keys(scenario: Any, res: Any, plan: CalibrationPlan) -> dict[int, Any]:
-    by_index = {c.index: c for c in res.controllers}
-    return {
-        i: _cache_key(
-            _spec_for(scenario, res, plan, by_index[i], by_index[i].settings, 0),
-            plan.metric,
-            plan.target,
-            plan.tolerance,
-        )  # fmt: skip
-        for i in plan.indices
-    }
+# --------------------------------------------------------------------------------------------
+# The stage
+# --------------------------------------------------------------------------------------------
+
+#: Runs a batch of specs: ``run(specs) -> outcomes`` with ``status`` and ``metrics``
+#: (:func:`fjr_mj.sweep.run_batch`).
+BatchRunner = Callable[[Sequence[Any]], Sequence[Any]]
 
 
-def _spec_for(scenario: Any, res: Any, plan: CalibrationPlan, ctrl: Any, settings: Any,
+def _spec_for(loaded: Any, model: Any, plan: CalibrationPlan, ctrl: Any, settings: Any,
               k: int) -> Any:  # fmt: skip
-    """The calibration run of one controller with ``settings`` (the k-th of its batch)."""
-    from fjr_mj.scenario.expand import RunSpec
-
-    return RunSpec(
-        id=f"calibrate-{ctrl.label}-{k:03d}", index=k, scenario=res.name,
-        n_links=scenario.n_links, preset=scenario.model.preset, nominal=res.nominal,
-        plant=res.nominal, applied_set=tuple(scenario.overrides.items()), applied_scale=(),
+    """The calibration run of one controller with ``settings`` (the k-th of its batch):
+    ``model``, any expanded run of the scenario, at the plan's reference and start, on the
+    nominal plant."""
+    res = loaded.resolution
+    return dataclasses.replace(
+        model, id=f"calibrate-{ctrl.label}-{k:03d}", index=k, plant=res.nominal,
+        applied_set=tuple(loaded.scenario.overrides.items()), applied_scale=(),
         mc_sample=None, mc_scale=(), controller_type=ctrl.type, controller_label=ctrl.label,
         controller_settings=settings, reference=plan.reference,
-        initial_q_rad=plan.initial_q_rad, disturbances=res.disturbances,
-        duration_s=scenario.duration_s, timestep_s=scenario.timestep_s,
-        control_dt_s=scenario.control_dt_s, integrator=scenario.integrator,
-        seed=scenario.seed,
+        initial_q_rad=plan.initial_q_rad, seed=loaded.scenario.seed, calibration=None,
     )  # fmt: skip
 
 
@@ -490,56 +519,23 @@ def _rebuilt(ctrl: Any, record: dict[str, Any], res: Any, control_dt: float) -> 
     return Calibrated(settings=settings, record=dict(record))
 
 
-def calibrate(scenario: Any) -> dict[int, Calibrated]:
-    """Calibrate the scenario's controllers (docs/design.md, 'Matched-effort calibration').
+@dataclass
+class _Job:
+    """The searches of one calibration: by ``controllers[i]`` index."""
 
-    Returns:
-        ``controllers[i]`` index -> :class:`Calibrated`, for the controllers calibrated.
+    loaded: Any
+    model: Any
+    plan: CalibrationPlan
+    searches: dict[int, _Search]
+    keys: dict[int, str | None]
+    evaluations: dict[int, int]
 
-    Raises:
-        ScenarioError: at ``calibrate.target``: the target is out of a knob's reach, the
-            metric is not monotone, or the search did not converge.
-    """
-    from fjr_mj.scenario.problems import Problems
-    from fjr_mj.sweep import run_batch
-
-    res = scenario.resolved()
-    plan: CalibrationPlan | None = res.calibration
-    if plan is None:
-        return {}
-    problems = Problems(scenario.source, scenario.positions)
-    by_index = {c.index: c for c in res.controllers}
-
-    def spec_for(ctrl: Any, settings: Any, k: int) -> Any:
-        return _spec_for(scenario, res, plan, ctrl, settings, k)
-
-    out: dict[int, Calibrated] = {}
-    searches: dict[int, _Search] = {}
-    keys: dict[int, Any] = {}
-    for i, key in _plan_keys(scenario, res, plan).items():
-        ctrl = by_index[i]
-        if key is not None and key in _CACHE:
-            out[i] = _CACHE[key]
-            continue
-        known = _KNOWN.get(_key_text(key)) if key is not None else None
-        cal = _rebuilt(ctrl, known, res, scenario.control_dt_s) if known is not None else None
-        if cal is not None:
-            out[i] = _CACHE[key] = cal
-            continue
-        knob = knob_for(ctrl.type, ctrl.settings)
-        assert knob is not None  # resolve checked it
-        base = knob.base(ctrl.settings, res.nominal, scenario.control_dt_s)
-        searches[i] = _Search(ctrl.label, knob, base, ctrl.settings, plan.target, plan.tolerance)
-        keys[i] = key
-
-    pending = {i: [0.0] for i in searches}
-    evaluations = dict.fromkeys(searches, 0)
-    best: dict[int, float] = {}
-    failed: list[str] = []
-    while pending:
+    def round(self, pending: dict[int, list[float]], run: BatchRunner) -> None:
+        """Run the candidates ``pending`` as one batch; their metrics become search points."""
+        by_index = {c.index: c for c in self.loaded.resolution.controllers}
         batch: list[tuple[int, float, Any]] = []
         for i, xs in pending.items():
-            srch = searches[i]
+            srch = self.searches[i]
             srch.rounds += 1
             for x in xs:
                 try:
@@ -547,51 +543,50 @@ def calibrate(scenario: Any) -> dict[int, Calibrated]:
                 except Exception:  # settings the knob cannot make: as a failed run
                     srch.points[x] = None
                     continue
-                batch.append((i, x, spec_for(by_index[i], settings, len(batch))))
-        outcomes = run_batch([b[2] for b in batch]) if batch else []
+                spec = _spec_for(self.loaded, self.model, self.plan, by_index[i], settings,
+                                 len(batch))  # fmt: skip
+                batch.append((i, x, spec))
+        outcomes = run([b[2] for b in batch]) if batch else []
         for (i, x, _), o in zip(batch, outcomes, strict=True):
             m = None
             if o.status == "completed" and o.metrics is not None:
-                v = o.metrics.get(plan.metric)
+                v = o.metrics.get(self.plan.metric)
                 m = float(v) if v is not None and math.isfinite(v) else None
-            searches[i].points[x] = m
-            evaluations[i] += 1
-        nxt: dict[int, list[float]] = {}
-        for i in pending:
-            srch = searches[i]
-            try:
-                x_best = srch.best()
-                if x_best is not None:
-                    best[i] = x_best
-                    continue
-                if srch.rounds >= MAX_ROUNDS:
-                    pts, _, _ = srch.branch()
-                    near = min((m for _, m in pts), key=lambda m: abs(m - plan.target))
-                    below = [(x, m) for x, m in pts if m < plan.target]
-                    above = [(x, m) for x, m in pts if m > plan.target]
-                    jump = ""
-                    if below and above:
-                        (xa, ma), (xb, mb) = below[-1], above[0]
-                        jump = (
-                            f"; it jumps from {_fmt(ma)} to {_fmt(mb)} between "
-                            f"× {srch.factor(xa):.6g} and × {srch.factor(xb):.6g}"
-                        )
-                    raise _Unreachable(
-                        f"controller {srch.label!r}: no {plan.metric} within "
-                        f"{100 * plan.tolerance:g} % of {plan.target:g} after {MAX_ROUNDS} "
-                        f"rounds (nearest {_fmt(near)}{jump})"
-                    )
-                nxt[i] = srch.next_candidates(plan.metric)
-            except _Unreachable as e:
-                failed.append(str(e))
-        pending = nxt
-    if failed:
-        for msg in failed:
-            problems.add(("calibrate", "target"), msg)
-        problems.raise_if_any()
+            self.searches[i].points[x] = m
+            self.evaluations[i] += 1
 
-    for i, srch in searches.items():
-        x = best[i]
+    def next(self, i: int) -> list[float] | None:
+        """Search i's next candidates; None when it is on target.
+
+        Raises:
+            _Unreachable: it cannot get there.
+        """
+        srch, plan = self.searches[i], self.plan
+        if srch.best() is not None:
+            return None
+        if srch.rounds < MAX_ROUNDS:
+            return srch.next_candidates(plan.metric)
+        pts, _, _ = srch.branch()
+        near = min((m for _, m in pts), key=lambda m: abs(m - plan.target))
+        below = [(x, m) for x, m in pts if m < plan.target]
+        above = [(x, m) for x, m in pts if m > plan.target]
+        jump = ""
+        if below and above:
+            (xa, ma), (xb, mb) = below[-1], above[0]
+            jump = (
+                f"; it jumps from {_fmt(ma)} to {_fmt(mb)} between "
+                f"× {srch.factor(xa):.6g} and × {srch.factor(xb):.6g}"
+            )
+        raise _Unreachable(
+            f"controller {srch.label!r}: no {plan.metric} within {100 * plan.tolerance:g} % of "
+            f"{plan.target:g} after {MAX_ROUNDS} rounds (nearest {_fmt(near)}{jump})"
+        )
+
+    def found(self, i: int) -> Calibrated:
+        """Search i's result (after it is on target) and its record."""
+        srch, plan = self.searches[i], self.plan
+        x = srch.best()
+        assert x is not None
         settings = srch.settings_at(x)
         record = {
             "metric": plan.metric,
@@ -603,11 +598,105 @@ def calibrate(scenario: Any) -> dict[int, Calibrated]:
             "scale": srch.factor(x),
             "base": _jsonable_value(srch.base),
             "iterations": srch.rounds,
-            "evaluations": evaluations[i],
+            "evaluations": self.evaluations[i],
             "on": plan.on_meta,
         }
-        cal = Calibrated(settings=settings, record=record)
-        out[i] = cal
-        if keys[i] is not None:
-            _CACHE[keys[i]] = cal
+        return Calibrated(settings=settings, record=record)
+
+
+def _job(loaded: Any, model: Any, plan: CalibrationPlan, store: CalibrationStore,
+         out: dict[int, Calibrated]) -> _Job:  # fmt: skip
+    """The searches to make: the controllers whose calibration ``store`` does not hold (those
+    it holds go into ``out``)."""
+    res = loaded.resolution
+    dt = loaded.scenario.control_dt_s
+    job = _Job(loaded, model, plan, {}, {}, {})
+    for ctrl in (c for c in res.controllers if c.index in plan.indices):
+        key = _cache_key(_spec_for(loaded, model, plan, ctrl, ctrl.settings, 0),
+                         plan.metric, plan.target, plan.tolerance)  # fmt: skip
+        text = _key_text(key) if key is not None else None
+        known = store.get(text) if text is not None else None
+        cal = _rebuilt(ctrl, known, res, dt) if known is not None else None
+        if cal is not None:
+            out[ctrl.index] = cal
+            continue
+        knob = knob_for(ctrl.type, ctrl.settings)
+        assert knob is not None  # resolve checked it
+        base = knob.base(ctrl.settings, res.nominal, dt)
+        job.searches[ctrl.index] = _Search(ctrl.label, knob, base, ctrl.settings, plan.target,
+                                           plan.tolerance)  # fmt: skip
+        job.keys[ctrl.index] = text
+        job.evaluations[ctrl.index] = 0
+    return job
+
+
+def calibrate_controllers(
+    loaded: Any, model: Any, store: CalibrationStore, *, run: BatchRunner
+) -> dict[int, Calibrated]:
+    """Calibrate the scenario's controllers (docs/design.md, 'Matched-effort calibration').
+
+    Args:
+        loaded: the :class:`~fjr_mj.scenario.Loaded` scenario.
+        model: one of its expanded runs (the calibration runs are made from it).
+        store: calibrations known (used instead of searching) and found (put there).
+        run: runs a batch of specs (:func:`fjr_mj.sweep.run_batch`).
+
+    Returns:
+        ``controllers[i]`` index -> :class:`Calibrated`, for the controllers calibrated.
+
+    Raises:
+        ScenarioError: at ``calibrate.target``: the target is out of a knob's reach, the
+            metric is not monotone, or the search did not converge.
+    """
+    plan: CalibrationPlan | None = loaded.resolution.calibration
+    if plan is None:
+        return {}
+    out: dict[int, Calibrated] = {}
+    job = _job(loaded, model, plan, store, out)
+    pending = {i: [0.0] for i in job.searches}
+    failed: list[str] = []
+    while pending:
+        job.round(pending, run)
+        nxt: dict[int, list[float]] = {}
+        for i in pending:
+            try:
+                xs = job.next(i)
+            except _Unreachable as e:
+                failed.append(str(e))
+                continue
+            if xs is not None:
+                nxt[i] = xs
+        pending = nxt
+    if failed:
+        problems = loaded.problems()
+        for msg in failed:
+            problems.add(("calibrate", "target"), msg)
+        problems.raise_if_any()
+    for i in job.searches:
+        out[i] = job.found(i)
+        if job.keys[i] is not None:
+            store.put(job.keys[i], out[i].record)  # type: ignore[arg-type]
+    return dict(sorted(out.items()))
+
+
+def calibrate(
+    loaded: Any, specs: Sequence[Any], store: CalibrationStore | None = None, *,
+    run: BatchRunner,
+) -> list[Any]:  # fmt: skip
+    """The calibration stage: the expanded runs ``specs`` of ``loaded`` with each calibrated
+    controller's settings replaced by the calibrated ones and its record attached
+    (``RunSpec.calibration``); the others as they are. Without ``calibrate`` in the scenario:
+    ``specs`` unchanged. Arguments and errors: :func:`calibrate_controllers`.
+    """
+    specs = list(specs)
+    if loaded.resolution.calibration is None or not specs:
+        return specs
+    found = calibrate_controllers(loaded, specs[0], store or CalibrationStore(), run=run)
+    index = {c.label: c.index for c in loaded.resolution.controllers}
+    out = []
+    for s in specs:
+        cal = found.get(index[s.controller_label])
+        if cal is not None:
+            s = dataclasses.replace(s, controller_settings=cal.settings, calibration=cal.record)
+        out.append(s)
     return out

@@ -223,21 +223,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_BAD_INPUT  # pragma: no cover
 
 
-def _load(name: str, duration: float | None = None, resume_from: str | None = None):
-    """The scenario and its runs; ``resume_from``: a folder whose calibrations to reuse."""
-    from fjr_mj.scenario import expand, load_scenario, with_duration
-
-    scn = load_scenario(name)
-    if duration is not None:
-        scn = with_duration(scn, duration)
-    if resume_from is not None:
-        from fjr_mj.calibration import remember
-        from fjr_mj.sweep import known_calibrations
-
-        remember(known_calibrations(resume_from))
-    return scn, expand(scn)
-
-
 def view_model(target: str, run_id: str | None = None) -> tuple[Any, Any, str]:
     """The (MjModel, MjData, description) ``fjr-mj view`` shows.
 
@@ -265,10 +250,12 @@ def view_model(target: str, run_id: str | None = None) -> tuple[Any, Any, str]:
         except ValueError as e:
             raise ScenarioError(f"{path}: MuJoCo cannot load it: {e}") from None
         return model, mujoco.MjData(model), f"{path} ({model.nplugin} friction instance(s))"
+    from fjr_mj import workflow
     from fjr_mj.model import ModelIndex, build_model
     from fjr_mj.simulator import static_equilibrium
 
-    scn, specs = _load(target)
+    scn = workflow.load(target)
+    specs = workflow.plan(scn)  # the plants and starts; nothing simulated, nothing calibrated
     if run_id is None:
         spec = specs[0]
     else:
@@ -285,7 +272,7 @@ def view_model(target: str, run_id: str | None = None) -> tuple[Any, Any, str]:
     data.qpos[idx.link_qpos] = q0
     data.qpos[idx.motor_qpos] = static_equilibrium(plant, q0)
     mujoco.mj_forward(model, data)
-    return model, data, f"scenario {scn.resolved().name!r}, run {spec.id}"
+    return model, data, f"scenario {scn.name!r}, run {spec.id}"
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -306,13 +293,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from fjr_mj import workflow
     from fjr_mj.calibration import describe
-    from fjr_mj.scenario import expand, load_scenario
 
-    scn = load_scenario(args.scenario)
-    specs = expand(scn, calibrate=False)  # calibration simulates: check only says what it does
-    name = scn.resolved().name
-    print(f"{scn.source}: scenario {name!r} is valid: {len(specs)} run(s)")
+    scn = workflow.load(args.scenario)
+    specs = workflow.plan(scn)  # calibration simulates: check only says what it would do
+    print(f"{scn.source}: scenario {scn.name!r} is valid: {len(specs)} run(s)")
     for line in describe(scn):
         print(line)
     for s in specs:
@@ -324,51 +310,44 @@ def _cmd_check(args: argparse.Namespace) -> int:
 STDERR_RUNS = 10
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from fjr_mj.executors import open_executor, parse_executor
-    from fjr_mj.sweep import FAILED, NOT_RUN, format_table, run_sweep
-
-    def bad(msg: str) -> int:
-        print(f"error: {msg}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-
+def _run_args_problem(args: argparse.Namespace) -> str | None:
+    """What is wrong with ``fjr-mj run``'s options (None: nothing)."""
     if args.workers is not None and args.workers < 1:
-        return bad(f"--workers: expected a positive number, got {args.workers}")
+        return f"--workers: expected a positive number, got {args.workers}"
     if args.batch_size is not None and args.batch_size < 1:
-        return bad(f"--batch-size: expected a positive number of runs, got {args.batch_size}")
+        return f"--batch-size: expected a positive number of runs, got {args.batch_size}"
     if args.max_series_runs is not None and args.max_series_runs < 0:
-        return bad(f"--max-series-runs: expected a number >= 0, got {args.max_series_runs}")
+        return f"--max-series-runs: expected a number >= 0, got {args.max_series_runs}"
     if args.duration is not None and not args.duration > 0:
-        return bad(f"--duration: expected a positive number of seconds, got {args.duration}")
+        return f"--duration: expected a positive number of seconds, got {args.duration}"
     if args.resume and args.overwrite:
-        return bad("--resume and --overwrite exclude each other")
+        return "--resume and --overwrite exclude each other"
     if args.executor is not None and args.workers is not None:
-        return bad("--workers is for local processes; with --executor use dask-local:N")
-    dask = parse_executor(args.executor) if args.executor is not None else None
-    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
-    name = scn.resolved().name
-    from fjr_mj.calibration import records
+        return "--workers is for local processes; with --executor use dask-local:N"
+    return None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from fjr_mj import workflow
+    from fjr_mj.calibration import CalibrationStore
+    from fjr_mj.executors import open_executor, parse_executor
     from fjr_mj.scenario import validate_out_path
+    from fjr_mj.sweep import default_workers, format_table
 
+    problem = _run_args_problem(args)
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    dask = parse_executor(args.executor) if args.executor is not None else None
+    scn = workflow.load(args.scenario, duration_s=args.duration)
+    store = CalibrationStore.load(args.out) if args.resume else CalibrationStore()
+    context = workflow.Context(store)
+    specs = workflow.prepare(scn, context)
     out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
-    from fjr_mj.pool import usable_cpus
-    from fjr_mj.sweep import default_workers
-
     workers = args.workers if args.workers is not None else default_workers(specs)
     if not args.quiet:
-        if dask is not None:
-            where = dask.label
-        elif workers > 1:
-            where = f"{workers} processes"
-        else:
-            where = f"{usable_cpus()} thread(s)"
-        print(
-            f"scenario {name!r}: {len(specs)} run(s), {scn.duration_s:g} s each, "
-            f"stepped as batches on {where}",
-            file=sys.stderr,
-        )
+        _say_where(scn, specs, dask, workers)
     common = dict(
-        calibrations=records(scn),
         resume=args.resume,
         overwrite=args.overwrite,
         batch_size=args.batch_size,
@@ -377,14 +356,40 @@ def _cmd_run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     if dask is None:
-        res = run_sweep(name, specs, out, workers=workers, **common)
+        res = workflow.run(scn, specs, out, context, workers=workers, **common)
     else:
         with open_executor(dask) as (executor, n, threads):
-            res = run_sweep(
-                name, specs, out, executor=executor, workers=n, nthread=threads, **common
+            res = workflow.run(
+                scn, specs, out, context, executor=executor, workers=n, nthread=threads, **common
             )
     if not args.quiet:
         print(format_table(res.records))
+    _say_outcome(args, res, out, len(specs))
+    return res.exit_status
+
+
+def _say_where(scn: Any, specs: Sequence[Any], dask: Any, workers: int) -> None:
+    """The line ``fjr-mj run`` starts with: how many runs, on what."""
+    from fjr_mj.pool import usable_cpus
+
+    if dask is not None:
+        where = dask.label
+    elif workers > 1:
+        where = f"{workers} processes"
+    else:
+        where = f"{usable_cpus()} thread(s)"
+    print(
+        f"scenario {scn.name!r}: {len(specs)} run(s), {scn.duration_s:g} s each, "
+        f"stepped as batches on {where}",
+        file=sys.stderr,
+    )
+
+
+def _say_outcome(args: argparse.Namespace, res: Any, out: Path, n_specs: int) -> None:
+    """What ``fjr-mj run`` reports on stderr at the end: failures, diverged runs, and what is
+    left to do."""
+    from fjr_mj.sweep import FAILED, NOT_RUN
+
     _report_runs(res.records, FAILED, "FAILED (internal error)")
     _report_runs(res.records, "diverged", "diverged")
     if res.failures:
@@ -397,13 +402,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     again = f"fjr-mj run {args.scenario} --out {out} --resume"
     if res.state == "interrupted":
         print(
-            f"interrupted: {len(specs) - len(not_run)} of {len(specs)} run(s) in {out}, "
+            f"interrupted: {n_specs - len(not_run)} of {n_specs} run(s) in {out}, "
             f"{len(not_run)} not run; continue with: {again}",
             file=sys.stderr,
         )
     elif res.state == "write_failed":
         print(
-            f"error: --out {out}: {res.error}; kept the {len(specs) - len(not_run)} run(s) "
+            f"error: --out {out}: {res.error}; kept the {n_specs - len(not_run)} run(s) "
             f"written; free some room, then: {again}",
             file=sys.stderr,
         )
@@ -416,7 +421,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         kept = f" ({res.kept} kept from before, {res.simulated} simulated)" if res.kept else ""
         extra = "" if args.no_recording else f"; view: rerun {out / 'recording.rrd'}"
         print(f"wrote {out} in {res.wall_s:.1f} s{kept}{extra}", file=sys.stderr)
-    return res.exit_status
 
 
 def _report_runs(records: Sequence[Any], status: str, label: str) -> None:

@@ -1214,8 +1214,8 @@ def reproduce(
         ScenarioError: a scenario does not load (a calibration that fails only marks its
             scenario not run).
     """
+    from fjr_mj import workflow
     from fjr_mj.errors import ScenarioError
-    from fjr_mj.scenario import expand, load_scenario
     from fjr_mj.sweep import default_workers, run_all, write_outputs
 
     say = log or (lambda s: None)
@@ -1224,17 +1224,17 @@ def reproduce(
     if studies is None:
         studies = [s[0] for s in STUDIES] if scenarios is None else []
     t0 = time.perf_counter()
-    loaded = []
+    loaded, context = [], workflow.Context()  # one calibration store for all scenarios
     not_run: list[str] = []
     for name in names:
-        scn = load_scenario(name)
+        scn = workflow.load(name)
         if quick:
             scn = quick_scenario(scn, horizon_s=quick_s)
         folder = folder_name(name)
         if scn.calibrate is not None:
             say(f"reproduce: calibrating {folder}")
         try:
-            specs = expand(scn)
+            specs = workflow.prepare(scn, context)
         except ScenarioError as e:
             if scn.calibrate is None:
                 raise

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from fjr_mj.calibration import CALIBRATION_FILE
 from fjr_mj.metrics import compute_metrics
 from fjr_mj.outdir import (
     OutputFolder,
@@ -84,8 +85,6 @@ __all__ = [
     "write_outputs",
     "estimate_bytes",
     "run_sweep",
-    "run_scenario",
-    "known_calibrations",
     "CALIBRATION_FILE",
 ]
 
@@ -1082,23 +1081,6 @@ def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
     ]
 
 
-#: The calibrations of a folder's scenario, in its state folder (``.fjr_mj/``):
-#: ``{key hash: record}`` (:func:`fjr_mj.calibration.records`).
-CALIBRATION_FILE = "calibration.json"
-
-
-def known_calibrations(out_dir: str | Path) -> dict[str, Any]:
-    """The calibrations a folder keeps (:data:`CALIBRATION_FILE`); {} when it has none or the
-    file does not read (the controllers are then calibrated again)."""
-    from fjr_mj.outdir import STATE_DIR
-
-    try:
-        data = json.loads((Path(out_dir) / STATE_DIR / CALIBRATION_FILE).read_text("utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def run_sweep(
     name: str,
     specs: Sequence[RunSpec],
@@ -1137,9 +1119,9 @@ def run_sweep(
         progress: a tqdm bar on a TTY.
         signals: in the main thread, turn SIGINT and SIGTERM into a clean stop (finished
             runs kept, the summary written) followed by ``state == "interrupted"``.
-        calibrations: the scenario's calibrations (:func:`fjr_mj.calibration.records`),
-            kept in the folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse
-            (:func:`known_calibrations`).
+        calibrations: the scenario's calibrations (``CalibrationStore.used()``), kept in the
+            folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse
+            (:meth:`fjr_mj.calibration.CalibrationStore.load`).
 
     Returns:
         A :class:`SweepResult` (interrupts and write failures are reported there, not raised).
@@ -1226,61 +1208,3 @@ def run_sweep(
         result.failures = writer.failures
     result.wall_s = time.perf_counter() - t0
     return result
-
-
-def run_scenario(
-    scenario: Any,
-    *,
-    out_dir: str | Path | None = None,
-    workers: int | None = None,
-    executor: cf.Executor | None = None,
-    duration_s: float | None = None,
-    recording: bool = True,
-    progress: bool = True,
-    resume: bool = False,
-    overwrite: bool = False,
-) -> list[Any]:
-    """Load (a path or built-in name, or a parsed Scenario), expand, run, and optionally write.
-
-    The Python face of ``fjr-mj run``: ``run_scenario("examples/step_pd", out_dir="out")``.
-
-    Args:
-        scenario: a file path, a built-in name, or a :class:`~fjr_mj.scenario.Scenario`.
-        out_dir: where to write the outputs, as :func:`run_sweep` does (None: write nothing,
-            return every outcome with its arrays).
-        workers, executor, progress: as :func:`run_all`.
-        duration_s: override the scenario's duration (later impacts are dropped).
-        recording: write ``recording.rrd`` with the other outputs.
-        resume, overwrite: as :func:`run_sweep`.
-
-    Returns:
-        Without ``out_dir``: one RunOutcome per run. With it: one :class:`RunRecord` per run
-        (status, reason, metrics; the arrays are in the npz files).
-
-    Raises:
-        ScenarioError: bad input (before anything runs).
-        OutputError: the folder cannot be used (before anything runs).
-        Interrupted: SIGINT or SIGTERM stopped it (the finished runs are written).
-        OutputWriteError: writing failed part way (what was written is kept).
-    """
-    from fjr_mj.calibration import records, remember
-    from fjr_mj.scenario import Scenario, expand, load_scenario, with_duration
-
-    scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if duration_s is not None:
-        scn = with_duration(scn, duration_s)
-    if resume and out_dir is not None:
-        remember(known_calibrations(out_dir))
-    specs = expand(scn)
-    if out_dir is None:
-        return run_all(specs, executor=executor, workers=workers, progress=progress)
-    res = run_sweep(
-        scn.resolved().name, specs, out_dir, resume=resume, overwrite=overwrite,
-        executor=executor, workers=workers, recording=recording, progress=progress,
-        calibrations=records(scn),
-    )  # fmt: skip
-    if res.state == "interrupted":
-        raise Interrupted(res.signum or signal.SIGINT)
-    if res.state == "write_failed":
-        raise OutputWriteError(Path(out_dir), OSError(res.error))
-    return res.records

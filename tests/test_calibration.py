@@ -18,8 +18,9 @@ import pytest
 import fjr_mj.calibration as cal
 from fjr_mj.cli import main
 from fjr_mj.errors import ScenarioError
-from fjr_mj.scenario import expand, load_scenario
+from fjr_mj.scenario import load_scenario
 from fjr_mj.sweep import run_all, write_outputs
+from fjr_mj.workflow import prepare as expand  # the runs, calibrated
 
 ALL_FIVE = """\
 model: {links: 1, preset: paper_sec6}
@@ -42,15 +43,6 @@ def _scenario(tmp_path: Path, text: str, name: str = "s.yaml"):
     path = tmp_path / name
     path.write_text(text, encoding="utf-8")
     return load_scenario(path)
-
-
-@pytest.fixture(autouse=True)
-def _no_cache():
-    cal._CACHE.clear()
-    cal._KNOWN.clear()
-    yield
-    cal._CACHE.clear()
-    cal._KNOWN.clear()
 
 
 def test_every_controller_hits_the_target_within_the_tolerance(tmp_path):
@@ -131,6 +123,7 @@ def test_check_says_what_will_be_calibrated_without_simulating(tmp_path, capsys,
         raise AssertionError("check must not calibrate")
 
     monkeypatch.setattr(cal, "calibrate", boom)
+    monkeypatch.setattr(cal, "calibrate_controllers", boom)
     assert main(["check", str(path)]) == 0
     out = capsys.readouterr().out
     assert "10 run(s)" in out
@@ -213,8 +206,9 @@ calibrate: {metric: peak_voltage_V, target: TARGET, on: {target_deg: 90}, tolera
 """
 
 
-def _fake(monkeypatch, f):
-    """Replace the simulations: a pd run's peak voltage is f(kp / 10); None: it diverged."""
+def _fake(f):
+    """Replace the simulations: a pd run's peak voltage is f(kp / 10); None: it diverged.
+    Returns the batch sizes it was called with, and ``calibrate(scenario, store=None)`` on it."""
     calls: list[int] = []
 
     def run_batch(specs, **kw):
@@ -226,10 +220,13 @@ def _fake(monkeypatch, f):
                        _Outcome("completed", {"peak_voltage_V": m}))  # fmt: skip
         return out
 
-    import fjr_mj.sweep
+    def calibrate(scn, store=None):
+        from fjr_mj.scenario import expand as plain
 
-    monkeypatch.setattr(fjr_mj.sweep, "run_batch", run_batch)
-    return calls
+        store = store if store is not None else cal.CalibrationStore()
+        return cal.calibrate_controllers(scn, plain(scn)[0], store, run=run_batch)
+
+    return calls, calibrate
 
 
 def _pd(tmp_path, target, tol=0.01):
@@ -240,8 +237,8 @@ def _pd(tmp_path, target, tol=0.01):
 @pytest.mark.parametrize("target", [0.37, 3.7, 37.0, 370.0, 3700.0])
 @pytest.mark.parametrize("tol", [0.01, 1e-4])
 def test_the_search_brackets_then_bisects_to_the_tolerance(tmp_path, monkeypatch, target, tol):
-    calls = _fake(monkeypatch, lambda s: 12.0 * s**1.7 + 0.3 * math.sin(s))
-    (res,) = cal.calibrate(_pd(tmp_path, target, tol)).values()
+    calls, calibrate = _fake(lambda s: 12.0 * s**1.7 + 0.3 * math.sin(s))
+    (res,) = calibrate(_pd(tmp_path, target, tol)).values()
     rec = res.record
     assert abs(rec["achieved"] - target) <= tol * target
     s = rec["scale"]
@@ -252,42 +249,48 @@ def test_the_search_brackets_then_bisects_to_the_tolerance(tmp_path, monkeypatch
 
 
 def test_the_search_stops_at_the_scenarios_own_setting_when_it_is_on_target(tmp_path, monkeypatch):
-    _fake(monkeypatch, lambda s: 50.0 * s)
-    (res,) = cal.calibrate(_pd(tmp_path, 50.2)).values()
+    _, calibrate = _fake(lambda s: 50.0 * s)
+    (res,) = calibrate(_pd(tmp_path, 50.2)).values()
     assert res.record["scale"] == 1.0 and res.record["iterations"] == 1
 
 
 def test_a_diverging_run_closes_the_range_on_its_side(tmp_path, monkeypatch):
     # effort rises with the gain; beyond ×3 the loop diverges; 100 V needs ×2
-    _fake(monkeypatch, lambda s: None if s > 3.0 else 50.0 * s)
-    (res,) = cal.calibrate(_pd(tmp_path, 100.0)).values()
+    _, calibrate = _fake(lambda s: None if s > 3.0 else 50.0 * s)
+    (res,) = calibrate(_pd(tmp_path, 100.0)).values()
     assert abs(res.record["achieved"] - 100.0) <= 1.0
     with pytest.raises(ScenarioError, match="the run diverges at ×"):
-        cal.calibrate(_pd(tmp_path, 400.0))
+        calibrate(_pd(tmp_path, 400.0))
 
 
 def test_a_plateau_out_of_reach_is_unreachable(tmp_path, monkeypatch):
     # a voltage limit: the peak never exceeds 24 V
-    _fake(monkeypatch, lambda s: min(24.0, 10.0 * s))
+    _, calibrate = _fake(lambda s: min(24.0, 10.0 * s))
     with pytest.raises(ScenarioError, match="cannot reach peak_voltage_V = 30 .* gives .* to 24"):
-        cal.calibrate(_pd(tmp_path, 30.0))
-    (res,) = cal.calibrate(_pd(tmp_path, 23.5)).values()
+        calibrate(_pd(tmp_path, 30.0))
+    (res,) = calibrate(_pd(tmp_path, 23.5)).values()
     assert res.record["achieved"] < 24.0
 
 
-def test_a_calibration_is_cached_per_process(tmp_path, monkeypatch):
-    calls = _fake(monkeypatch, lambda s: 50.0 * s)
+def test_a_store_passed_again_searches_nothing_again(tmp_path):
+    calls, calibrate = _fake(lambda s: 50.0 * s)
     scn = _pd(tmp_path, 80.0)
-    first = cal.calibrate(scn)
+    store = cal.CalibrationStore()
+    first = calibrate(scn, store)
     n = len(calls)
-    assert cal.calibrate(scn) == first and len(calls) == n
+    assert n > 0 and len(store.used()) == 1
+    again = calibrate(scn, store)  # rebuilt from the record: the same settings, no run
+    assert len(calls) == n
+    assert again[0].settings == first[0].settings
+    assert json.dumps(again[0].record) == json.dumps(store.used().popitem()[1])
+    assert calibrate(scn) is not None and len(calls) > n  # a fresh store searches again
 
 
 def test_a_metric_that_jumps_over_the_target_fails_after_the_last_round(tmp_path, monkeypatch):
     # e.g. an impact's response reaching a voltage limit above some gain: no value near 20
-    _fake(monkeypatch, lambda s: 10.0 * s if s < 1.5 else 24.0)
+    _, calibrate = _fake(lambda s: 10.0 * s if s < 1.5 else 24.0)
     with pytest.raises(ScenarioError, match=r"after 12 rounds \(nearest .* it jumps from 1"):
-        cal.calibrate(_pd(tmp_path, 20.0))
+        calibrate(_pd(tmp_path, 20.0))
 
 
 TWO_CALIBRATED = """\
@@ -324,12 +327,9 @@ def test_resume_takes_the_calibration_the_folder_keeps(tmp_path, monkeypatch):
         return real(specs, **kw)
 
     monkeypatch.setattr(sweep, "run_batch", counting)
-    cal._CACHE.clear()  # as a new process
-    assert main(args + ["--resume"]) == 0
+    assert main(args + ["--resume"]) == 0  # its store is loaded from the folder
     assert simulated == [] and (out / "summary.json").read_bytes() == summary
 
-    cal._CACHE.clear()
-    cal._KNOWN.clear()
     bad = {k: dict(r, scale=r["scale"] * 1.5) for k, r in kept.items()}  # value != knob(scale)
     (out / ".fjr_mj" / sweep.CALIBRATION_FILE).write_text(json.dumps(bad))
     assert main(args + ["--resume"]) == 0

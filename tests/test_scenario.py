@@ -513,7 +513,27 @@ def test_defaults_and_name_from_file_stem(tmp_path):
 def test_schema_is_frozen(tmp_path):
     scn = load_scenario(_write(tmp_path, BASE))
     with pytest.raises(ValidationError, match="frozen"):
+        scn.scenario.duration_s = 3  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
         scn.duration_s = 3  # type: ignore[misc]
+
+
+def test_loading_returns_the_schema_its_resolution_and_positions(tmp_path):
+    from fjr_mj.scenario import Loaded, Scenario
+    from fjr_mj.scenario.resolve import Resolved, resolve
+
+    path = _write(tmp_path, BASE)
+    scn = load_scenario(path)
+    assert isinstance(scn, Loaded) and isinstance(scn.scenario, Scenario)
+    assert isinstance(scn.resolution, Resolved) and scn.source == str(path)
+    assert scn.positions[("duration_s",)][1] == 1  # (line, column) of the key
+    assert scn.duration_s == scn.scenario.duration_s  # the keys read through
+    # the schema object holds only the file's keys: no private (resolved) state on it
+    assert not scn.scenario.__pydantic_private__
+    assert not hasattr(scn.scenario, "resolved") and not hasattr(scn.scenario, "positions")
+    # resolving the bare schema again gives the same resolution
+    assert resolve(scn.scenario, scn.source, scn.positions) == scn.resolution
+    assert pickle.loads(pickle.dumps(scn)).resolution == scn.resolution
 
 
 def test_builtin_names_resolve():

@@ -210,7 +210,7 @@ def test_impact_disturbance_reaches_the_plant():
 
 
 def test_run_scenario_python_api(tmp_path):
-    from fjr_mj.sweep import run_scenario
+    from fjr_mj.workflow import run_scenario
 
     out = run_scenario(
         "examples/sweep_pd",

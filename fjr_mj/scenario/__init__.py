@@ -2,8 +2,9 @@
 
 A scenario file parses into the frozen, typed :class:`Scenario` (:mod:`.schema`: pydantic,
 unknown keys refused, defaults and bounds in the schema), is resolved against the physics
-(:mod:`.resolve`) and expands (:mod:`.expand`) into one :class:`RunSpec` per controller ×
-reference target × sweep point × Monte Carlo sample. Errors are
+(:mod:`.resolve`); loading returns the three together with the file's positions as a
+:class:`Loaded`, which expands (:mod:`.expand`, no simulation) into one :class:`RunSpec` per
+controller × reference target × sweep point × Monte Carlo sample. Errors are
 :class:`~fjr_mj.errors.ScenarioError`: every problem found, each with file, line, column, key
 path and what was expected (:class:`Problem`). The keys and the rules: docs/design.md, section
 'Scenario files', and the README's tour of the scenario YAML.
@@ -22,6 +23,7 @@ from fjr_mj.scenario.load import (
     read_yaml,
     with_duration,
 )
+from fjr_mj.scenario.loaded import Loaded
 from fjr_mj.scenario.paths import (
     builtin_scenarios,
     locate_scenario,
@@ -33,6 +35,7 @@ from fjr_mj.scenario.schema import MAX_CONTROL_SAMPLES, MAX_PHYSICS_STEPS, MAX_R
 
 __all__ = [
     "Scenario",
+    "Loaded",
     "RunSpec",
     "Problem",
     "INTEGRATORS",

@@ -14,7 +14,7 @@ import numpy as np
 
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import RobotParams
-from fjr_mj.scenario.problems import Problems
+from fjr_mj.scenario.loaded import Loaded, resolved
 from fjr_mj.scenario.schema import Scenario
 from fjr_mj.simulator import Impact
 
@@ -148,48 +148,51 @@ def _point_text(point: tuple[tuple[str, str, Any], ...]) -> list[str]:
     return [f"{nm}={'x' if kind == 'scale' else ''}{_fmt(v)}" for kind, nm, v in point]
 
 
-def expand(scenario: Scenario, *, calibrate: bool = True) -> list[RunSpec]:
-    """All runs: controllers × references × sweep grid × Monte Carlo samples, in that order.
+Plants = dict[tuple[int, int], tuple[RobotParams, Pairs, Pairs]]
+Point = tuple[tuple[str, str, Any], ...]
+Sample = tuple[int | None, Pairs]
 
-    Every distinct plant is built here, once, so that an inconsistent sweep point or sample
-    (e.g. I < m lc²) is reported before anything runs. A scenario with ``calibrate`` has its
-    controllers calibrated here (:func:`fjr_mj.calibration.calibrate`: simulations, cached per
-    process), unless ``calibrate`` is False (``fjr-mj check``: the runs' ids, with the
-    settings as written).
 
-    Raises:
-        ScenarioError: a sweep point or Monte Carlo sample gives invalid parameters; a
-            calibration target that cannot be reached.
-    """
-    res = scenario.resolved()
-    grid = [
+def _grid(res: Any) -> list[Point]:
+    """The sweep points: every combination of the axes' values, ``(kind, name, value)`` each."""
+    return [
         tuple((kind, name, v) for (kind, name, _), v in zip(res.sweep_axes, combo, strict=True))
         for combo in itertools.product(*(vals for _, _, vals in res.sweep_axes))
     ]
-    mc = scenario.monte_carlo
-    samples: list[tuple[int | None, Pairs]] = [(None, ())]
-    if mc is not None:
-        samples = []
-        for k in range(mc.samples):
-            rng = np.random.default_rng(np.random.SeedSequence(res.mc_seed, spawn_key=(k,)))
-            factors = res.nominal.sample_tolerances(rng, res.mc_tolerances)
-            samples.append((k, tuple(factors.items())))
 
-    problems = Problems(scenario.source, scenario.positions)
-    overrides = tuple(scenario.overrides.items())
-    plants: dict[tuple[int, int], tuple[RobotParams, Pairs, Pairs]] = {}
+
+def _samples(loaded: Loaded) -> list[Sample]:
+    """The Monte Carlo samples ``(k, per-joint factors)``; one ``(None, ())`` without."""
+    mc, res = loaded.scenario.monte_carlo, loaded.resolution
+    if mc is None:
+        return [(None, ())]
+    out: list[Sample] = []
+    for k in range(mc.samples):
+        rng = np.random.default_rng(np.random.SeedSequence(res.mc_seed, spawn_key=(k,)))
+        factors = res.nominal.sample_tolerances(rng, res.mc_tolerances)
+        out.append((k, tuple(factors.items())))
+    return out
+
+
+def _plants(loaded: Loaded, grid: list[Point], samples: list[Sample]) -> Plants:
+    """Every distinct plant, by (sweep point, sample): its parameters, what was assigned and
+    the combined scale factors.
+
+    Raises:
+        ScenarioError: a sweep point or sample gives invalid parameters (all of them).
+    """
+    problems = loaded.problems()
+    nominal = loaded.resolution.nominal
+    overrides = tuple(loaded.scenario.overrides.items())
+    plants: Plants = {}
     for g, point in enumerate(grid):
         sweep_set = tuple((nm, v) for kind, nm, v in point if kind == "set")
         sweep_scale = tuple((nm, v) for kind, nm, v in point if kind == "scale")
         for s, (k, mc_scale) in enumerate(samples):
             try:
-                p = res.nominal
-                if sweep_set:
-                    p = p.with_values(dict(sweep_set))
-                if sweep_scale:
-                    p = p.scaled(dict(sweep_scale))
-                if mc_scale:
-                    p = p.scaled(dict(mc_scale))
+                p = nominal.with_values(dict(sweep_set)) if sweep_set else nominal
+                p = p.scaled(dict(sweep_scale)) if sweep_scale else p
+                p = p.scaled(dict(mc_scale)) if mc_scale else p
             except ParameterError as e:
                 what = [f"point {{{', '.join(_point_text(point))}}}"] if point else []
                 what += [f"Monte Carlo sample {k}"] if k is not None else []
@@ -201,57 +204,49 @@ def expand(scenario: Scenario, *, calibrate: bool = True) -> list[RunSpec]:
                 scale[name] = scale.get(name, 1.0) * f
             plants[g, s] = (p, overrides + sweep_set, tuple(scale.items()))
     problems.raise_if_any()
+    return plants
 
-    cal: dict[int, Any] = {}
-    if calibrate and res.calibration is not None:
-        from fjr_mj.calibration import calibrate as _calibrate
 
-        cal = _calibrate(scenario)
+def expand(scenario: Loaded | Scenario) -> list[RunSpec]:
+    """All runs: controllers × references × sweep grid × Monte Carlo samples, in that order,
+    each with its controller's settings as the scenario writes them.
 
+    Expansion simulates nothing: a scenario's ``calibrate`` is a later stage
+    (:func:`fjr_mj.calibration.calibrate`, run by :mod:`fjr_mj.workflow`), which returns
+    these specs with calibrated settings. Every distinct plant is built here, once, so that an
+    inconsistent sweep point or sample (e.g. I < m lc²) is reported before anything runs.
+
+    Raises:
+        ScenarioError: a sweep point or Monte Carlo sample gives invalid parameters.
+    """
+    loaded = resolved(scenario)
+    scn, res = loaded.scenario, loaded.resolution
+    grid, samples = _grid(res), _samples(loaded)
+    plants = _plants(loaded, grid, samples)
     total = len(res.controllers) * len(res.references) * len(grid) * len(samples)
     width = max(3, len(str(total - 1)))
-    mc_width = max(3, len(str(mc.samples - 1))) if mc is not None else 0
+    mc_width = max(3, len(str(len(samples) - 1))) if scn.monte_carlo is not None else 0
+    cells = itertools.product(res.controllers, res.references, enumerate(grid), enumerate(samples))
     specs: list[RunSpec] = []
-    for ctrl in res.controllers:
-        settings, record = ctrl.settings, None
-        if ctrl.index in cal:
-            settings, record = cal[ctrl.index].settings, cal[ctrl.index].record
-        for ref in res.references:
-            q0 = res.initial_q_rad
-            if scenario.initial.at_reference:
-                q0 = tuple(float(v) for v in ref.sample(0.0).q)
-            for g, point in enumerate(grid):
-                for s, (k, mc_scale) in enumerate(samples):
-                    idx = len(specs)
-                    parts = [f"{idx:0{width}d}", ctrl.label, ref.label, *_point_text(point)]
-                    if k is not None:
-                        parts.append(f"mc{k:0{mc_width}d}")
-                    plant, applied_set, applied_scale = plants[g, s]
-                    specs.append(
-                        RunSpec(
-                            id=_safe("-".join(parts)),
-                            index=idx,
-                            scenario=res.name,
-                            n_links=scenario.n_links,
-                            preset=scenario.model.preset,
-                            nominal=res.nominal,
-                            plant=plant,
-                            applied_set=applied_set,
-                            applied_scale=applied_scale,
-                            mc_sample=k,
-                            mc_scale=mc_scale,
-                            controller_type=ctrl.type,
-                            controller_label=ctrl.label,
-                            controller_settings=settings,
-                            reference=ref,
-                            initial_q_rad=q0,
-                            disturbances=res.disturbances,
-                            duration_s=scenario.duration_s,
-                            timestep_s=scenario.timestep_s,
-                            control_dt_s=scenario.control_dt_s,
-                            integrator=scenario.integrator,
-                            seed=res.mc_seed,
-                            calibration=record,
-                        )
-                    )
+    for ctrl, ref, (g, point), (s, (k, mc_scale)) in cells:
+        q0 = res.initial_q_rad
+        if scn.initial.at_reference:
+            q0 = tuple(float(v) for v in ref.sample(0.0).q)
+        idx = len(specs)
+        parts = [f"{idx:0{width}d}", ctrl.label, ref.label, *_point_text(point)]
+        if k is not None:
+            parts.append(f"mc{k:0{mc_width}d}")
+        plant, applied_set, applied_scale = plants[g, s]
+        specs.append(
+            RunSpec(
+                id=_safe("-".join(parts)), index=idx, scenario=res.name, n_links=scn.n_links,
+                preset=scn.model.preset, nominal=res.nominal, plant=plant,
+                applied_set=applied_set, applied_scale=applied_scale, mc_sample=k,
+                mc_scale=mc_scale, controller_type=ctrl.type, controller_label=ctrl.label,
+                controller_settings=ctrl.settings, reference=ref, initial_q_rad=q0,
+                disturbances=res.disturbances, duration_s=scn.duration_s,
+                timestep_s=scn.timestep_s, control_dt_s=scn.control_dt_s,
+                integrator=scn.integrator, seed=res.mc_seed,
+            )
+        )  # fmt: skip
     return specs

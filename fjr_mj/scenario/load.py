@@ -24,6 +24,7 @@ from ruamel.yaml.error import MarkedYAMLError, YAMLError
 from ruamel.yaml.reader import ReaderError
 
 from fjr_mj.errors import ScenarioError
+from fjr_mj.scenario.loaded import Loaded, resolved
 from fjr_mj.scenario.paths import locate_scenario
 from fjr_mj.scenario.problems import KeyPath, Problem, Problems, show
 from fjr_mj.scenario.schema import Scenario, add_validation_errors
@@ -272,7 +273,7 @@ def parse_scenario(
     source: str = "<scenario>",
     default_name: str | None = None,
     positions: Mapping[KeyPath, tuple[int, int]] | None = None,
-) -> Scenario:
+) -> Loaded:
     """Validate and resolve scenario data (the YAML's mapping).
 
     Args:
@@ -299,11 +300,15 @@ def parse_scenario(
     problems.raise_if_any()
     if scn.name is None and default_name is not None:
         scn = scn.model_copy(update={"name": default_name})
-    return scn.with_source(source, positions)
+    return resolved(scn, source, positions)
 
 
-def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+def load_scenario(path: str | os.PathLike[str]) -> Loaded:
     """Read, validate and resolve a scenario file or built-in name (``examples/step_pd``).
+
+    Returns:
+        The :class:`~fjr_mj.scenario.loaded.Loaded` scenario: its keys, its resolution and
+        where it came from.
 
     Raises:
         ScenarioError: an unreadable or odd file, YAML syntax, schema or physics problems (all
@@ -317,7 +322,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     )
 
 
-def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
+def with_duration(scenario: Loaded, duration_s: float) -> Loaded:
     """A copy with another duration (e.g. ``--duration`` for a quick look).
 
     Disturbances at or after the new end are dropped (they would never act).
@@ -327,7 +332,7 @@ def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
     """
     data = scenario.model_dump(by_alias=True, exclude_unset=True)
     data["duration_s"] = duration_s
-    data["name"] = scenario.resolved().name
+    data["name"] = scenario.name
     if "disturbances" in data:
         data["disturbances"] = [d for d in data["disturbances"] if d["at_s"] < duration_s]
     return parse_scenario(data, source=scenario.source, positions=scenario.positions)

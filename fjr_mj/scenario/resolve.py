@@ -77,13 +77,21 @@ class Resolved:
     calibration: Any = None  # fjr_mj.calibration.CalibrationPlan, or None
 
 
-def resolve(scn: Scenario) -> Resolved:
+def resolve(
+    scn: Scenario,
+    source: str = "<scenario>",
+    positions: Mapping[tuple[Any, ...], tuple[int, int]] | None = None,
+) -> Resolved:
     """Resolve a validated scenario.
+
+    Args:
+        scn: the validated keys.
+        source, positions: the file and its keys' (line, column), for messages.
 
     Raises:
         ScenarioError: every problem found, each at its key path.
     """
-    problems = Problems(scn.source, scn.positions)
+    problems = Problems(source, positions)
     n = scn.n_links
     nominal = _overrides(scn, preset(scn.model.preset, n), problems)
 
@@ -117,7 +125,7 @@ def resolve(scn: Scenario) -> Resolved:
     problems.raise_if_any()
     assert nominal is not None
     return Resolved(
-        name=scn.name or Path(scn.source).stem,
+        name=scn.name or Path(source).stem,
         nominal=nominal,
         controllers=tuple(c for c in ctrls if c is not None),
         references=tuple(refs),

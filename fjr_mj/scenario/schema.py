@@ -16,7 +16,6 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    PrivateAttr,
     ValidationError,
     WrapValidator,
     create_model,
@@ -260,10 +259,6 @@ class Scenario(_Base):
     calibrate: CalibrateSpec | None = None
     seed: int = Field(0, ge=0)
 
-    _source: str = PrivateAttr(default="<scenario>")
-    _positions: dict[KeyPath, tuple[int, int]] = PrivateAttr(default_factory=dict)
-    _resolved: Any = PrivateAttr(default=None)
-
     @model_validator(mode="after")
     def _timing(self) -> Scenario:
         # Each problem is put at the key the file gave (a default is not the culprit).
@@ -310,49 +305,8 @@ class Scenario(_Base):
         return v
 
     @property
-    def source(self) -> str:
-        """The file this scenario came from (or ``<scenario>``)."""
-        return self._source
-
-    @property
-    def positions(self) -> dict[KeyPath, tuple[int, int]]:
-        """1-based (line, column) of the file's keys and list items, by key path."""
-        return self._positions
-
-    @property
     def n_links(self) -> int:
         return self.model.links
-
-    def with_source(
-        self, source: str, positions: Mapping[KeyPath, tuple[int, int]] | None = None
-    ) -> Scenario:
-        """A copy that knows where it came from (for messages), resolved.
-
-        Raises:
-            ScenarioError: as :func:`fjr_mj.scenario.load_scenario`.
-        """
-        scn = self.model_copy()
-        scn._source = source
-        scn._positions = dict(positions or {})
-        scn._resolved = None
-        scn.resolved()
-        return scn
-
-    def resolved(self) -> Any:
-        """The resolved scenario (:class:`fjr_mj.scenario.resolve.Resolved`)."""
-        if self._resolved is None:
-            from fjr_mj.scenario.resolve import resolve
-
-            self._resolved = resolve(self)
-        return self._resolved
-
-    def nominal_params(self) -> Any:
-        """The controller's model: the preset with ``overrides`` (never sweep or Monte Carlo)."""
-        return self.resolved().nominal
-
-    def references(self) -> list[Any]:
-        """One reference per target of ``reference``."""
-        return list(self.resolved().references)
 
 
 _SECTION_MODELS: dict[str, type[BaseModel]] = {
