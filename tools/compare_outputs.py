@@ -16,13 +16,13 @@ array's dtype, shape and bytes; the meta's JSON text), since its zip members car
 were written; in its meta the controllers' ``design_time_s`` (the wall time of an HJI solve) is
 masked. Left out: the journal, the manifest and reproduction.json (they hold wall times), PNG
 figures and .rrd recordings (build stamps); in REPRODUCTION.md the wall-time phrase ("in N s on
-W worker(s)") is masked. Exit status 0 when all agree. ``--keep DIR`` keeps both sides' outputs.
+W worker(s)") is masked. Exit status 0 when all agree. ``--keep DIR`` keeps both sides' outputs
+(DIR/old_out, DIR/new_out); ``--compare A B`` compares two output trees written before.
 """
 
 from __future__ import annotations
 
 import filecmp
-import json
 import os
 import re
 import shutil
@@ -43,7 +43,7 @@ RUNS = (
     ("paper/fig05_07_matched", None),  # the calibrated one, at its own 8 s
 )
 #: scenarios of ``fjr-mj reproduce --quick``.
-REPRODUCE = ("paper/fig05_07_steps", "paper/fig08_impacts")
+REPRODUCE = ("paper/fig05_07_steps", "paper/fig05_07_matched", "paper/fig08_impacts")
 
 SKIP_NAMES = {"journal.jsonl", "manifest.json", "reproduction.json", "recording.rrd"}
 SKIP_SUFFIXES = {".png", ".rrd", ".log", ".lock"}
@@ -60,8 +60,8 @@ def _npz_same(a: Path, b: Path) -> bool:
         for k in za.files:
             x, y = za[k], zb[k]
             if k == "meta":
-                mx, my = (DESIGN_TIME.sub("", str(v)) for v in (x, y))
-                if json.loads(mx) != json.loads(my) or mx != my:
+                mx, my = (DESIGN_TIME.sub('"design_time_s": 0', str(v)) for v in (x, y))
+                if mx != my:
                     return False
             elif x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
                 return False
@@ -121,6 +121,10 @@ def compare(a: Path, b: Path) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["--compare"] and len(argv) == 3:  # two output trees already written
+        diffs = compare(Path(argv[1]), Path(argv[2]))
+        print("\n".join(diffs) or "identical")
+        return 1 if diffs else 0
     keep = None
     if "--keep" in argv:
         i = argv.index("--keep")
@@ -134,7 +138,8 @@ def main(argv: list[str]) -> int:
         outs = []
         for side, ref in (("old", old_ref), ("new", new_ref)):
             tree = _export(ref, t / f"{side}_tree")
-            _run(tree, t / f"{side}_out")
+            _run(tree, t / "out")  # one path for both: the outputs name their folder
+            (t / "out").rename(t / f"{side}_out")
             outs.append(t / f"{side}_out")
         n = len(_files(outs[0]))
         diffs = compare(*outs)
