@@ -42,6 +42,7 @@ from fjr_mj.report import (
     poles_zeros_hz,
     time_to_fraction,
 )
+from fjr_mj.sensitivity import flip_text, flips_for, knife_edge
 
 __all__ = [
     "PAPER_SCENARIOS",
@@ -59,6 +60,7 @@ __all__ = [
     "run_studies",
     "write_figures",
     "write_markdown",
+    "rejudge",
     "fmt",
 ]
 
@@ -152,6 +154,10 @@ class Claim:
             ``{"scenario", "setting", "verdict", "reason", "text", "run_ids", "measured",
             "lower_bounds"}``.
         depends: what the verdict depends on and how it moves, in a sentence or two.
+        flips: what would flip the verdict (:mod:`fjr_mj.sensitivity`): each threshold of its
+            rule with the range a reviewer could choose and the value where the verdict
+            changes, and each alternative rule with its verdict. A flip inside its range is
+            also said in ``reason``.
     """
 
     key: str
@@ -166,12 +172,14 @@ class Claim:
     reason: str
     settings: tuple[dict[str, Any], ...] = ()
     depends: str = ""
+    flips: tuple[dict[str, Any], ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["run_ids"] = list(self.run_ids)
         d["lower_bounds"] = list(self.lower_bounds)
         d["settings"] = [dict(s) for s in self.settings]
+        d["flips"] = [dict(f) for f in self.flips]
         return d
 
 
@@ -811,6 +819,13 @@ def _duration(r: RunData) -> float:
 
 _Evaluator = Callable[[RunSet], tuple[_Measure, str, str, str]]
 
+#: The rules' thresholds by name, for :func:`fjr_mj.sensitivity.flips_for`.
+_RULE_CONSTANTS: dict[str, float] = {
+    "SETTLE_BY_S": SETTLE_BY_S, "HIGH_OVERSHOOT_PCT": HIGH_OVERSHOOT_PCT,
+    "OVERSHOOT_MARGIN_PCT": OVERSHOOT_MARGIN_PCT, "LAG_MARGIN_S": LAG_MARGIN_S,
+    "COMPARE_REL": COMPARE_REL, "FRF_DEV_DB": FRF_DEV_DB, "FRF_DEV_DEG": FRF_DEV_DEG,
+}  # fmt: skip
+
 #: (key, figure, claim, scenario folder of the paper's setting, evaluator)
 CLAIMS: tuple[tuple[str, str, str, str, _Evaluator], ...] = (
     ("fig5_settling", "Fig. 5", "the proposal settles by t = 5 s at 90°, 120°, 180°",
@@ -1035,6 +1050,10 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
             label = _setting_label(rs) if isinstance(rs, RunSet) else "not run"
             entries.append({"scenario": folder, "setting": label, **e})
         own = entries[0]
+        flips = tuple(flips_for(key, own["measured"], own["verdict"], _RULE_CONSTANTS))
+        edges = knife_edge(flips)
+        if edges:
+            own["reason"] += "; a knife edge: it flips " + "; ".join(edges)
         primary = get(scn)
         rows.append(
             Claim(
@@ -1043,6 +1062,7 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
                 settings=tuple(entries),
                 depends=_depends(key, entries, primary if isinstance(primary, RunSet) else None,
                                  studies),
+                flips=flips,
             )
         )  # fmt: skip
     return rows
@@ -1644,6 +1664,14 @@ def write_markdown(out_dir: str | Path) -> Path:
         )
     L += ["", "## What each verdict depends on", ""]
     L += [f"{i}. {c.figure}, {c.claim}: {c.depends or '–'}." for i, c in enumerate(rows, 1)]
+    L += ["", "## What would flip each verdict", "",
+          "Each threshold of a verdict's rule, with the range a reviewer could reasonably choose "
+          "instead and the value at which the verdict changes (read off the measured numbers), "
+          "and each alternative rule with the verdict it gives. A flip inside its range is "
+          "called a knife edge in the verdict's own cell.", ""]  # fmt: skip
+    for i, c in enumerate(rows, 1):
+        fl = "; ".join(flip_text(f) for f in c.flips) or "no threshold or alternative rule listed"
+        L.append(f"{i}. {c.figure}, {c.claim}: {fl}.")
     multi = [c for c in rows if len(c.settings) > 1]
     if multi:
         cols = [s["scenario"] for s in multi[0].settings]
@@ -1811,12 +1839,26 @@ def _settings_section(
     return [*L, ""] if len(L) > 2 else []
 
 
+def rejudge(out_dir: str | Path) -> list[Claim]:
+    """Judge a reproduction folder's runs again and rewrite its claims.json and
+    REPRODUCTION.md, without simulating: for a change of rules or of the report's text (the
+    runs' JSON files are what the verdicts are computed from)."""
+    out = Path(out_dir)
+    claims = evaluate_claims(out / "runs")
+    (out / "claims.json").write_text(
+        json.dumps([c.to_json() for c in claims], indent=2) + "\n", encoding="utf-8"
+    )
+    write_markdown(out)
+    return claims
+
+
 def _claim_from_json(d: dict[str, Any]) -> Claim:
     return Claim(
         key=d["key"], figure=d["figure"], claim=d["claim"], scenario=d["scenario"],
         run_ids=tuple(d["run_ids"]), measured=dict(d["measured"]),
         lower_bounds=tuple(d["lower_bounds"]), text=d["text"], verdict=d["verdict"],
         reason=d["reason"], settings=tuple(d.get("settings", ())), depends=d.get("depends", ""),
+        flips=tuple(d.get("flips", ())),
     )  # fmt: skip
 
 

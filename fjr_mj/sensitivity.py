@@ -1,0 +1,298 @@
+"""What would flip each verdict of the reproduction: its rule's thresholds and the alternative
+rules a reviewer could pick, each with the value at which the verdict changes.
+
+Every verdict of :mod:`fjr_mj.reproduce` compares measured numbers with thresholds (a
+deadline, a margin, a band). A verdict changes exactly where a threshold crosses one of the
+numbers it is compared with, so the flip points are read off the claim's own measured values,
+with no further simulation. For each threshold this module lists the range a reviewer could
+reasonably choose instead (stated with the threshold), the value inside or outside it where the
+verdict flips, and the verdict beyond; for each alternative rule (t10 instead of t90, one
+criterion instead of two), the verdict it gives.
+
+A flip inside its listed range makes the verdict a knife edge: :func:`knife_edge` says so and
+the report writes it into the verdict cell.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+__all__ = ["Flip", "flips_for", "knife_edge", "flip_text"]
+
+HOLDS, PARTLY, FAILS = "HOLDS", "PARTLY", "DOES NOT HOLD"
+
+
+@dataclass(frozen=True)
+class Flip:
+    """One way a verdict could change.
+
+    Attributes:
+        rule: the threshold or rule, in words, with its unit (``"deadline of 'settles by', s"``).
+        used: the threshold as the verdict used it (a number), or the rule's name.
+        low, high: the range of the threshold a reviewer could reasonably choose (None for an
+            alternative rule).
+        flips_at: the threshold at which the verdict changes (None: it does not change for any
+            value, or the entry is an alternative rule).
+        verdict: the verdict beyond ``flips_at`` (for a threshold) or under the rule.
+        inside: the verdict changes inside [low, high] (a threshold), or the alternative rule
+            gives another verdict than the one reported.
+    """
+
+    rule: str
+    used: float | str
+    low: float | None
+    high: float | None
+    flips_at: float | None
+    verdict: str
+    inside: bool
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _g(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def flip_text(f: Mapping[str, Any], *, bold: bool = True) -> str:
+    """One sentence for a flip record (its JSON form); ``bold`` marks the verdict for
+    Markdown."""
+    b = "**" if bold else ""
+    if f["low"] is None:
+        return f"under {f['rule']}: {b}{f['verdict']}{b}"
+    rng = f"{_g(f['low'])}–{_g(f['high'])}"
+    if f["flips_at"] is None:
+        return f"{f['rule']} {_g(f['used'])} (range {rng}): never flips"
+    where = "inside" if f["inside"] else "outside"
+    side = "below" if f["flips_at"] < f["used"] else "above"
+    return (
+        f"{f['rule']} {_g(f['used'])} (range {rng}): {b}{f['verdict']}{b} {side} "
+        f"{_g(f['flips_at'])}, {where} the range"
+    )
+
+
+def knife_edge(flips: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The flips that change the verdict inside their own range, as sentences."""
+    return [flip_text(f, bold=False) for f in flips if f["inside"]]
+
+
+def _threshold(
+    rule: str,
+    used: float,
+    rng: tuple[float, float],
+    verdict_at: Callable[[float], str],
+    candidates: Sequence[float],
+) -> Flip:
+    """The flip of a threshold nearest to ``used``: the verdict is re-evaluated just beyond
+    each candidate crossing (the measured values it is compared with), on either side."""
+    here = verdict_at(used)
+    best: tuple[float, str] | None = None
+    for c in sorted({float(x) for x in candidates if math.isfinite(x) and x > 0}):
+        for side in (c * (1 - 1e-9), c * (1 + 1e-9)):
+            v = verdict_at(side)
+            if v != here and (best is None or abs(side - used) < abs(best[0] - used)):
+                best = (c, v)
+    lo, hi = rng
+    if best is None:
+        return Flip(rule, used, lo, hi, None, here, False)
+    return Flip(rule, used, lo, hi, best[0], best[1], lo <= best[0] <= hi)
+
+
+def _alt(rule: str, verdict: str, reported: str) -> Flip:
+    return Flip(rule, rule, None, None, None, verdict, verdict != reported)
+
+
+def _get(m: Mapping[str, float], key: str) -> float:
+    return float(m.get(key, math.nan))
+
+
+# --------------------------------------------------------------------------------------------
+# Per claim. Each takes the claim's measured values and the constants its rule used.
+# --------------------------------------------------------------------------------------------
+
+
+def _settling(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    st = [_get(m, f"settling_s@{tg:g}") for tg in (90, 120, 180)]
+
+    def at(d: float) -> str:
+        late = sum(s > d for s in st)
+        return HOLDS if late == 0 else FAILS if late == len(st) else PARTLY
+
+    d = float(c["SETTLE_BY_S"])
+    return [_threshold("deadline of 'settles by', s", d, (0.8 * d, 1.2 * d), at, st)]
+
+
+def _overshoot(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    op, oc = _get(m, "overshoot_pct_proposal@180"), _get(m, "overshoot_pct_comparator@180")
+    hi, mg = float(c["HIGH_OVERSHOOT_PCT"]), float(c["OVERSHOOT_MARGIN_PCT"])
+
+    def verdict(h: float, g: float) -> str:
+        a, b = oc >= h, oc >= op + g
+        return HOLDS if a and b else PARTLY if a or b else FAILS
+
+    return [
+        _threshold("'high' overshoot, % of the step", hi, (5.0, 20.0),
+                   lambda h: verdict(h, mg), [oc]),
+        _threshold("overshoot margin over the proposal, points", mg, (2.0, 10.0),
+                   lambda g: verdict(hi, g), [oc - op]),
+    ]  # fmt: skip
+
+
+def _lag(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    margin = float(c["LAG_MARGIN_S"])
+
+    def later(f: int, mg: float = margin) -> bool:
+        return _get(m, f"t{f}_s_comparator@90") > _get(m, f"t{f}_s_proposal@90") + mg
+
+    out = [
+        _alt(f"the t{f} rule alone (time to {f} % of the step)",
+             HOLDS if later(f) else FAILS, reported)
+        for f in (10, 50, 90)
+    ]  # fmt: skip
+
+    def at(mg: float) -> str:
+        a, b = later(50, mg), later(90, mg)
+        return HOLDS if a and b else PARTLY if b else FAILS
+
+    gaps = [_get(m, f"t{f}_s_comparator@90") - _get(m, f"t{f}_s_proposal@90") for f in (50, 90)]
+    out.append(_threshold("lag margin, s", margin, (0.01, 0.2), at, gaps))
+    return out
+
+
+def _ratio_flip(rule: str, rel: float, a: float, b: float) -> float:
+    """The relative margin at which 'a larger than b by more than rel' changes: a / b − 1."""
+    return a / b - 1.0 if b > 0 else math.inf
+
+
+def _error(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    rel = float(c["COMPARE_REL"])
+    ic180, ip180 = _get(m, "iae_rad_s_comparator@180"), _get(m, "iae_rad_s_proposal@180")
+    ic90, ip90 = _get(m, "iae_rad_s_comparator@90"), _get(m, "iae_rad_s_proposal@90")
+
+    def at(r: float) -> str:
+        a, b = ic180 > ip180 * (1 + r), ip90 > ic90 * (1 + r)
+        return HOLDS if a and b else PARTLY if a or b else FAILS
+
+    cands = [_ratio_flip("", rel, ic180, ip180), _ratio_flip("", rel, ip90, ic90)]
+    return [_threshold("'larger' margin, relative", rel, (0.0, 0.1), at, cands)]
+
+
+def _voltage(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    rel = float(c["COMPARE_REL"])
+    tc, tp = _get(m, "voltage_tv_V_comparator@180"), _get(m, "voltage_tv_V_proposal@180")
+    pc, pp = _get(m, "peak_voltage_V_comparator@180"), _get(m, "peak_voltage_V_proposal@180")
+
+    def at(r: float) -> str:
+        a, b = tc > tp * (1 + r), pc > pp * (1 + r)
+        return HOLDS if a and b else PARTLY if a or b else FAILS
+
+    cands = [_ratio_flip("", rel, tc, tp), _ratio_flip("", rel, pc, pp)]
+    return [_threshold("'more' margin, relative", rel, (0.0, 0.1), at, cands)]
+
+
+def _recovery_fast(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    rec = [_get(m, f"impact_recovery_s@{tg}") for tg in (60, 90)]
+
+    def at(d: float) -> str:
+        slow = sum(r >= d for r in rec)
+        return HOLDS if slow == 0 else PARTLY if slow == 1 else FAILS
+
+    d = float(c["SETTLE_BY_S"])
+    return [_threshold("recovery deadline, s", d, (0.8 * d, 1.2 * d), at, rec)]
+
+
+def _recovery_slow(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    r60, r90, r180 = (_get(m, f"impact_recovery_s@{tg}") for tg in (60, 90, 180))
+
+    def at(d: float) -> str:
+        if r180 >= d:
+            return HOLDS
+        return PARTLY if r180 > max(r60, r90) else FAILS
+
+    d = float(c["SETTLE_BY_S"])
+    return [_threshold("'long' recovery, s", d, (0.8 * d, 1.2 * d), at, [r180])]
+
+
+def _frf(mode: str) -> Callable[[Mapping[str, float], Mapping[str, Any], str], list[Flip]]:
+    """Fig. 9: the 'deviates from theory' criterion (gain beyond FRF_DEV_DB or phase beyond
+    FRF_DEV_DEG; over the band for the paper mode, anywhere for the exact one)."""
+
+    def flips(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+        key = "band" if mode == "paper" else "max"
+        db = _get(m, f"{mode}_{key}_dev_from_theory_dB")
+        deg = _get(m, f"{mode}_{key}_dev_from_theory_deg")
+        t_db, t_deg = float(c["FRF_DEV_DB"]), float(c["FRF_DEV_DEG"])
+        features = (_get(m, f"{mode}_model_extra_poles_in_band") > 0
+                    or _get(m, f"{mode}_model_zeros_in_band") > 0)  # fmt: skip
+        kept = _get(m, f"{mode}_model_designed_poles_kept") >= 4
+
+        def verdict(a: float, b: float) -> str:
+            dev = db > a or deg > b
+            if mode == "exact":
+                # with poles besides the designed four it fails whatever the deviation
+                return reported if reported == FAILS else (PARTLY if dev else HOLDS)
+            if dev and features:
+                return HOLDS if kept else PARTLY
+            return PARTLY if dev or features else FAILS
+
+        return [
+            _threshold("'deviates from theory' in gain, dB", t_db, (0.5, 3.0),
+                       lambda a: verdict(a, t_deg), [db]),
+            _threshold("'deviates from theory' in phase, deg", t_deg, (5.0, 30.0),
+                       lambda b: verdict(t_db, b), [deg]),
+        ]  # fmt: skip
+
+    return flips
+
+
+def _robust(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list[Flip]:
+    out: list[Flip] = []
+    runs = _get(m, "runs")
+    settled = _get(m, "settled")
+    res = _get(m, "worst_residual_max_deg")
+    if math.isfinite(res):
+        band = float(c.get("RESIDUAL_DEG", 1.0))
+
+        def at(b: float) -> str:
+            return HOLDS if res <= b else PARTLY
+
+        out.append(_threshold("windowed residual bound, deg", band, (0.5, 2.0), at, [res]))
+    if math.isfinite(runs) and math.isfinite(settled) and settled < runs:
+        out.append(_alt("a rule that asks only boundedness (the paper's 'stability')",
+                        HOLDS, reported))  # fmt: skip
+    return out
+
+
+_BY_KEY: dict[str, Callable[[Mapping[str, float], Mapping[str, Any], str], list[Flip]]] = {
+    "fig5_settling": _settling,
+    "fig5_overshoot": _overshoot,
+    "fig5_lag": _lag,
+    "fig6_error": _error,
+    "fig7_voltage": _voltage,
+    "fig8_fast": _recovery_fast,
+    "fig8_slow": _recovery_slow,
+    "fig9_paper": _frf("paper"),
+    "fig9_exact": _frf("exact"),
+    "fig10_mass": _robust,
+    "fig11_motor_inertia": _robust,
+    "fig12_stiffness": _robust,
+    "mc_tolerances": _robust,
+}
+
+
+def flips_for(
+    key: str, measured: Mapping[str, float], verdict: str, constants: Mapping[str, Any]
+) -> list[dict[str, Any]]:
+    """The flip records (JSON) of claim ``key``, from its measured values and the rule's
+    ``constants`` (the module constants of :mod:`fjr_mj.reproduce` by name). A claim not
+    measured, or of a key this module does not know, has none."""
+    fn = _BY_KEY.get(key)
+    if fn is None or not measured:
+        return []
+    try:
+        return [f.to_json() for f in fn(measured, constants, verdict)]
+    except (KeyError, ValueError, ZeroDivisionError):
+        return []
