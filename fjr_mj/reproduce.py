@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from fjr_mj import impact_study as _impact_study
+from fjr_mj import studies as _studies
 from fjr_mj.report import (
     ANALYSIS_FILE,
     ReportError,
@@ -42,7 +44,7 @@ from fjr_mj.report import (
     poles_zeros_hz,
     time_to_fraction,
 )
-from fjr_mj.sensitivity import flip_text, flips_for, knife_edge
+from fjr_mj.sensitivity import flip_text, flips_for, knife_edge, pulse_flips
 
 __all__ = [
     "PAPER_SCENARIOS",
@@ -82,15 +84,20 @@ STEP_SETTINGS: tuple[str, ...] = ("fig05_07_steps", "fig05_07_matched", "fig05_0
 #: Controller labels of the paper's proposal and comparator in those scenarios.
 PROPOSAL, COMPARATOR = "fl_hinf", "nl_hinf"
 FRF_LABELS = {"paper": "fl_paper", "exact": "fl_exact"}
-#: The studies of :mod:`fjr_mj.studies`: (name, function, plot function, what it varies).
-STUDIES: tuple[tuple[str, str, str, str], ...] = (
-    ("integrator_tradeoff", "integrator_tradeoff", "plot_integrator_tradeoff",
+#: The studies (:mod:`fjr_mj.studies`, :mod:`fjr_mj.impact_study`): (name, function, plot
+#: function, what it varies).
+STUDIES: tuple[tuple[str, Callable[..., Any], Callable[..., Any], str], ...] = (
+    ("integrator_tradeoff", _studies.integrator_tradeoff, _studies.plot_integrator_tradeoff,
      "the integrator setting"),
-    ("gamma_study", "gamma_study", "plot_gamma_study", "γ"),
+    ("gamma_study", _studies.gamma_study, _studies.plot_gamma_study, "γ"),
+    ("impact_size", _impact_study.impact_size_study, _impact_study.plot_impact_size_study,
+     "the impact's size"),
 )  # fmt: skip
 
 #: "settled by t = 5 s" (Fig. 5) and "compensated at less than 5 s" (Fig. 8).
 SETTLE_BY_S = 5.0
+#: The pulse of the Fig. 8 scenario (scenarios/paper/fig08_impacts.yaml), N m for 50 ms.
+IMPACT_NM = 3.0
 #: Impact recovery: |q − q_ref| stays below this after the impact, deg.
 IMPACT_BAND_DEG = 1.0
 #: Fig. 8 needs a settled loop when the impact hits: |q − q_ref| over the PRE_IMPACT_S before
@@ -285,7 +292,29 @@ def _impact(run: RunData, index: int) -> dict[str, Any]:
     at = float(d["at_s"])
     pre = (t >= at - PRE_IMPACT_S - 1e-12) & (t < at - 1e-12)
     rec["pre_impact_error_deg"] = float(e[pre].max()) if pre.any() else None
+    rec.update(_pulse_response(run, d, link, pre))
     return rec
+
+
+def _pulse_response(run: RunData, d: dict[str, Any], link: int, pre: np.ndarray) -> dict[str, Any]:
+    """What the controller did while the pulse acted: the mean change of its voltage from the
+    holding voltage before the impact, V, and the signed deviation q − q_ref at the pulse's
+    end, deg. A change of the deviation's sign pushes the link the way the impact did (a
+    positive voltage drives q up)."""
+    t = run.series("t", link)
+    at, dur = float(d["at_s"]), float(d.get("duration_s", 0.0))
+    during = (t >= at - 1e-12) & (t < at + dur - 1e-12)
+    if not during.any() or not pre.any():
+        return {}
+    v = run.series("voltage", link)
+    dev = np.degrees(run.series("q_link", link) - run.series("q_ref", link))
+    end = int(np.flatnonzero(during)[-1]) + 1
+    if end >= t.size:
+        return {}
+    return {
+        "pulse_voltage_change_V": float(v[during].mean() - v[pre].mean()),
+        "pulse_end_deviation_deg": float(dev[end]),
+    }
 
 
 def _frf_analysis(run: RunData) -> dict[str, Any]:
@@ -567,6 +596,39 @@ def _claim_fig8_fast(rs: RunSet) -> tuple[_Measure, str, str, str]:
     return m, text, FAILS, f"neither recovers within {SETTLE_BY_S:g} s"
 
 
+def _pulse_text(rs: RunSet, m: _Measure) -> str:
+    """Why the upright recovers late: what the proposal's voltage did during the pulse, and
+    the other controllers' recovery from the same impact at 180°."""
+    out = ""
+    r = _run(rs, PROPOSAL, 180.0)
+    rec = (_an(r).get("impacts") or [{}])[0]
+    dv, dev = rec.get("pulse_voltage_change_V"), rec.get("pulse_end_deviation_deg")
+    if dv is not None and dev is not None:
+        m.put("pulse_voltage_change_V@180", dv, r)
+        m.put("pulse_end_deviation_deg@180", dev, r)
+        peak = m.values["impact_peak_deviation_deg@180"]
+        how = ("with the impact (the same sign as the deviation)" if dv * dev > 0
+               else "against the impact")  # fmt: skip
+        out += (
+            f"; during the pulse its voltage moves {fmt(dv)} V, {how}, and the deviation "
+            f"grows from {fmt(abs(dev))}° at the pulse's end to {fmt(peak)}°"
+        )
+    others = []
+    for lab in sorted({x.controller for x in rs.runs} - {PROPOSAL}):
+        try:
+            o = _run(rs, lab, 180.0)
+            imp = (_an(o).get("impacts") or [{}])[0]
+        except _Missing:
+            continue
+        if "recovery_s" in imp:
+            m.add(f"impact_recovery_s_{lab}@180", imp["recovery_s"] if imp["recovered"]
+                      else None, o, bound=imp["recovery_s"])  # fmt: skip
+            others.append(f"`{lab}` {m.show(f'impact_recovery_s_{lab}@180')} s")
+    if others:
+        out += "; the same impact at 180° is recovered by " + ", ".join(others)
+    return out
+
+
 def _claim_fig8_slow(rs: RunSet) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     recs = {tg: _recovery(m, rs, tg) for tg in (60.0, 90.0, 180.0)}
@@ -575,6 +637,7 @@ def _claim_fig8_slow(rs: RunSet) -> tuple[_Measure, str, str, str]:
         f"{fmt(m.values['impact_peak_deviation_deg@180'])}°), against "
         f"{m.show('impact_recovery_s@60')} s at 60° and {m.show('impact_recovery_s@90')} s at 90°"
     ) + _pre_text(m, list(recs))
+    text += _pulse_text(rs, m)
     r180 = recs[180.0]
     if r180 >= SETTLE_BY_S:
         return m, text, HOLDS, f"the upright takes {SETTLE_BY_S:g} s or more to recover"
@@ -1051,6 +1114,10 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
             entries.append({"scenario": folder, "setting": label, **e})
         own = entries[0]
         flips = tuple(flips_for(key, own["measured"], own["verdict"], _RULE_CONSTANTS))
+        if key.startswith("fig8") and own["measured"]:
+            flips += tuple(pulse_flips(
+                key, studies.get("impact_size", {}).get("rows") or [], controller=PROPOSAL,
+                used_nm=IMPACT_NM, deadline_s=SETTLE_BY_S, reported=own["verdict"]))  # fmt: skip
         edges = knife_edge(flips)
         if edges:
             own["reason"] += "; a knife edge: it flips " + "; ".join(edges)
@@ -1096,9 +1163,8 @@ def run_studies(
     into ``out_dir/studies/<name>.json`` (``{"study", "status", "rows"}``) and their figures
     into ``out_dir/figures/<name>.png``.
 
-    Without ``fjr_mj.studies`` (or without a function), each study's status is ``NOT MEASURED:
-    needs fjr_mj.studies ...``; a study that raises is NOT MEASURED with the error. In quick
-    mode none runs. Returns the status by name (``measured`` or why not).
+    A study that raises is NOT MEASURED with the error (the rest of the reproduction goes
+    on). In quick mode none runs. Returns the status by name (``measured`` or why not).
     """
     from fjr_mj.scenario import jsonable
 
@@ -1107,32 +1173,18 @@ def run_studies(
     (out / "studies").mkdir(parents=True, exist_ok=True)
     chosen = [s for s in STUDIES if names is None or s[0] in names]
     status: dict[str, str] = {}
-    try:
-        import fjr_mj.studies as studies_mod  # type: ignore[import-not-found]
-    except ImportError as e:
-        studies_mod = None
-        missing = f"{NOT_MEASURED}: needs fjr_mj.studies, which is not importable here"
-        say(f"reproduce: no studies ({e})")
-    for name, fn_name, plot_name, _ in chosen:
+    for name, fn, plot, _ in chosen:
         rows: Any = None
         if quick:
             st = f"{NOT_MEASURED}: studies are not run in --quick mode"
-        elif studies_mod is None:
-            st = missing
-        elif not callable(getattr(studies_mod, fn_name, None)):
-            st = f"{NOT_MEASURED}: needs fjr_mj.studies.{fn_name}"
         else:
             say(f"reproduce: study {name}")
             try:
-                rows = _call(getattr(studies_mod, fn_name), workers=workers, progress=False)
+                rows = _call(fn, workers=workers, progress=False)
+                plot(rows, out / "figures" / f"{name}.png")
                 st = "measured"
-                plot = getattr(studies_mod, plot_name, None)
-                if callable(plot):
-                    plot(rows, out / "figures" / f"{name}.png")
-                else:
-                    st = f"measured (no figure: needs fjr_mj.studies.{plot_name})"
             except Exception as e:  # a study's own failure must not lose the reproduction
-                st = f"{NOT_MEASURED}: fjr_mj.studies.{fn_name} raised {type(e).__name__}: {e}"
+                st = f"{NOT_MEASURED}: {fn.__module__}.{fn.__name__} raised {type(e).__name__}: {e}"
                 rows = None
         status[name] = st
         doc = {"study": name, "status": st, "rows": jsonable(rows) if rows is not None else []}
@@ -1729,7 +1781,8 @@ def write_markdown(out_dir: str | Path) -> Path:
         status = str(st.get("status"))
         L += [f"### {name}: how the verdicts move with {what}", ""]
         if status.startswith("measured"):
-            L += [f"Measured (`fjr_mj.studies.{fn}`); figure `figures/{name}.png`, rows in "
+            L += [f"Measured (`{fn.__module__}.{fn.__name__}`); figure `figures/{name}.png`, "
+                  "rows in "
                   f"`studies/{name}.json`.", ""]  # fmt: skip
             L += [*_study_table(st.get("rows") or []), ""]
         else:

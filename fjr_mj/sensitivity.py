@@ -296,3 +296,41 @@ def flips_for(
         return [f.to_json() for f in fn(measured, constants, verdict)]
     except (KeyError, ValueError, ZeroDivisionError):
         return []
+
+
+def pulse_flips(
+    key: str,
+    rows: Sequence[Mapping[str, Any]],
+    *,
+    controller: str,
+    used_nm: float,
+    deadline_s: float,
+    reported: str,
+) -> list[dict[str, Any]]:
+    """The Fig. 8 verdicts over the impact's size, from the rows of
+    :func:`fjr_mj.impact_study.impact_size_study`: the pulse torque at which the verdict of
+    ``key`` (``fig8_fast`` or ``fig8_slow``) changes, by linear interpolation of the recovery
+    times between the study's torques. Range: the study's torques."""
+    from fjr_mj.impact_study import crossing
+
+    sel = [r for r in rows if r.get("controller") == controller]
+    torques = sorted({float(r["torque_Nm"]) for r in sel})
+    if key not in ("fig8_fast", "fig8_slow") or len(torques) < 2:
+        return []
+
+    def rec(tq: float, tg: float) -> float | None:
+        hit = [r for r in sel if r["torque_Nm"] == tq and r["target_deg"] == tg]
+        return hit[0]["recovery_s"] if hit else None
+
+    inf = math.inf
+    if key == "fig8_slow":
+        ys = [rec(tq, 180.0) for tq in torques]
+        beyond = HOLDS if reported != HOLDS else PARTLY
+    else:
+        ys = [max(rec(tq, 60.0) or inf, rec(tq, 90.0) or inf) for tq in torques]
+        beyond = PARTLY if reported == HOLDS else HOLDS
+    at = crossing(torques, ys, deadline_s)
+    lo, hi = torques[0], torques[-1]
+    f = Flip("impact pulse torque (50 ms), N m", used_nm, lo, hi, at,
+             beyond if at is not None else reported, at is not None and lo <= at <= hi)
+    return [f.to_json()]

@@ -36,8 +36,9 @@ def _cases() -> list[tuple[str, dict]]:
     if not path.is_file():
         return []
     rows = json.loads(path.read_text())
+    # the rules' own thresholds; the impact-size flip is checked in test_impact_study
     return [(r["key"], f) for r in rows for f in r.get("flips", ())
-            if f["flips_at"] is not None]  # fmt: skip
+            if f["flips_at"] is not None and f["rule"] in CONSTANT]  # fmt: skip
 
 
 def _verdict(key: str, monkeypatch: pytest.MonkeyPatch, name: str, value: float) -> str:
