@@ -45,6 +45,7 @@ from fjr_mj.report import (
     time_to_fraction,
 )
 from fjr_mj.sensitivity import flip_text, flips_for, knife_edge, pulse_flips
+from fjr_mj.stats import clopper_pearson
 
 __all__ = [
     "PAPER_SCENARIOS",
@@ -98,6 +99,11 @@ STUDIES: tuple[tuple[str, Callable[..., Any], Callable[..., Any], str], ...] = (
 SETTLE_BY_S = 5.0
 #: The pulse of the Fig. 8 scenario (scenarios/paper/fig08_impacts.yaml), N m for 50 ms.
 IMPACT_NM = 3.0
+#: Residuals are read over the run's last window, s (the runs' own ``residual_window_s``).
+RESIDUAL_WINDOW_S = 1.0
+#: An error that still changes faster than this over that window is "still moving", never
+#: a "steady error", deg/s.
+MOVING_DEG_S = 0.1
 #: Impact recovery: |q − q_ref| stays below this after the impact, deg.
 IMPACT_BAND_DEG = 1.0
 #: Fig. 8 needs a settled loop when the impact hits: |q − q_ref| over the PRE_IMPACT_S before
@@ -816,6 +822,56 @@ def _claim_fig9_exact(rs: RunSet) -> tuple[_Measure, str, str, str]:
     return m, text, FAILS, "the loop has poles besides the designed four"
 
 
+def _residual(run: RunData) -> tuple[float | None, float | None]:
+    """(max |e| deg, max |ė| deg/s) over the run's last window (metrics ``residual_max_deg``,
+    ``residual_rate_deg_s``); from the arrays when the summary predates those metrics."""
+    res, rate = _metric(run, "residual_max_deg"), _metric(run, "residual_rate_deg_s")
+    if res is not None and rate is not None:
+        return res, rate
+    if not run.has_data or run.status != "completed":
+        return None, None
+    t = run.series("t")
+    e = np.degrees(run.series("q_ref") - run.series("q_link"))
+    w = t >= t[-1] - RESIDUAL_WINDOW_S + 1e-12
+    return float(np.abs(e[w]).max()), float(np.abs(np.diff(e[w]) / np.diff(t[w])).max())
+
+
+def _robust_counts(m: _Measure, runs: Sequence[RunData]) -> dict[str, Any]:
+    """Counts and windowed residuals of the robustness runs (into ``m``)."""
+    bounded = [r for r in runs if r.status == "completed"]
+    settled = [r for r in bounded if _settling(r) is not None]
+    m.put("runs", float(len(runs)))
+    m.put("bounded", float(len(bounded)))
+    m.put("settled", float(len(settled)))
+    m.ids.extend(r.id for r in runs)
+    worst_st = max((_settling(r) or math.inf) for r in runs)
+    m.add("worst_settling_s", None if math.isinf(worst_st) else worst_st, runs[0],
+          bound=max(_duration(r) for r in runs))  # fmt: skip
+    left = [(r, *_residual(r)) for r in bounded if _settling(r) is None]
+    left = [x for x in left if x[1] is not None]
+    moving = [x for x in left if x[2] > MOVING_DEG_S]
+    steady = [x for x in left if x[2] <= MOVING_DEG_S]
+    m.put("still_moving", float(len(moving)))
+    m.put("steady_error", float(len(steady)))
+    res = [x for x in (_residual(r)[0] for r in bounded) if x is not None]
+    if res:
+        m.put("worst_residual_max_deg", max(res))
+    if moving:
+        m.put("worst_residual_rate_deg_s", max(x[2] for x in moving))
+    if steady:
+        m.put("worst_steady_error_deg", max(x[1] for x in steady))
+    os_v = [x for x in (_metric(r, "overshoot_pct") for r in bounded) if x is not None]
+    if os_v:
+        m.put("worst_overshoot_pct", max(os_v))
+    return {"bounded": bounded, "settled": settled, "moving": moving, "steady": steady,
+            "res": res}  # fmt: skip
+
+
+def _where(rs: RunSet, r: RunData) -> str:
+    who = f"sample {r.mc_sample}" if r.mc_sample is not None else (rs.sweep_label(r) or r.id)
+    return f"{who}, {r.target_deg:g}°"
+
+
 def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     runs = [r for r in rs.runs if r.controller == PROPOSAL]
@@ -824,52 +880,41 @@ def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
     failed = [r for r in runs if r.status == "failed" or r.metrics is None]
     if failed:
         raise _Missing(f"run {failed[0].id} failed: {failed[0].reason}")
-    bounded = [r for r in runs if r.status == "completed"]
-    settled = [r for r in bounded if _settling(r) is not None]
-    m.put("runs", float(len(runs)))
-    m.put("bounded", float(len(bounded)))
-    m.put("settled", float(len(settled)))
-    for r in runs:
-        m.ids.append(r.id)
-    worst_st = max((_settling(r) or math.inf) for r in runs)
-    m.add("worst_settling_s", None if math.isinf(worst_st) else worst_st, runs[0],
-          bound=max(_duration(r) for r in runs))  # fmt: skip
-    sse = [_metric(r, "steady_state_error_deg") for r in bounded]
-    sse_v = [x for x in sse if x is not None]
-    if sse_v:
-        m.put("worst_steady_error_deg", max(sse_v))
-    os_v = [x for x in (_metric(r, "overshoot_pct") for r in bounded) if x is not None]
-    if os_v:
-        m.put("worst_overshoot_pct", max(os_v))
-    worst = max(bounded, key=lambda r: _metric(r, "steady_state_error_deg") or 0.0, default=None)
+    c = _robust_counts(m, runs)
+    n = len(runs)
+    b_ci = clopper_pearson(len(c["bounded"]), n)
+    s_ci = clopper_pearson(len(c["settled"]), n)
     text = (
-        f"{PROPOSAL} over {name}: {len(bounded)}/{len(runs)} bounded, {len(settled)}/{len(runs)} "
-        f"settle (2 %) within the run; worst settling {m.show('worst_settling_s')} s"
+        f"{PROPOSAL} over {name}: bounded {b_ci.text()}, settle (2 %) within the run "
+        f"{s_ci.text()}; worst settling {m.show('worst_settling_s')} s"
     )
-    if sse_v:
-        text += f", worst steady error {fmt(max(sse_v))}°"
-        if worst is not None:
-            where = (
-                f"sample {worst.mc_sample}"
-                if worst.mc_sample is not None
-                else (rs.sweep_label(worst) or worst.id)
-            )
-            text += f" ({where}, "
-            text += f"{worst.target_deg:g}°)"
-    if os_v:
-        text += f", worst overshoot {fmt(max(os_v))} %"
-    if len(bounded) < len(runs):
-        return m, text, FAILS, f"{len(runs) - len(bounded)} run(s) diverged"
-    if len(settled) < len(runs):
-        return (
-            m,
-            text,
-            PARTLY,
-            (
-                "stable at every point (the paper's 'guarantee the system stability'), but not "
-                "every run reaches the 2 % band: steady errors remain at the extremes"
-            ),
-        )
+    if c["res"]:
+        text += (f", worst |error| over the last {RESIDUAL_WINDOW_S:g} s "
+                 f"{fmt(max(c['res']))}°")  # fmt: skip
+    if c["moving"]:
+        r, res, rate = max(c["moving"], key=lambda x: x[1])
+        text += (f"; {len(c['moving'])} still moving at the end (faster than "
+                 f"{MOVING_DEG_S:g} °/s), the largest {fmt(res)}° at {fmt(rate)} °/s "
+                 f"({_where(rs, r)})")  # fmt: skip
+    if c["steady"]:
+        r, res, _ = max(c["steady"], key=lambda x: x[1])
+        text += f"; {len(c['steady'])} hold a steady error, up to {fmt(res)}° ({_where(rs, r)})"
+    if "worst_overshoot_pct" in m.values:
+        text += f", worst overshoot {fmt(m.values['worst_overshoot_pct'])} %"
+    if len(c["bounded"]) < n:
+        return m, text, FAILS, f"{n - len(c['bounded'])} run(s) diverged"
+    if len(c["settled"]) < n:
+        parts = []
+        if c["moving"]:
+            parts.append(f"{len(c['moving'])} run(s) still converge at the run's end")
+        if c["steady"]:
+            parts.append(f"{len(c['steady'])} keep a steady error")
+        if not parts:  # a summary without the windowed metrics and no arrays to read them from
+            parts.append(f"{n - len(c['settled'])} run(s) end outside it")
+        return m, text, PARTLY, (
+            "stable at every point (the paper's 'guarantee the system stability'), but not "
+            "every run reaches the 2 % band within the run: " + ", ".join(parts)
+        )  # fmt: skip
     return m, text, HOLDS, "every point stays bounded and settles within the run"
 
 

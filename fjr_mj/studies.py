@@ -95,6 +95,27 @@ def _none_max(values: Sequence[float | None]) -> float | None:
     return float(max(values))  # type: ignore[type-var]
 
 
+#: Residuals are read over the runs' last RESIDUAL_WINDOW_S, never at one instant: the
+#: model-referenced integral's slow pole (about −0.1 to −0.25 s⁻¹ under mismatch) rings with a
+#: period of tens of seconds, so that one sample at the end can sit near a zero crossing.
+RESIDUAL_WINDOW_S = 5.0
+
+
+def _windowed_residual(t: np.ndarray, q: np.ndarray, target: float, done: bool) -> dict:
+    """``residual_deg`` (max |e| over the last :data:`RESIDUAL_WINDOW_S`), ``residual_rate_deg_s``
+    (max |ė| there) and ``residual_end_deg`` (|e| at the last sample, for comparison); None for
+    a run that did not complete."""
+    if not done or t.size < 2:
+        return {"residual_deg": None, "residual_rate_deg_s": None, "residual_end_deg": None}
+    e = np.degrees(q - target)
+    w = t >= t[-1] - RESIDUAL_WINDOW_S + 1e-12
+    return {
+        "residual_deg": float(np.abs(e[w]).max()),
+        "residual_rate_deg_s": float(np.abs(np.diff(e[w]) / np.diff(t[w])).max()),
+        "residual_end_deg": float(abs(e[-1])),
+    }
+
+
 def _run_cases(
     laws: Sequence[Any], nominal: RobotParams, duration_s: float
 ) -> list[dict[str, dict[str, Any]]]:
@@ -126,9 +147,7 @@ def _run_cases(
                 # A diverged run's overshoot (of its prefix) would read as a result: None.
                 "overshoot_pct": m["overshoot_pct"] if done else None,
                 "peak_voltage_V": m["peak_voltage_V"],
-                "residual_deg": (
-                    float(abs(math.degrees(res.q_link[-1, 0] - tgt))) if done else None
-                ),
+                **_windowed_residual(res.t, res.q_link[:, 0], tgt, done),
                 "q_link": res.q_link[:, 0],
             }
         out.append(row)
@@ -165,6 +184,9 @@ def _summary(law: str, settings: Mapping[str, Any], cases: dict[str, dict[str, A
         "worst_overshoot_pct": worst_over_all,
         "residual_deg": {k: c["residual_deg"] for k, c in robust.items()},
         "worst_residual_deg": worst_res,
+        "worst_residual_rate_deg_s": _none_max([c["residual_rate_deg_s"]
+                                                for c in robust.values()]),
+        "worst_residual_end_deg": _none_max([c["residual_end_deg"] for c in robust.values()]),
         "robust_overshoot_pct": {k: c["overshoot_pct"] for k, c in robust.items()},
         "status": {k: c["status"] for k, c in cases.items()},
         "meets": meets,
@@ -181,7 +203,8 @@ def _empty_row(law: str, settings: Mapping[str, Any]) -> dict[str, Any]:
     for key in (
         "settling_s", "overshoot_pct", "peak_voltage_V", "worst_settling_s",
         "worst_nominal_overshoot_pct", "worst_overshoot_pct", "residual_deg",
-        "worst_residual_deg", "robust_overshoot_pct", "status",
+        "worst_residual_deg", "worst_residual_rate_deg_s", "worst_residual_end_deg",
+        "robust_overshoot_pct", "status",
     ):  # fmt: skip
         row[key] = None
     row["meets"] = dict.fromkeys(_MEETS, False)
@@ -406,7 +429,25 @@ def gamma_study(
                 vals.append(float(np.max(np.abs(qa - qb))))
             diff = math.degrees(max(vals)) if vals else None
         row["max_trajectory_difference_deg"] = diff
+        row["max_trajectory_difference_robust_deg"] = _traj_diff(a, b, robust=True)
     return rows
+
+
+def _traj_diff(a: dict | None, b: dict | None, *, robust: bool) -> float | None:
+    """The largest |q_a(t) − q_b(t)|, deg, over the nominal steps (``robust`` False: where the
+    plant is the controller's model, so the linearisations coincide at rest) or over the
+    perturbed plants (``robust`` True: where the chain's model-based states sit away from 0
+    and the higher-degree terms act through the mismatch). None if any run diverged."""
+    if a is None or b is None:
+        return None
+    vals = []
+    for name in a:
+        if name.startswith("nominal") == robust:
+            continue
+        if a[name]["status"] != "completed" or b[name]["status"] != "completed":
+            return None
+        vals.append(float(np.max(np.abs(a[name]["q_link"] - b[name]["q_link"]))))
+    return math.degrees(max(vals)) if vals else None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -458,7 +499,7 @@ def plot_integrator_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | Path
     res = [_val(r.get("worst_residual_deg")) for r in rows]
     ax.semilogy(x, [max(v, 1e-4) if math.isfinite(v) else math.nan for v in res], "o")
     ax.axhline(TARGETS["residual_deg"], color="k", lw=0.8, ls="--")
-    ax.set_ylabel("worst |error| at end, deg")
+    ax.set_ylabel(f"worst max |error|, last {RESIDUAL_WINDOW_S:g} s, deg")
     ax = axes[3]
     ax.plot(x, [_val(r.get("peak_voltage_V")) for r in rows], "o")
     if _wide(ax):
@@ -499,20 +540,28 @@ def plot_gamma_study(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Pat
     panels = (
         ("worst_settling_s", "nominal settling (2 %), s", False, TARGETS["settling_s"]),
         ("peak_voltage_V", "peak |V| (nominal), V", True, None),
-        ("worst_residual_deg", "worst |error| at end, deg", True, TARGETS["residual_deg"]),
+        ("worst_residual_deg", f"worst max |error| over the last {RESIDUAL_WINDOW_S:g} s, deg",
+         True, TARGETS["residual_deg"]),
         ("region_deg", "region of validity e0, deg", False, None),
         ("max_trajectory_difference_deg", "max |q_deg − q_2|, deg", True, None),
     )
     for ax, (key, ylabel, log, target) in zip(axes, panels, strict=True):
         for d in degrees:
-            sel = [r for r in rows if int(r["degree"]) == d and key in r]
-            if not sel:
-                continue
-            g = [float(r["gamma"]) for r in sel]
-            y = [_val(r.get(key)) for r in sel]
-            if log:
-                y = [max(v, 1e-6) if math.isfinite(v) else math.nan for v in y]
-            ax.plot(g, y, "o-", color=f"C{degrees.index(d)}", label=f"degree {d}")
+            variants = [(key, "", "-")]
+            if key == "max_trajectory_difference_deg":
+                # nominal plant (the linearisations coincide at rest) against the perturbed
+                # plants (the higher terms act through the model mismatch)
+                variants = [(key, ", nominal plant", "-"),
+                            ("max_trajectory_difference_robust_deg", ", perturbed plants", "--")]
+            for k, what, ls in variants:
+                sel = [r for r in rows if int(r["degree"]) == d and k in r]
+                if not sel:
+                    continue
+                g = [float(r["gamma"]) for r in sel]
+                y = [_val(r.get(k)) for r in sel]
+                if log:
+                    y = [max(v, 1e-6) if math.isfinite(v) else math.nan for v in y]
+                ax.plot(g, y, "o" + ls, color=f"C{degrees.index(d)}", label=f"degree {d}{what}")
         ax.set_xscale("log")
         if log and _wide(ax):
             ax.set_yscale("log")
