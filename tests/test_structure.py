@@ -27,8 +27,7 @@ MAX_NESTING = 4
 MAX_MODULE_LINES = 900
 
 #: Offenders that predate these tests, with their size then (main at dd4c4cc; lines, or nesting
-#: depth). Other
-#: work is splitting these modules; remove an entry when its code meets the limit.
+#: depth). Other work is splitting these modules; remove an entry when its code meets the limit.
 ALLOWED: dict[tuple[str, str, str], int] = {
     # (module, "module" | "lines" | "nesting", function): its size then
     ("fjr_mj.cli", "lines", "build_parser"): 145,
