@@ -120,7 +120,13 @@ class FLHinfController(BatchControllerBase):
     (:class:`RowLaws`).
     """
 
-    def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
+    def __init__(
+        self,
+        nominal: RobotParams,
+        settings: Any,
+        control_dt: float,
+        designs: dict[Any, Any] | None = None,
+    ) -> None:
         s = as_settings(FLHinfSettings, settings)
         self.settings = s
         self.params = nominal
@@ -156,6 +162,8 @@ class FLHinfController(BatchControllerBase):
             c = self._single.paper_coefficients()
             self._fL = np.array([-c.a3N, -c.a2N, -c.a1N])  # f_L = -a3N x2 - a2N x3 - a1N x4
         self._designs: dict[tuple[int, ...], list[GameDesign]] = {}
+        # cells solved by any controller of this design (a DesignCache's), else its own
+        self._solved: dict[Any, Any] = designs if designs is not None else {}
         vlim = voltage_limits(nominal)
         band = math.radians(s.integral_band_deg) if s.integral == "band" else math.inf
         self._integ = IntegralState(self.n, s.integral_limit, vlim, band)
@@ -180,7 +188,9 @@ class FLHinfController(BatchControllerBase):
         if key not in self._designs:
             grid = math.radians(self.settings.design_grid_deg)
             qk = np.array(key, dtype=float) * grid
-            self._designs[key] = self._design(qk)
+            if key not in self._solved:
+                self._solved[key] = self._design(qk)
+            self._designs[key] = self._solved[key]
         return self._designs[key]
 
     def _single_design(self, q_d: float) -> GameDesign:

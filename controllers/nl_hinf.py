@@ -88,7 +88,13 @@ class NLHinfController(BatchControllerBase):
     (:class:`RowLaws`).
     """
 
-    def __init__(self, nominal: RobotParams, settings: Any, control_dt: float) -> None:
+    def __init__(
+        self,
+        nominal: RobotParams,
+        settings: Any,
+        control_dt: float,
+        designs: dict[Any, Any] | None = None,
+    ) -> None:
         s = as_settings(NLHinfSettings, settings)
         if nominal.n_links != 1:
             raise ParameterError(
@@ -104,6 +110,8 @@ class NLHinfController(BatchControllerBase):
         self.integral = s.q6 > 0
         self.n_state = 4 + (1 if self.integral else 0)
         self._designs: dict[int, GameDesign] = {}
+        # cells solved by any controller of this design (a DesignCache's), else its own
+        self._solved: dict[Any, Any] = designs if designs is not None else {}
         vlim = voltage_limits(nominal)
         band = math.radians(s.integral_band_deg) if s.integral == "band" else math.inf
         self._integ = IntegralState(1, s.integral_limit, vlim, band)
@@ -124,7 +132,9 @@ class NLHinfController(BatchControllerBase):
         key = self._key(q_d)
         if key not in self._designs:
             qk = key * math.radians(self.settings.design_grid_deg)
-            self._designs[key] = self._design(qk)
+            if key not in self._solved:
+                self._solved[key] = self._design(qk)
+            self._designs[key] = self._solved[key]
         return self._designs[key]
 
     def _design(self, q_d: float) -> GameDesign:

@@ -24,12 +24,26 @@ class ControllerType:
             its ``__post_init__``).
         build: ``build(nominal_params, settings, control_dt_s) -> Controller``.
         doc: one line for ``fjr-mj list``.
+        shares_designs: whether ``build`` takes ``designs=``, a dict of solved set-point
+            cells that controllers of one design share
+            (:class:`~fjr_mj.controllers.designs.DesignCache`).
     """
 
     name: str
     settings: type
-    build: Callable[[RobotParams, Any, float], Controller]
+    build: Callable[..., Controller]
     doc: str
+    shares_designs: bool = False
+
+    def build_shared(
+        self, nominal: RobotParams, settings: Any, control_dt_s: float, cache: Any = None
+    ) -> Controller:
+        """``build``, with the solved designs of ``cache`` (a
+        :class:`~fjr_mj.controllers.designs.DesignCache`; None: none shared)."""
+        if cache is None or not self.shares_designs:
+            return self.build(nominal, settings, control_dt_s)
+        cells = cache.cells(self.name, settings, nominal, control_dt_s)
+        return self.build(nominal, settings, control_dt_s, designs=cells)
 
 
 CONTROLLERS: dict[str, ControllerType] = {}
@@ -110,6 +124,7 @@ def _register_hinf() -> None:
             settings=FLHinfSettings,
             build=FLHinfController,
             doc="feedback linearization + Taylor-series nonlinear H-inf (paper eq. 27-46)",
+            shares_designs=True,
         )
     )
     register(
@@ -118,6 +133,7 @@ def _register_hinf() -> None:
             settings=NLHinfSettings,
             build=NLHinfController,
             doc="Taylor-series nonlinear H-inf on the nonlinear plant (the paper's comparator)",
+            shares_designs=True,
         )
     )
 

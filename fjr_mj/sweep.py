@@ -168,31 +168,13 @@ def _failed(spec: RunSpec, e: BaseException, info: Any = None, wall: float = 0.0
     )
 
 
-def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[RunOutcome]:
-    """Simulate runs that share :func:`batch_key` as one batch, and compute their metrics.
-
-    Never raises for a problem inside a run: a plant or controller that cannot be built fails
-    the runs that need it, and a batch whose stepping raises (a controller's exception) is run
-    again one run at a time, so that only the run that raised is ``failed``.
-
-    Args:
-        specs: runs with one :func:`batch_key`.
-        nthread: the batch's threads (default: one per CPU, at most one per run).
-
-    Returns:
-        One RunOutcome per spec, in order.
-    """
+def _build_batch(
+    specs: list[RunSpec], out: list[RunOutcome | None], designs: Any
+) -> tuple[dict[Any, Any], list[Any], list[int]]:
+    """The controllers (one per :func:`_controller_key`), the plants and the indices of the
+    runs that can start; a run that cannot gets its ``failed`` outcome in ``out``."""
     from fjr_mj.controllers.registry import CONTROLLERS
-    from fjr_mj.simulator import BatchSimulator
 
-    specs = list(specs)
-    if not specs:
-        return []
-    keys = {batch_key(s) for s in specs}
-    if len(keys) != 1:
-        raise ValueError(f"run_batch: runs of different structures {sorted(map(str, keys))}")
-    t0 = time.perf_counter()
-    out: list[RunOutcome | None] = [None] * len(specs)
     ctrls: dict[Any, Any] = {}
     build_errors: dict[Any, BaseException] = {}
     plants: list[Any] = []
@@ -207,8 +189,9 @@ def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[R
                 if spec.controller_type not in CONTROLLERS:
                     raise KeyError(f"controller type {spec.controller_type!r} is not registered")
                 try:
-                    ctrls[key] = CONTROLLERS[spec.controller_type].build(
-                        spec.nominal_params(), spec.controller_settings, spec.control_dt_s
+                    ctrls[key] = CONTROLLERS[spec.controller_type].build_shared(
+                        spec.nominal_params(), spec.controller_settings, spec.control_dt_s,
+                        designs,
                     )
                 except Exception as e:
                     build_errors[key] = e
@@ -218,6 +201,38 @@ def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[R
             continue
         plants.append(plant)
         live.append(i)
+    return ctrls, plants, live
+
+
+def run_batch(
+    specs: Sequence[RunSpec], *, nthread: int | None = None, designs: Any = None
+) -> list[RunOutcome]:
+    """Simulate runs that share :func:`batch_key` as one batch, and compute their metrics.
+
+    Never raises for a problem inside a run: a plant or controller that cannot be built fails
+    the runs that need it, and a batch whose stepping raises (a controller's exception) is run
+    again one run at a time, so that only the run that raised is ``failed``.
+
+    Args:
+        specs: runs with one :func:`batch_key`.
+        nthread: the batch's threads (default: one per CPU, at most one per run).
+        designs: solved set-point designs to use and extend
+            (:class:`~fjr_mj.controllers.designs.DesignCache`; None: the batch's own).
+
+    Returns:
+        One RunOutcome per spec, in order.
+    """
+    from fjr_mj.simulator import BatchSimulator
+
+    specs = list(specs)
+    if not specs:
+        return []
+    keys = {batch_key(s) for s in specs}
+    if len(keys) != 1:
+        raise ValueError(f"run_batch: runs of different structures {sorted(map(str, keys))}")
+    t0 = time.perf_counter()
+    out: list[RunOutcome | None] = [None] * len(specs)
+    ctrls, plants, live = _build_batch(specs, out, designs)
     if live:
         run_specs = [specs[i] for i in live]
         controllers = [ctrls[_controller_key(s)] for s in run_specs]
@@ -418,6 +433,7 @@ def iter_chunks(
     batch_size: int | None = None,
     nthread: int | None = None,
     stage: tuple[str | Path, Mapping[str, str]] | None = None,
+    designs: Any = None,
 ) -> Iterator[list[RunOutcome]]:
     """Run every spec as batches; yield each batch's outcomes as it finishes (any order).
 
@@ -442,6 +458,8 @@ def iter_chunks(
         stage: ``(out_dir, {run id: hash})``: in a local pool, the workers write
             their runs' npz files into ``out_dir`` under temporary names
             (:func:`run_batch_staged`); elsewhere ignored.
+        designs: for the batches run in this process, as :func:`run_batch` (other processes
+            solve their own).
     """
     specs = list(specs)
     if workers is not None:
@@ -459,7 +477,7 @@ def iter_chunks(
         yield from _on_executor(executor, chunks, nthread)
     elif n == 1:
         for chunk in chunks:
-            yield run_batch(chunk, nthread=nthread)
+            yield run_batch(chunk, nthread=nthread, designs=designs)
     else:
         threads = nthread if nthread is not None else max(1, usable_cpus() // n)
         yield from _on_pool(min(n, len(chunks)), chunks, threads, stage)
@@ -557,6 +575,7 @@ def run_all(
     progress: bool = True,
     batch_size: int | None = None,
     nthread: int | None = None,
+    designs: Any = None,
 ) -> list[RunOutcome]:
     """Run every spec as batches and keep every outcome (arrays included) in memory.
 
@@ -564,7 +583,7 @@ def run_all(
     batch as it finishes and keeps only the summary.
 
     Args:
-        specs, executor, workers, batch_size, nthread: as :func:`iter_chunks`.
+        specs, executor, workers, batch_size, nthread, designs: as :func:`iter_chunks`.
         progress: a tqdm bar on stderr (only on a TTY and for 4 or more runs).
 
     Returns:
@@ -576,8 +595,9 @@ def run_all(
     bar = _progress(len(specs), progress)
     try:
         gen = iter_chunks(
-            specs, executor=executor, workers=workers, batch_size=batch_size, nthread=nthread
-        )
+            specs, executor=executor, workers=workers, batch_size=batch_size, nthread=nthread,
+            designs=designs,
+        )  # fmt: skip
         with contextlib.closing(gen):
             for outcomes in gen:
                 for o in outcomes:
@@ -1097,6 +1117,7 @@ def run_sweep(
     progress: bool = True,
     signals: bool = True,
     calibrations: dict[str, Any] | None = None,
+    designs: Any = None,
 ) -> SweepResult:
     """Run a scenario's specs into ``out_dir``, writing every batch as it finishes.
 
@@ -1113,15 +1134,14 @@ def run_sweep(
         out_dir: the folder (created).
         resume: simulate only the runs missing, failed or not run, or whose hash changed.
         overwrite: replace another scenario's outputs there.
-        executor, workers, batch_size, nthread: as :func:`iter_chunks`.
+        executor, workers, batch_size, nthread, designs: as :func:`iter_chunks`.
         recording: write ``recording.rrd`` (only when every run was reached).
         max_series_runs: runs whose full time series the recording keeps (None: 30).
         progress: a tqdm bar on a TTY.
         signals: in the main thread, turn SIGINT and SIGTERM into a clean stop (finished
             runs kept, the summary written) followed by ``state == "interrupted"``.
         calibrations: the scenario's calibrations (``CalibrationStore.used()``), kept in the
-            folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse
-            (:meth:`fjr_mj.calibration.CalibrationStore.load`).
+            folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse.
 
     Returns:
         A :class:`SweepResult` (interrupts and write failures are reported there, not raised).
@@ -1156,7 +1176,7 @@ def run_sweep(
             try:
                 gen = iter_chunks(
                     todo, executor=executor, workers=workers, batch_size=batch_size,
-                    nthread=nthread, stage=(folder.path, dict(runs)),
+                    nthread=nthread, stage=(folder.path, dict(runs)), designs=designs,
                 )  # fmt: skip
                 with contextlib.closing(gen):
                     for outcomes in gen:

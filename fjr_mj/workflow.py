@@ -106,7 +106,12 @@ def calibrate(loaded: Loaded, specs: list[RunSpec], context: Context) -> list[Ru
     if loaded.resolution.calibration is None:
         return specs
     context.say(f"calibrating {loaded.name}")
-    return _calibrate(loaded, specs, context.store, run=lambda s: sweep.run_batch(s))
+    designs = loaded.resolution.designs  # the designs the check solved, and the searches'
+
+    def run(batch: Sequence[RunSpec]) -> list[Any]:
+        return sweep.run_batch(batch, designs=designs)
+
+    return _calibrate(loaded, specs, context.store, run=run)
 
 
 #: The spec stages, in order, between :func:`expand` and :func:`run`.
@@ -145,8 +150,10 @@ def run(
     **sweep_options: Any,
 ) -> sweep.SweepResult:
     """Stage 4: the runs into ``out_dir`` (:func:`fjr_mj.sweep.run_sweep`, its options passed
-    through), the calibrations used kept there for ``--resume``."""
+    through), the calibrations used kept there for ``--resume``; the batches run in this
+    process reuse the set-point designs solved since loading (``loaded.resolution.designs``)."""
     store = context.store if context is not None else CalibrationStore()
+    sweep_options.setdefault("designs", loaded.resolution.designs)
     return sweep.run_sweep(loaded.name, specs, out_dir, calibrations=store.used(), **sweep_options)
 
 
@@ -196,7 +203,8 @@ def run_scenario(
         context = Context(CalibrationStore.load(out_dir) if resumed else CalibrationStore())
     specs = prepare(loaded, context)
     if out_dir is None:
-        return sweep.run_all(specs, executor=executor, workers=workers, progress=progress)
+        return sweep.run_all(specs, executor=executor, workers=workers, progress=progress,
+                             designs=loaded.resolution.designs)  # fmt: skip
     res = run(
         loaded, specs, out_dir, context, resume=resume, overwrite=overwrite,
         executor=executor, workers=workers, recording=recording, progress=progress,

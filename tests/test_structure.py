@@ -49,7 +49,6 @@ ALLOWED: dict[tuple[str, str, str], int] = {
     ("fjr_mj.simulator", "module", ""): 908,
     ("fjr_mj.simulator", "nesting", "BatchSimulator.run"): 6,
     ("fjr_mj.studies", "lines", "gamma_study"): 126,
-    ("fjr_mj.sweep", "lines", "run_batch"): 83,
     ("fjr_mj.sweep", "lines", "run_sweep"): 127,
     ("fjr_mj.sweep", "module", ""): 1286,
     ("fjr_mj.sweep", "nesting", "_on_executor"): 5,

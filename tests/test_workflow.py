@@ -1,7 +1,8 @@
 """The workflow's stages (fjr_mj.workflow): ``fjr-mj check`` and ``fjr-mj view`` of a
 calibrated scenario simulate nothing, expansion simulates nothing, the calibration stage
-returns new specs and keeps what it found in the store it is given, and a spec stage plugs in
-between expansion and the run."""
+returns new specs and keeps what it found in the store it is given, a spec stage plugs in
+between expansion and the run, and a calibrated sweep in one process solves each set-point
+design cell once (the designs the check solved are the runs' own, bit for bit)."""
 
 from __future__ import annotations
 
@@ -93,3 +94,80 @@ def test_the_python_api_is_the_workflow():
     assert fjr_mj.run_scenario is workflow.run_scenario
     outcomes = fjr_mj.run_scenario("examples/step_pd", duration_s=0.05, progress=False)
     assert outcomes and all(o.status == "completed" for o in outcomes)
+
+
+HINF_CALIBRATED = """\
+model: {links: 1, preset: paper_sec6}
+controllers: [{type: nl_hinf}, {type: fl_hinf}]
+reference: {type: step, target_deg: [90, 180]}
+duration_s: 0.3
+calibrate: {metric: peak_voltage_V, target: 60, on: {target_deg: 180}, controllers: [nl_hinf]}
+"""
+
+
+@pytest.fixture
+def hji_solves(monkeypatch):
+    """Every set-point design solved (one HJI each for one link), as (law, settings, nominal,
+    control period, cell)."""
+    from fjr_mj.controllers.fl_hinf import FLHinfController
+    from fjr_mj.controllers.nl_hinf import NLHinfController
+
+    solved: list[tuple] = []
+    for cls in (FLHinfController, NLHinfController):
+        real = cls._design
+
+        def counting(self, q_d, real=real, cls=cls):
+            cell = self._key(q_d)
+            solved.append((cls.__name__, self.settings, self.params, self.control_dt, cell))
+            return real(self, q_d)
+
+        monkeypatch.setattr(cls, "_design", counting)
+    return solved
+
+
+def test_a_calibrated_sweep_solves_each_design_cell_once(hji_solves, tmp_path):
+    # check (load), the calibration's batches and the runs, one batch per run, in one
+    # process: every (design, set-point cell) solved once
+    path = tmp_path / "hinf.yaml"
+    path.write_text(HINF_CALIBRATED, encoding="utf-8")
+    scn = workflow.load(path)
+    after_check = len(hji_solves)
+    assert after_check > 0  # the check solved the designs at the set-points
+    ctx = workflow.Context()
+    specs = workflow.prepare(scn, ctx)
+    res = workflow.run(scn, specs, tmp_path / "out", ctx, workers=1, batch_size=1,
+                       recording=False, progress=False)  # fmt: skip
+    assert res.state == "done" and len(res.records) == 4
+    assert all(r.status == "completed" for r in res.records)
+    assert len(hji_solves) > after_check  # the search's candidates are designs of their own
+    assert len(set(hji_solves)) == len(hji_solves), "a design cell solved twice"
+    assert len(scn.resolution.designs) == len(hji_solves)
+
+
+def test_without_the_cache_the_same_sweep_solves_cells_again(hji_solves, tmp_path):
+    # the control case: batches that do not share designs solve the check's cells again
+    from fjr_mj.sweep import run_all
+
+    path = tmp_path / "hinf.yaml"
+    path.write_text(HINF_CALIBRATED.replace("calibrate", "#"), encoding="utf-8")
+    scn = workflow.load(path)
+    run_all(expand(scn), workers=1, batch_size=1, progress=False)
+    assert len(set(hji_solves)) < len(hji_solves)
+
+
+def test_shared_designs_give_the_runs_bit_for_bit(tmp_path):
+    import numpy as np
+
+    from fjr_mj.sweep import ARRAY_NAMES, run_all
+
+    path = tmp_path / "hinf.yaml"
+    path.write_text(HINF_CALIBRATED.replace("calibrate", "#"), encoding="utf-8")
+    scn = workflow.load(path)
+    specs = expand(scn)
+    fresh = run_all(specs, workers=1, progress=False)
+    shared = run_all(specs, workers=1, batch_size=1, progress=False,
+                     designs=scn.resolution.designs)  # fmt: skip
+    for a, b in zip(fresh, shared, strict=True):
+        assert a.metrics == b.metrics
+        for name in ARRAY_NAMES:
+            np.testing.assert_array_equal(getattr(a.result, name), getattr(b.result, name))

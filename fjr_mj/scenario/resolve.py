@@ -11,13 +11,14 @@ from __future__ import annotations
 import math
 import typing
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
+from fjr_mj.controllers.designs import DesignCache
 from fjr_mj.errors import FjrError, InfeasibleError, ParameterError
 from fjr_mj.params import GROUPS, TOLERANCES, RobotParams, parse_name, preset
 from fjr_mj.reference import (
@@ -75,6 +76,8 @@ class Resolved:
     mc_seed: int
     n_runs: int
     calibration: Any = None  # fjr_mj.calibration.CalibrationPlan, or None
+    #: the set-point designs solved while checking the controllers, for the runs to reuse
+    designs: DesignCache = field(default_factory=DesignCache, compare=False, repr=False)
 
 
 def resolve(
@@ -120,8 +123,9 @@ def resolve(
 
     good = [c for c in ctrls if c is not None]
     cal = _calibration(scn, good, q0, problems) if scn.calibrate is not None else None
+    designs = DesignCache()
     if nominal is not None and not problems:
-        _check_controllers(scn, good, nominal, refs, q0, problems)
+        _check_controllers(scn, good, nominal, refs, q0, problems, designs)
     problems.raise_if_any()
     assert nominal is not None
     return Resolved(
@@ -136,6 +140,7 @@ def resolve(
         mc_seed=mc_seed,
         n_runs=total,
         calibration=cal,
+        designs=designs,
     )
 
 
@@ -280,8 +285,10 @@ def _check_controllers(
     refs: Sequence[Reference],
     q0: tuple[float, ...],
     problems: Problems,
+    designs: DesignCache,
 ) -> None:
-    """Build each distinct controller once and evaluate it at its references' set-points."""
+    """Build each distinct controller once and evaluate it at its references' set-points (the
+    designs solved go into ``designs``)."""
     from fjr_mj.controllers.registry import CONTROLLERS
 
     seen: set[Any] = set()
@@ -295,7 +302,7 @@ def _check_controllers(
             pass
         entry = scn.controllers[c.index]
         try:
-            ctrl = CONTROLLERS[c.type].build(nominal, c.settings, scn.control_dt_s)
+            ctrl = CONTROLLERS[c.type].build_shared(nominal, c.settings, scn.control_dt_s, designs)
         except InfeasibleError as e:
             problems.add(_design_path(entry, c.index), f"no feasible design: {e}")
             continue
