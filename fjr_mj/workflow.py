@@ -67,6 +67,7 @@ class Context:
     log: Callable[[str], None] | None = None
 
     def say(self, text: str) -> None:
+        """Tell :attr:`log` (if any) what a stage is doing."""
         if self.log is not None:
             self.log(text)
 
@@ -128,16 +129,17 @@ def prepare(
     loaded: Loaded,
     context: Context | None = None,
     *,
-    stages: Sequence[tuple[str, SpecStage]] = SPEC_STAGES,
+    stages: Sequence[tuple[str, SpecStage]] | None = None,
 ) -> list[RunSpec]:
-    """The runs ready to simulate: :func:`expand`, then every spec stage in turn.
+    """The runs ready to simulate: :func:`expand`, then every spec stage in turn
+    (``stages``; None: :data:`SPEC_STAGES`).
 
     Raises:
         ScenarioError: as the stages.
     """
     ctx = context if context is not None else Context()
     specs = expand(loaded)
-    for _, stage in stages:
+    for _, stage in SPEC_STAGES if stages is None else stages:
         specs = stage(loaded, specs, ctx)
     return specs
 
