@@ -111,6 +111,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
 
+    from fjr_mj.front_run import add_arguments as _front_arguments
+
+    _front_arguments(
+        sub.add_parser(
+            "front",
+            help="effort-performance fronts of a scenario's front: key (one sweep): front.json, "
+            "front.csv, front.png",
+        )
+    )
+
     c = sub.add_parser("check", help="validate a scenario and list its runs without running")
     c.add_argument("scenario")
 
@@ -202,6 +212,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "front":
+            from fjr_mj.front_run import main_cli as _front
+
+            return _front(args)
         if args.command == "check":
             return _cmd_check(args)
         if args.command == "list":

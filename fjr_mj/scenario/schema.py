@@ -47,6 +47,7 @@ __all__ = [
     "MonteCarloSpec",
     "CalibrateSpec",
     "CalibrateOnSpec",
+    "FrontSpec",
     "settings_model",
     "add_validation_errors",
 ]
@@ -240,6 +241,53 @@ class CalibrateSpec(_Base):
         return _one_of(v, CALIBRATION_METRICS)
 
 
+#: Axes of an effort-performance front (``front.x``/``front.y``, as ``metric:worst`` or
+#: ``metric:mean`` over the task set; :mod:`fjr_mj.front`).
+FRONT_EFFORT_METRICS = CALIBRATION_METRICS
+FRONT_PERFORMANCE_METRICS = (
+    "iae_rad_s",
+    "settling_time_s",
+    "overshoot_pct",
+    "residual_max_deg",
+    "impact_recovery_s",
+)
+FRONT_AGGREGATES = ("worst", "mean")
+
+
+def _front_axis(v: str, metrics: Sequence[str]) -> str:
+    return _one_of(v, [f"{m}:{a}" for m in metrics for a in FRONT_AGGREGATES])
+
+
+FactorRange = Annotated[
+    list[Annotated[float, Field(gt=0)]],
+    Field(min_length=2, max_length=2),
+    _expect("expected [low, high]: two positive factors"),
+]
+
+
+class FrontSpec(_Base):
+    """``front``: sweep each listed controller's effort knob (the knobs of ``calibrate``) over
+    ``points`` log-spaced factors in ``factor`` (``factors``: a range per label), every factor
+    on the whole task set; ``x``/``y``: the axes of the figure (:mod:`fjr_mj.front`)."""
+
+    points: int = Field(5, ge=2, le=64)
+    factor: FactorRange = Field(default_factory=lambda: [0.1, 10.0])
+    factors: dict[Label, FactorRange] = Field(default_factory=dict)
+    controllers: list[Label] | None = Field(None, min_length=1)
+    x: str = "peak_voltage_V:worst"
+    y: str = "iae_rad_s:mean"
+
+    @field_validator("x")
+    @classmethod
+    def _effort_axis(cls, v: str) -> str:
+        return _front_axis(v, FRONT_EFFORT_METRICS)
+
+    @field_validator("y")
+    @classmethod
+    def _performance_axis(cls, v: str) -> str:
+        return _front_axis(v, FRONT_PERFORMANCE_METRICS)
+
+
 class Scenario(_Base):
     """A validated scenario file (see :mod:`fjr_mj.scenario`). Build with ``load_scenario``."""
 
@@ -258,6 +306,7 @@ class Scenario(_Base):
     sweep: SweepSpec | None = None
     monte_carlo: MonteCarloSpec | None = None
     calibrate: CalibrateSpec | None = None
+    front: FrontSpec | None = None
     seed: int = Field(0, ge=0)
 
     _source: str = PrivateAttr(default="<scenario>")
@@ -364,6 +413,7 @@ _SECTION_MODELS: dict[str, type[BaseModel]] = {
     "monte_carlo": MonteCarloSpec,
     "calibrate": CalibrateSpec,
     "calibrate.on": CalibrateOnSpec,
+    "front": FrontSpec,
 }
 
 

@@ -1,0 +1,762 @@
+"""Effort-performance fronts: each controller's effort knob swept over a log range, every knob
+value run on the whole task set, and the controllers compared at equal effort.
+
+A front is a pipeline stage like calibration: :func:`front_specs` (pure, no simulation) takes
+a scenario's expanded specs and returns the front's specs, one per controller × knob value ×
+task; they run as one sweep (:func:`fjr_mj.sweep.run_sweep`); :func:`analyse_front` turns
+their summary rows into a :class:`Front`. :func:`at_equal_effort` and
+:func:`compare_at_equal_effort` read the fronts by interpolation. The knobs are those of
+:mod:`fjr_mj.calibration`; the axes, the marks and the interpolation: docs/design.md, section
+'Effort-performance fronts'.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from fjr_mj.calibration import knob_for
+from fjr_mj.scenario.problems import Problems
+from fjr_mj.scenario.schema import (
+    FRONT_AGGREGATES,
+    FRONT_EFFORT_METRICS,
+    FRONT_PERFORMANCE_METRICS,
+    MAX_RUNS,
+)
+
+__all__ = [
+    "EFFORT_METRICS",
+    "PERFORMANCE_METRICS",
+    "EFFORT_AXES",
+    "PERFORMANCE_AXES",
+    "FORMAT",
+    "FrontSettings",
+    "FrontRun",
+    "FrontPlan",
+    "FrontPoint",
+    "FrontCurve",
+    "Front",
+    "Flip",
+    "Comparison",
+    "front_settings",
+    "plan_front",
+    "front_specs",
+    "analyse_front",
+    "curve_at",
+    "at_equal_effort",
+    "compare_at_equal_effort",
+    "front_csv",
+]
+
+#: Effort metrics (run metrics, worst link): V, V² s, V.
+EFFORT_METRICS: tuple[str, ...] = tuple(FRONT_EFFORT_METRICS)
+#: Performance metrics (lower is better): rad s, s, %, deg, s.
+PERFORMANCE_METRICS: tuple[str, ...] = tuple(FRONT_PERFORMANCE_METRICS)
+EFFORT_AXES = tuple(f"{m}:{a}" for m in EFFORT_METRICS for a in FRONT_AGGREGATES)
+PERFORMANCE_AXES = tuple(f"{m}:{a}" for m in PERFORMANCE_METRICS for a in FRONT_AGGREGATES)
+#: ``format`` of front.json.
+FORMAT = "fjr_mj.front/1"
+
+#: Metrics defined only for a task with a step-like target (rise, settling, overshoot).
+_STEP_METRICS = frozenset({"settling_time_s", "overshoot_pct"})
+#: Metrics defined only for a task with disturbances.
+_IMPACT_METRICS = frozenset({"impact_recovery_s"})
+#: Marks of a point, most severe first; "diverged" and "failed" points are not interpolated.
+MARKS = ("failed", "diverged", "unsettled")
+_BROKEN = frozenset({"failed", "diverged"})
+
+
+# --------------------------------------------------------------------------------------------
+# Settings and plan (pure: no simulation)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FrontSettings:
+    """``front`` resolved against a scenario's specs.
+
+    Attributes:
+        points: knob values per controller.
+        ranges: ``(label, (low, high))`` per swept controller, in the scenario's order: the
+            factors on the knob's base (the specs' settings), log-spaced from low to high.
+        x, y: the figure's default axes (``metric:worst`` or ``metric:mean``).
+    """
+
+    points: int
+    ranges: tuple[tuple[str, tuple[float, float]], ...]
+    x: str = "peak_voltage_V:worst"
+    y: str = "iae_rad_s:mean"
+
+    def factors(self, label: str) -> tuple[float, ...]:
+        """The knob factors of one controller: ``points`` values, geometric from low to high
+        (the ends exact)."""
+        lo, hi = dict(self.ranges)[label]
+        f = np.geomspace(lo, hi, self.points)
+        return (float(lo), *(float(v) for v in f[1:-1]), float(hi))
+
+
+def front_settings(scenario: Any, specs: Sequence[Any]) -> FrontSettings:
+    """Resolve and check ``scenario.front`` against its expanded specs.
+
+    Raises:
+        ScenarioError: at ``front...``: no ``front`` key, an unknown label, a controller with
+            no effort knob, a range with low >= high, or more than MAX_RUNS front runs.
+    """
+    problems = Problems(scenario.source, scenario.positions)
+    spec = scenario.front
+    if spec is None:
+        problems.add((), "expected a 'front:' key (fjr-mj front sweeps its knobs)")
+        problems.raise_if_any()
+    labels: list[str] = []
+    types: dict[str, str] = {}
+    for s in specs:
+        if s.controller_label not in types:
+            labels.append(s.controller_label)
+            types[s.controller_label] = s.controller_type
+    chosen = list(labels) if spec.controllers is None else []
+    for j, lab in enumerate(spec.controllers or []):
+        if lab not in types:
+            problems.add(
+                ("front", "controllers", j),
+                f"no controller labelled {lab!r}; labels: {', '.join(labels)}",
+            )
+        elif lab not in chosen:
+            chosen.append(lab)
+    for lab in chosen:
+        first = next(s for s in specs if s.controller_label == lab)
+        if knob_for(first.controller_type, first.controller_settings) is None:
+            where: tuple[Any, ...] = ("front",)
+            if spec.controllers is not None:
+                where = ("front", "controllers", spec.controllers.index(lab))
+            problems.add(
+                where,
+                f"controller {lab!r} (type {types[lab]!r}) has no effort knob; "
+                "list the others under front.controllers",
+            )
+    for lab in spec.factors:
+        if lab not in chosen:
+            problems.add(
+                ("front", "factors", lab),
+                f"expected a swept controller's label, one of {', '.join(chosen)}",
+            )
+    ranges = []
+    for lab in chosen:
+        lo, hi = spec.factors.get(lab, spec.factor)
+        where = ("front", "factors", lab) if lab in spec.factors else ("front", "factor")
+        if not lo < hi:
+            problems.add(where, f"expected [low, high] with low < high, got [{lo:g}, {hi:g}]")
+        ranges.append((lab, (float(lo), float(hi))))
+    tasks = {lab: sum(1 for s in specs if s.controller_label == lab) for lab in chosen}
+    total = spec.points * sum(tasks.values())
+    if total > MAX_RUNS:
+        problems.add(
+            ("front", "points"),
+            f"expected at most {MAX_RUNS} front runs, got "
+            f"{spec.points} knob values x {sum(tasks.values())} runs = {total}",
+        )
+    problems.raise_if_any()
+    return FrontSettings(points=spec.points, ranges=tuple(ranges), x=spec.x, y=spec.y)
+
+
+@dataclass(frozen=True)
+class FrontRun:
+    """One front run: controller ``label`` at knob value ``k`` on task ``task``."""
+
+    spec: Any
+    label: str
+    k: int
+    task: int
+
+
+@dataclass(frozen=True)
+class FrontPlan:
+    """What :func:`plan_front` made: the specs to run and where each sits on the front.
+
+    Attributes:
+        settings: the resolved ``front``.
+        scenario: the scenario's name.
+        tasks: per label, the task keys (the base run ids without index and label).
+        curves: per label, ``(type, knob name, knob text, effort_rises, factors, knob values
+            as JSON)``.
+        runs: one :class:`FrontRun` per front spec, in the specs' order.
+    """
+
+    settings: FrontSettings
+    scenario: str
+    tasks: tuple[tuple[str, tuple[str, ...]], ...]
+    curves: tuple[tuple[str, tuple[Any, ...]], ...]
+    runs: tuple[FrontRun, ...]
+
+    @property
+    def specs(self) -> list[Any]:
+        return [r.spec for r in self.runs]
+
+
+def _task_key(spec: Any) -> str:
+    """The base run's id without its index and label: its task (reference, plant, sample)."""
+    parts = spec.id.split("-", 2)
+    return parts[2] if len(parts) == 3 else spec.id
+
+
+def plan_front(settings: FrontSettings, specs: Sequence[Any]) -> FrontPlan:
+    """The front's runs: for each swept controller, each knob factor, each of its specs (its
+    tasks), the spec with the knob applied to its settings, renamed
+    ``<index>-<label>-k<kk>-<task>`` and renumbered. Pure: nothing is simulated (the ``fl``
+    knob's base builds the controller once, to read its pole count).
+
+    Raises:
+        ValueError: a spec list whose label's runs do not share one setting.
+    """
+    total = settings.points * sum(1 for s in specs if s.controller_label in dict(settings.ranges))
+    width = max(3, len(str(max(total - 1, 0))))
+    kw = max(2, len(str(settings.points - 1)))
+    runs: list[FrontRun] = []
+    tasks, curves = [], []
+    for label, _ in settings.ranges:
+        own = [s for s in specs if s.controller_label == label]
+        first = own[0]
+        if any(s.controller_settings != first.controller_settings for s in own):
+            raise ValueError(f"front: the runs of {label!r} do not share one setting")
+        knob = knob_for(first.controller_type, first.controller_settings)
+        assert knob is not None  # front_settings checked it
+        base = knob.base(first.controller_settings, first.nominal, first.control_dt_s)
+        factors = settings.factors(label)
+        values = []
+        for k, c in enumerate(factors):
+            swept = knob.apply(first.controller_settings, base, c)
+            values.append(knob.value(swept))
+            for t, s in enumerate(own):
+                i = len(runs)
+                rid = f"{i:0{width}d}-{label}-k{k:0{kw}d}-{_task_key(s)}"
+                runs.append(
+                    FrontRun(replace(s, id=rid, index=i, controller_settings=swept), label, k, t)
+                )
+        tasks.append((label, tuple(_task_key(s) for s in own)))
+        info = (
+            first.controller_type,
+            knob.name,
+            knob.text,
+            knob.effort_rises,
+            factors,
+            tuple(values),
+        )
+        curves.append((label, info))
+    name = specs[0].scenario if specs else ""
+    return FrontPlan(settings, name, tuple(tasks), tuple(curves), tuple(runs))
+
+
+def front_specs(settings: FrontSettings, specs: Sequence[Any]) -> list[Any]:
+    """The front's specs (:func:`plan_front`): pure, no simulation."""
+    return plan_front(settings, specs).specs
+
+
+# --------------------------------------------------------------------------------------------
+# The front
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FrontPoint:
+    """One knob value of one controller, over the task set.
+
+    Attributes:
+        k: its position on the knob (factors ascending).
+        factor: the factor on the knob's base.
+        knob_value: the knob as run (JSON).
+        run_ids: its runs, one per task.
+        statuses: each run's status.
+        marks: of :data:`MARKS`: ``failed`` (a run failed or was not run), ``diverged`` (a
+            run diverged), ``unsettled`` (a step task never entered and stayed in the 2 %
+            band).
+        values: axis (``metric:worst`` / ``metric:mean``) -> value, None where unavailable:
+            a key the runs lack, or a task where it is undefined-but-needed (a step that
+            did not settle has no settling time).
+        tasks: per task, the run's value of each effort and performance metric.
+    """
+
+    k: int
+    factor: float
+    knob_value: Any
+    run_ids: tuple[str, ...]
+    statuses: tuple[str, ...]
+    marks: tuple[str, ...]
+    values: dict[str, float | None]
+    tasks: tuple[dict[str, float | None], ...]
+
+    @property
+    def usable(self) -> bool:
+        """Whether it is interpolated (not failed, not diverged)."""
+        return not (set(self.marks) & _BROKEN)
+
+
+@dataclass(frozen=True)
+class FrontCurve:
+    """One controller's front: its knob and one point per knob value (factors ascending)."""
+
+    label: str
+    controller_type: str
+    knob: str
+    knob_text: str
+    effort_rises: bool
+    points: tuple[FrontPoint, ...]
+
+
+@dataclass(frozen=True)
+class Front:
+    """Every swept controller's front on one task set (:func:`analyse_front`)."""
+
+    scenario: str
+    tasks: tuple[str, ...]
+    x: str
+    y: str
+    curves: tuple[FrontCurve, ...]
+
+    def curve(self, label: str) -> FrontCurve:
+        for c in self.curves:
+            if c.label == label:
+                return c
+        raise KeyError(
+            f"no front for controller {label!r}; fronts: {', '.join(c.label for c in self.curves)}"
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (:meth:`from_json` reads it back equal)."""
+        return {
+            "format": FORMAT,
+            "scenario": self.scenario,
+            "tasks": list(self.tasks),
+            "axes": {"x": self.x, "y": self.y},
+            "curves": [
+                {
+                    "label": c.label,
+                    "controller_type": c.controller_type,
+                    "knob": c.knob,
+                    "knob_text": c.knob_text,
+                    "effort_rises": c.effort_rises,
+                    "points": [
+                        {
+                            "k": p.k,
+                            "factor": p.factor,
+                            "knob_value": p.knob_value,
+                            "run_ids": list(p.run_ids),
+                            "statuses": list(p.statuses),
+                            "marks": list(p.marks),
+                            "values": dict(p.values),
+                            "tasks": [dict(t) for t in p.tasks],
+                        }
+                        for p in c.points
+                    ],
+                }
+                for c in self.curves
+            ],
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Front:
+        """The Front of :meth:`to_json` (a ``comparison`` key beside it is ignored).
+
+        Raises:
+            ValueError: not a front of this format.
+        """
+        if data.get("format") != FORMAT:
+            raise ValueError(f"expected a front of format {FORMAT!r}, got {data.get('format')!r}")
+        curves = tuple(
+            FrontCurve(
+                label=c["label"],
+                controller_type=c["controller_type"],
+                knob=c["knob"],
+                knob_text=c["knob_text"],
+                effort_rises=bool(c["effort_rises"]),
+                points=tuple(
+                    FrontPoint(
+                        k=int(p["k"]),
+                        factor=float(p["factor"]),
+                        knob_value=p["knob_value"],
+                        run_ids=tuple(p["run_ids"]),
+                        statuses=tuple(p["statuses"]),
+                        marks=tuple(p["marks"]),
+                        values=dict(p["values"]),
+                        tasks=tuple(dict(t) for t in p["tasks"]),
+                    )
+                    for p in c["points"]
+                ),
+            )
+            for c in data["curves"]
+        )
+        axes = data["axes"]
+        return cls(data["scenario"], tuple(data["tasks"]), axes["x"], axes["y"], curves)
+
+
+def _row(row: Any) -> tuple[str, str, Mapping[str, Any] | None]:
+    """(id, status, metrics) of a summary row: a summary.json entry or a RunRecord/Outcome."""
+    if isinstance(row, Mapping):
+        return str(row["id"]), str(row.get("status")), row.get("metrics")
+    return str(row.id), str(row.status), row.metrics
+
+
+def _applicable(metric: str, spec: Any) -> bool:
+    """Whether ``metric`` is defined for this run's task (a None there is then a failure to
+    achieve it: a step that never settles, an impact never recovered from)."""
+    if metric in _STEP_METRICS:
+        return spec.step_target_rad is not None
+    if metric in _IMPACT_METRICS:
+        return bool(spec.disturbances)
+    return True
+
+
+def _value(metrics: Mapping[str, Any] | None, key: str) -> float | None:
+    if metrics is None:
+        return None
+    v = metrics.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def _aggregate(values: list[float | None]) -> tuple[float | None, float | None]:
+    """(worst = max, mean) over the tasks where the metric applies; None when it applies
+    nowhere or a task lacks it."""
+    if not values or any(v is None for v in values):
+        return None, None
+    vals = [float(v) for v in values if v is not None]
+    return max(vals), math.fsum(vals) / len(vals)
+
+
+def _unsettled(spec: Any, status: str, metrics: Mapping[str, Any] | None) -> bool:
+    if spec.step_target_rad is None or status != "completed" or metrics is None:
+        return False
+    if isinstance(metrics.get("settled"), bool):
+        return not metrics["settled"]
+    return metrics.get("settling_time_s") is None
+
+
+def _point(
+    plan: FrontPlan,
+    label: str,
+    k: int,
+    runs: list[FrontRun],
+    rows: Mapping[str, tuple[str, Mapping[str, Any] | None]],
+) -> FrontPoint:
+    info = dict(plan.curves)[label]
+    statuses, per_task, marks = [], [], set()
+    for r in runs:
+        status, metrics = rows.get(r.spec.id, ("not run", None))
+        statuses.append(status)
+        if status == "diverged":
+            marks.add("diverged")
+        elif status != "completed":
+            marks.add("failed")
+        if _unsettled(r.spec, status, metrics):
+            marks.add("unsettled")
+        per_task.append({m: _value(metrics, m) for m in (*EFFORT_METRICS, *PERFORMANCE_METRICS)})
+    values: dict[str, float | None] = {}
+    for m in (*EFFORT_METRICS, *PERFORMANCE_METRICS):
+        vals = [t[m] for r, t in zip(runs, per_task, strict=True) if _applicable(m, r.spec)]
+        values[f"{m}:worst"], values[f"{m}:mean"] = _aggregate(vals)
+    return FrontPoint(
+        k=k,
+        factor=info[4][k],
+        knob_value=info[5][k],
+        run_ids=tuple(r.spec.id for r in runs),
+        statuses=tuple(statuses),
+        marks=tuple(m for m in MARKS if m in marks),
+        values=values,
+        tasks=tuple(per_task),
+    )
+
+
+def analyse_front(plan: FrontPlan, rows: Sequence[Any]) -> Front:
+    """The front of a plan from its runs' summary rows (summary.json entries, RunRecords or
+    RunOutcomes): per controller and knob value, every effort and performance axis as the
+    worst case (max) and the mean over the task set, and the point's marks. A run with no
+    row counts as ``not run`` (the point is marked ``failed``)."""
+    by_id = {}
+    for row in rows:
+        rid, status, metrics = _row(row)
+        by_id[rid] = (status, metrics)
+    curves = []
+    for label, info in plan.curves:
+        ctype, knob, text, rises, factors, _ = info
+        own = [r for r in plan.runs if r.label == label]
+        points = tuple(
+            _point(plan, label, k, [r for r in own if r.k == k], by_id) for k in range(len(factors))
+        )
+        curves.append(FrontCurve(label, ctype, knob, text, rises, points))
+    tasks = plan.tasks[0][1] if plan.tasks else ()
+    return Front(plan.scenario, tasks, plan.settings.x, plan.settings.y, tuple(curves))
+
+
+def front_csv(front: Front) -> str:
+    """front.csv: one row per controller and knob value; every axis a column."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    axes = [*EFFORT_AXES, *PERFORMANCE_AXES]
+    w.writerow(["label", "type", "knob", "k", "factor", "knob_value", "marks", *axes])
+    for c in front.curves:
+        for p in c.points:
+            w.writerow(
+                [
+                    c.label,
+                    c.controller_type,
+                    c.knob,
+                    p.k,
+                    repr(p.factor),
+                    json.dumps(p.knob_value),
+                    " ".join(p.marks),
+                    *("" if p.values.get(a) is None else repr(p.values[a]) for a in axes),
+                ]
+            )
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------------------------
+# At equal effort
+# --------------------------------------------------------------------------------------------
+
+
+def _check_axes(effort_axis: str, perf_axis: str) -> None:
+    if effort_axis not in EFFORT_AXES:
+        raise ValueError(
+            f"effort axis: expected one of {', '.join(EFFORT_AXES)}, got {effort_axis!r}"
+        )
+    if perf_axis not in PERFORMANCE_AXES:
+        raise ValueError(
+            f"performance axis: expected one of {', '.join(PERFORMANCE_AXES)}, got {perf_axis!r}"
+        )
+
+
+def _segments(
+    curve: FrontCurve, x_axis: str, y_axis: str
+) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """Adjacent pairs (in knob order) of usable points with both values: the curve's pieces,
+    each monotone in effort (a straight piece). A failed or diverged point, or one lacking a
+    value, breaks the curve there."""
+    out = []
+    prev: tuple[float, float] | None = None
+    for p in curve.points:
+        x, y = p.values.get(x_axis), p.values.get(y_axis)
+        if not p.usable or x is None or y is None or not x > 0:
+            prev = None
+            continue
+        if prev is not None:
+            out.append((prev, (x, y)))
+        prev = (x, y)
+    return out
+
+
+def _interp(a: tuple[float, float], b: tuple[float, float], x: float, scale: str) -> float:
+    """y at effort x on the piece a-b: in log x, and log y where both ends are > 0
+    (``loglog``); both linear (``linear``). The ends are returned exactly."""
+    (xa, ya), (xb, yb) = a, b
+    if x == xa:
+        return ya
+    if x == xb:
+        return yb
+    if scale == "linear":
+        return ya + (yb - ya) * (x - xa) / (xb - xa)
+    s = (math.log(x) - math.log(xa)) / (math.log(xb) - math.log(xa))
+    if ya > 0 and yb > 0:
+        return math.exp(math.log(ya) + s * (math.log(yb) - math.log(ya)))
+    return ya + s * (yb - ya)
+
+
+def curve_at(
+    curve: FrontCurve, effort_axis: str, effort: float, perf_axis: str, scale: str = "loglog"
+) -> float | None:
+    """One controller's performance at one effort: interpolated on every piece of its curve
+    whose ends bracket ``effort`` (a lone usable point counts where it equals it); the best
+    (lowest) when the curve passes that effort more than once; None outside its pieces."""
+    if scale not in ("loglog", "linear"):
+        raise ValueError(f"scale: expected 'loglog' or 'linear', got {scale!r}")
+    found = []
+    for a, b in _segments(curve, effort_axis, perf_axis):
+        lo, hi = min(a[0], b[0]), max(a[0], b[0])
+        if lo <= effort <= hi and (a[0] != b[0] or effort == a[0]):
+            found.append(a[1] if a[0] == b[0] else _interp(a, b, effort, scale))
+    if not found:
+        for p in curve.points:
+            x, y = p.values.get(effort_axis), p.values.get(perf_axis)
+            if p.usable and x == effort and y is not None:
+                found.append(y)
+    return min(found) if found else None
+
+
+def at_equal_effort(
+    front: Front, effort_axis: str, effort: float, perf_axis: str, *, scale: str = "loglog"
+) -> dict[str, float | None]:
+    """Every controller's performance at one effort (:func:`curve_at`), by label; None where
+    its curve does not reach that effort.
+
+    Args:
+        effort_axis: e.g. ``peak_voltage_V:worst`` (matched over every task of the set).
+        effort: in the axis's unit (V, V² s, V).
+        perf_axis: e.g. ``iae_rad_s:mean``.
+        scale: ``loglog`` (log effort; log performance where > 0) or ``linear``.
+    """
+    _check_axes(effort_axis, perf_axis)
+    return {c.label: curve_at(c, effort_axis, effort, perf_axis, scale) for c in front.curves}
+
+
+@dataclass(frozen=True)
+class Flip:
+    """Where the winner changes: at ``effort`` (in the effort axis's unit) from ``before``
+    (the winner below) to ``after``."""
+
+    effort: float
+    before: str
+    after: str
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The controllers compared at equal effort over the overlap of their curves.
+
+    Attributes:
+        effort_axis, perf_axis, scale: as :func:`at_equal_effort`.
+        labels: the controllers compared.
+        overlap: (low, high) effort where every curve exists (its usable points' span), or
+            None when they do not overlap.
+        samples: ``(effort, {label: performance | None}, winner | None)`` on a geometric
+            grid over the overlap; the winner is the lowest performance there.
+        flips: where the winner changes, located by bisection between grid samples.
+    """
+
+    effort_axis: str
+    perf_axis: str
+    scale: str
+    labels: tuple[str, ...]
+    overlap: tuple[float, float] | None
+    samples: tuple[tuple[float, dict[str, float | None], str | None], ...]
+    flips: tuple[Flip, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "effort_axis": self.effort_axis,
+            "perf_axis": self.perf_axis,
+            "scale": self.scale,
+            "labels": list(self.labels),
+            "overlap": None if self.overlap is None else list(self.overlap),
+            "samples": [
+                {"effort": e, "performance": dict(v), "winner": w} for e, v, w in self.samples
+            ],
+            "flips": [
+                {"effort": f.effort, "before": f.before, "after": f.after} for f in self.flips
+            ],
+        }
+
+    def text(self) -> list[str]:
+        """Plain sentences: the overlap, who wins where, where it flips."""
+        head = f"{self.perf_axis} at equal {self.effort_axis} ({self.scale} interpolation)"
+        if self.overlap is None:
+            return [f"{head}: the fronts of {', '.join(self.labels)} do not overlap in effort"]
+        lo, hi = self.overlap
+        out = [f"{head}, overlap {lo:.4g} to {hi:.4g}:"]
+        first = next((w for _, _, w in self.samples if w is not None), None)
+        edges = [lo, *(f.effort for f in self.flips), hi]
+        winners = [first, *(f.after for f in self.flips)]
+        for a, b, w in zip(edges, edges[1:], winners, strict=True):
+            out.append(f"  {a:.4g} to {b:.4g}: {w or 'no curve'} lowest")
+        return out
+
+
+def _span(curve: FrontCurve, x_axis: str, y_axis: str) -> tuple[float, float] | None:
+    xs = [x for seg in _segments(curve, x_axis, y_axis) for x, _ in seg]
+    if not xs:
+        xs = [
+            p.values[x_axis]
+            for p in curve.points  # type: ignore[misc]
+            if p.usable and p.values.get(x_axis) is not None and p.values.get(y_axis) is not None
+        ]
+    return (min(xs), max(xs)) if xs else None
+
+
+def _winner(values: Mapping[str, float | None]) -> str | None:
+    have = [(v, lab) for lab, v in values.items() if v is not None]
+    return min(have)[1] if have else None
+
+
+def _bisect_flip(
+    curves: Mapping[str, FrontCurve],
+    a: str,
+    b: str,
+    lo: float,
+    hi: float,
+    axes: tuple[str, str, str],
+) -> float:
+    """The effort in [lo, hi] where ``a`` and ``b`` cross (bisection in log effort to 1e-12
+    relative; the interval's midpoint where either is undefined inside)."""
+    x_axis, y_axis, scale = axes
+
+    def d(x: float) -> float | None:
+        ya = curve_at(curves[a], x_axis, x, y_axis, scale)
+        yb = curve_at(curves[b], x_axis, x, y_axis, scale)
+        return None if ya is None or yb is None else ya - yb
+
+    dl, dh = d(lo), d(hi)
+    if dl is None or dh is None or (dl > 0) == (dh > 0):
+        return math.sqrt(lo * hi)
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        if hi - lo <= 1e-12 * hi:
+            break
+        dm = d(mid)
+        if dm is None:
+            return mid
+        if (dm > 0) == (dh > 0):
+            hi, dh = mid, dm
+        else:
+            lo, dl = mid, dm
+    return math.sqrt(lo * hi)
+
+
+def compare_at_equal_effort(
+    front: Front,
+    effort_axis: str | None = None,
+    perf_axis: str | None = None,
+    *,
+    labels: Sequence[str] | None = None,
+    samples: int = 65,
+    scale: str = "loglog",
+) -> Comparison:
+    """Which controller wins (the lowest ``perf_axis``) at each effort over the overlap of
+    the curves' effort spans, and where the winner flips.
+
+    Args:
+        effort_axis, perf_axis: default the front's ``x`` and ``y``.
+        labels: the controllers compared (default: all).
+        samples: grid points over the overlap (geometric).
+        scale: as :func:`at_equal_effort`.
+    """
+    x_axis, y_axis = effort_axis or front.x, perf_axis or front.y
+    _check_axes(x_axis, y_axis)
+    names = tuple(labels) if labels is not None else tuple(c.label for c in front.curves)
+    curves = {n: front.curve(n) for n in names}
+    spans = [_span(c, x_axis, y_axis) for c in curves.values()]
+    overlap = None
+    if spans and all(s is not None for s in spans):
+        lo = max(s[0] for s in spans if s is not None)
+        hi = min(s[1] for s in spans if s is not None)
+        overlap = (lo, hi) if lo <= hi else None
+    if overlap is None:
+        return Comparison(x_axis, y_axis, scale, names, None, (), ())
+    lo, hi = overlap
+    grid = [lo] if lo == hi else [float(v) for v in np.geomspace(lo, hi, max(samples, 2))]
+    if len(grid) > 1:
+        grid[0], grid[-1] = lo, hi
+    rows = []
+    for e in grid:
+        vals = {n: curve_at(c, x_axis, e, y_axis, scale) for n, c in curves.items()}
+        rows.append((e, vals, _winner(vals)))
+    flips = []
+    for (e0, _, w0), (e1, _, w1) in zip(rows, rows[1:], strict=False):
+        if w0 is not None and w1 is not None and w0 != w1:
+            at = _bisect_flip(curves, w0, w1, e0, e1, (x_axis, y_axis, scale))
+            flips.append(Flip(at, w0, w1))
+    return Comparison(x_axis, y_axis, scale, names, overlap, tuple(rows), tuple(flips))
