@@ -661,7 +661,7 @@ class Comparison:
         first = next((w for _, _, w in self.samples if w is not None), None)
         edges = [lo, *(f.effort for f in self.flips), hi]
         winners = [first, *(f.after for f in self.flips)]
-        for a, b, w in zip(edges, edges[1:], winners, strict=True):
+        for a, b, w in zip(edges[:-1], edges[1:], winners, strict=True):
             out.append(f"  {a:.4g} to {b:.4g}: {w or 'no curve'} lowest")
         return out
 
