@@ -329,6 +329,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
     print(f"{scn.source}: scenario {name!r} is valid: {len(specs)} run(s)")
     for line in describe(scn):
         print(line)
+    if scn.front is not None:
+        from fjr_mj.front import describe as describe_front
+        from fjr_mj.front import front_settings, plan_front
+
+        print("\n".join(describe_front(plan_front(front_settings(scn, specs), specs))))
     for s in specs:
         print(f"  {s.id}")
     return EXIT_OK

@@ -48,6 +48,7 @@ __all__ = [
     "front_settings",
     "plan_front",
     "front_specs",
+    "describe",
     "analyse_front",
     "curve_at",
     "at_equal_effort",
@@ -250,6 +251,23 @@ def plan_front(settings: FrontSettings, specs: Sequence[Any]) -> FrontPlan:
         curves.append((label, info))
     name = specs[0].scenario if specs else ""
     return FrontPlan(settings, name, tuple(tasks), tuple(curves), tuple(runs))
+
+
+def describe(plan: FrontPlan) -> list[str]:
+    """What ``fjr-mj front`` would run, in lines of text (``fjr-mj check``; nothing runs)."""
+    s = plan.settings
+    n_tasks = {label: len(keys) for label, keys in plan.tasks}
+    out = [
+        f"front: {s.points} knob values x {sum(n_tasks.values())} run(s) = {len(plan.runs)} "
+        f"front run(s), one sweep (fjr-mj front); axes {s.x} against {s.y}"
+    ]
+    for label, info in plan.curves:
+        factors = info[4]
+        out.append(
+            f"  {label}: {info[2]}; x [{factors[0]:.4g} ... {factors[-1]:.4g}] of the scenario's "
+            f"setting, on {n_tasks[label]} task(s)"
+        )
+    return out
 
 
 def front_specs(settings: FrontSettings, specs: Sequence[Any]) -> list[Any]:

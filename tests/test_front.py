@@ -282,3 +282,10 @@ def test_cli_front_writes_front_and_resumes(tmp_path, capsys):
     assert again["curves"] == first["curves"]
     assert again["comparison"]["effort_axis"] == "voltage_energy_V2s:mean"
     assert "lowest" in capsys.readouterr().out
+
+
+def test_cli_check_describes_the_front_without_running(capsys):
+    assert main(["check", "examples/front_pd_lqr"]) == 0
+    text = capsys.readouterr().out
+    assert "front: 5 knob values x 4 run(s) = 20 front run(s), one sweep" in text
+    assert "lqr: r, the weight" in text
