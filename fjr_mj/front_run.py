@@ -105,6 +105,8 @@ def run_front(
     plan = plan_front(front_settings(scn, specs), specs)
     res = run_sweep(scn.resolved().name, plan.specs, out_dir, calibrations=records(scn), **sweep)
     if res.state != "done" or any(r.status == NOT_RUN for r in res.records):
+        for name in FRONT_FILES:  # a front of earlier runs would pass for this one's
+            (Path(res.out_dir) / name).unlink(missing_ok=True)
         return FrontResult(res, None, None)
     front = analyse_front(plan, res.records)
     comparison = compare_at_equal_effort(front, x, y)
