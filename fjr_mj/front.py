@@ -16,13 +16,15 @@ import csv
 import io
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from fjr_mj.calibration import knob_for
+from fjr_mj.errors import FjrError
 from fjr_mj.scenario.problems import Problems
 from fjr_mj.scenario.schema import (
     FRONT_AGGREGATES,
@@ -48,6 +50,7 @@ __all__ = [
     "front_settings",
     "plan_front",
     "front_specs",
+    "variant_label",
     "describe",
     "analyse_front",
     "curve_at",
@@ -88,12 +91,16 @@ class FrontSettings:
         ranges: ``(label, (low, high))`` per swept controller, in the scenario's order: the
             factors on the knob's base (the specs' settings), log-spaced from low to high.
         x, y: the figure's default axes (``metric:worst`` or ``metric:mean``).
+        variants: ``(label, (variant, ...))``: a controller swept once per variant, each a
+            tuple of (setting, value) pairs replacing its settings (γ, degree, ...); one
+            curve each. A label not listed is swept as set.
     """
 
     points: int
     ranges: tuple[tuple[str, tuple[float, float]], ...]
     x: str = "peak_voltage_V:worst"
     y: str = "iae_rad_s:mean"
+    variants: tuple[tuple[str, tuple[tuple[tuple[str, Any], ...], ...]], ...] = ()
 
     def factors(self, label: str) -> tuple[float, ...]:
         """The knob factors of one controller: ``points`` values, geometric from low to high
@@ -154,7 +161,12 @@ def front_settings(scenario: Any, specs: Sequence[Any]) -> FrontSettings:
         if not lo < hi:
             problems.add(where, f"expected [low, high] with low < high, got [{lo:g}, {hi:g}]")
         ranges.append((lab, (float(lo), float(hi))))
-    tasks = {lab: sum(1 for s in specs if s.controller_label == lab) for lab in chosen}
+    variants = _variants(spec, specs, chosen, problems)
+    per = dict(variants)
+    tasks = {
+        lab: len(per.get(lab, ((),))) * sum(1 for s in specs if s.controller_label == lab)
+        for lab in chosen
+    }
     total = spec.points * sum(tasks.values())
     if total > MAX_RUNS:
         problems.add(
@@ -163,7 +175,33 @@ def front_settings(scenario: Any, specs: Sequence[Any]) -> FrontSettings:
             f"{spec.points} knob values x {sum(tasks.values())} runs = {total}",
         )
     problems.raise_if_any()
-    return FrontSettings(points=spec.points, ranges=tuple(ranges), x=spec.x, y=spec.y)
+    return FrontSettings(spec.points, tuple(ranges), spec.x, spec.y, variants)
+
+
+def _variants(spec: Any, specs: Sequence[Any], chosen: list[str], problems: Problems) -> Any:
+    """``front.variants`` checked: each a swept label's settings with the values replaced
+    (built here, so that a bad value is reported at its key)."""
+    out = []
+    for lab, items in spec.variants.items():
+        path = ("front", "variants", lab)
+        if lab not in chosen:
+            problems.add(path, f"expected a swept controller's label, one of {', '.join(chosen)}")
+            continue
+        first = next(s for s in specs if s.controller_label == lab)
+        good = []
+        for j, item in enumerate(items):
+            try:
+                settings = replace(first.controller_settings, **item)
+                if knob_for(first.controller_type, settings) is None:
+                    raise ValueError("the variant has no effort knob")
+            except (TypeError, ValueError, FjrError) as e:
+                problems.add((*path, j), f"cannot make {lab!r} with {item}: {e}")
+                continue
+            good.append(tuple(sorted(item.items())))
+        if len(set(good)) != len(good):
+            problems.add(path, "expected distinct variants")
+        out.append((lab, tuple(good)))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -206,51 +244,76 @@ def _task_key(spec: Any) -> str:
     return parts[2] if len(parts) == 3 else spec.id
 
 
+def variant_label(label: str, variant: Sequence[tuple[str, Any]]) -> str:
+    """A variant's curve label: ``fl_hinf+gamma=10+degree=2`` (id-safe characters)."""
+    if not variant:
+        return label
+    parts = [label]
+    for k, v in variant:
+        text = f"{v:g}" if isinstance(v, float) else json.dumps(v, separators=(",", ":"))
+        parts.append(re.sub(r"[^A-Za-z0-9_.=]", "_", f"{k}={text}"))
+    return "+".join(parts)
+
+
 def plan_front(settings: FrontSettings, specs: Sequence[Any]) -> FrontPlan:
-    """The front's runs: for each swept controller, each knob factor, each of its specs (its
-    tasks), the spec with the knob applied to its settings, renamed
-    ``<index>-<label>-k<kk>-<task>`` and renumbered. Pure: nothing is simulated (the ``fl``
-    knob's base builds the controller once, to read its pole count).
+    """The front's runs: for each swept controller, each of its variants (``front.variants``:
+    settings replaced, one curve each; by default the one as set), each knob factor, each of
+    its specs (its tasks), the spec with the knob applied to its settings, renamed
+    ``<index>-<curve label>-k<kk>-<task>`` and renumbered. Pure: nothing is simulated (the
+    ``fl`` knob's base builds the controller once, to read its pole count).
 
     Raises:
         ValueError: a spec list whose label's runs do not share one setting.
     """
-    total = settings.points * sum(1 for s in specs if s.controller_label in dict(settings.ranges))
-    width = max(3, len(str(max(total - 1, 0))))
-    kw = max(2, len(str(settings.points - 1)))
+    variants = dict(settings.variants)
+    n_runs = sum(
+        settings.points * len(variants.get(s.controller_label, ((),)))
+        for s in specs
+        if s.controller_label in dict(settings.ranges)
+    )
+    widths = (max(3, len(str(max(n_runs - 1, 0)))), max(2, len(str(settings.points - 1))))
     runs: list[FrontRun] = []
     tasks, curves = [], []
     for label, _ in settings.ranges:
         own = [s for s in specs if s.controller_label == label]
-        first = own[0]
-        if any(s.controller_settings != first.controller_settings for s in own):
+        if any(s.controller_settings != own[0].controller_settings for s in own):
             raise ValueError(f"front: the runs of {label!r} do not share one setting")
-        knob = knob_for(first.controller_type, first.controller_settings)
-        assert knob is not None  # front_settings checked it
-        base = knob.base(first.controller_settings, first.nominal, first.control_dt_s)
-        factors = settings.factors(label)
-        values = []
-        for k, c in enumerate(factors):
-            swept = knob.apply(first.controller_settings, base, c)
-            values.append(knob.value(swept))
-            for t, s in enumerate(own):
-                i = len(runs)
-                rid = f"{i:0{width}d}-{label}-k{k:0{kw}d}-{_task_key(s)}"
-                runs.append(
-                    FrontRun(replace(s, id=rid, index=i, controller_settings=swept), label, k, t)
-                )
-        tasks.append((label, tuple(_task_key(s) for s in own)))
-        info = (
-            first.controller_type,
-            knob.name,
-            knob.text,
-            knob.effort_rises,
-            factors,
-            tuple(values),
-        )
-        curves.append((label, info))
+        for variant in variants.get(label, ((),)):
+            curve = variant_label(label, variant)
+            info = _plan_curve(settings.factors(label), own, curve, variant, runs, widths)
+            tasks.append((curve, tuple(_task_key(s) for s in own)))
+            curves.append((curve, info))
     name = specs[0].scenario if specs else ""
     return FrontPlan(settings, name, tuple(tasks), tuple(curves), tuple(runs))
+
+
+def _plan_curve(factors: tuple[float, ...], own: list[Any], curve: str,
+                variant: Sequence[tuple[str, Any]], runs: list[FrontRun],
+                widths: tuple[int, int]) -> tuple[Any, ...]:  # fmt: skip
+    """Append one curve's runs to ``runs``; its ``FrontPlan.curves`` entry."""
+    first = own[0]
+    start = replace(first.controller_settings, **dict(variant))
+    knob = knob_for(first.controller_type, start)
+    assert knob is not None  # front_settings checked it
+    base = knob.base(start, first.nominal, first.control_dt_s)
+    values = []
+    for k, c in enumerate(factors):
+        swept = knob.apply(start, base, c)
+        values.append(knob.value(swept))
+        for t, s in enumerate(own):
+            i = len(runs)
+            rid = f"{i:0{widths[0]}d}-{curve}-k{k:0{widths[1]}d}-{_task_key(s)}"
+            spec = replace(s, id=rid, index=i, controller_settings=swept, controller_label=curve)
+            runs.append(FrontRun(spec, curve, k, t))
+    return (
+        first.controller_type,
+        knob.name,
+        knob.text,
+        knob.effort_rises,
+        factors,
+        tuple(values),
+        dict(variant),
+    )
 
 
 def describe(plan: FrontPlan) -> list[str]:
@@ -324,6 +387,7 @@ class FrontCurve:
     knob_text: str
     effort_rises: bool
     points: tuple[FrontPoint, ...]
+    variant: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -358,6 +422,7 @@ class Front:
                     "knob": c.knob,
                     "knob_text": c.knob_text,
                     "effort_rises": c.effort_rises,
+                    "variant": dict(c.variant),
                     "points": [
                         {
                             "k": p.k,
@@ -392,6 +457,7 @@ class Front:
                 knob=c["knob"],
                 knob_text=c["knob_text"],
                 effort_rises=bool(c["effort_rises"]),
+                variant=dict(c.get("variant", {})),
                 points=tuple(
                     FrontPoint(
                         k=int(p["k"]),
@@ -501,12 +567,12 @@ def analyse_front(plan: FrontPlan, rows: Sequence[Any]) -> Front:
         by_id[rid] = (status, metrics)
     curves = []
     for label, info in plan.curves:
-        ctype, knob, text, rises, factors, _ = info
+        ctype, knob, text, rises, factors, _, variant = info
         own = [r for r in plan.runs if r.label == label]
         points = tuple(
             _point(plan, label, k, [r for r in own if r.k == k], by_id) for k in range(len(factors))
         )
-        curves.append(FrontCurve(label, ctype, knob, text, rises, points))
+        curves.append(FrontCurve(label, ctype, knob, text, rises, points, variant))
     tasks = plan.tasks[0][1] if plan.tasks else ()
     return Front(plan.scenario, tasks, plan.settings.x, plan.settings.y, tuple(curves))
 

@@ -289,3 +289,26 @@ def test_cli_check_describes_the_front_without_running(capsys):
     text = capsys.readouterr().out
     assert "front: 5 knob values x 4 run(s) = 20 front run(s), one sweep" in text
     assert "lqr: r, the weight" in text
+
+
+def test_variants_are_curves_of_their_own():
+    # front.variants (gamma, degree, or any setting): the settings replaced, then the knob
+    # applied on top; one curve per variant, its runs' labels and ids carrying it
+    scn = _tiny(variants={"pd": [{"kd": 10.0}, {"kd": 20.0, "kp": 40.0}]})
+    specs = expand(scn)
+    plan = plan_front(front_settings(scn, specs), specs)
+    assert [c for c, _ in plan.curves] == ["pd+kd=10", "pd+kd=20+kp=40", "lqr"]
+    assert len(plan.specs) == 3 * 3 * 2
+    runs = [r for r in plan.runs if r.label == "pd+kd=20+kp=40"]
+    assert all(r.spec.id.split("-")[1] == "pd+kd=20+kp=40" for r in runs)
+    for r in runs:
+        c = plan.settings.factors("pd")[r.k]
+        assert r.spec.controller_settings.kd == pytest.approx(20.0 * c, rel=1e-15)
+        assert r.spec.controller_settings.kp == pytest.approx(40.0 * c, rel=1e-15)
+    rows = [{"id": s.id, "status": "completed", "metrics": {}} for s in plan.specs]
+    front = analyse_front(plan, rows)
+    assert front.curve("pd+kd=10").variant == {"kd": 10.0}
+    assert Front.from_json(json.loads(json.dumps(front.to_json()))) == front
+    with pytest.raises(ScenarioError, match=r"front\.variants\.pd\[0\].*cannot make 'pd'"):
+        scn = _tiny(variants={"pd": [{"nope": 1.0}]})
+        front_settings(scn, expand(scn))

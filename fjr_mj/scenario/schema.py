@@ -268,12 +268,14 @@ FactorRange = Annotated[
 class FrontSpec(_Base):
     """``front``: sweep each listed controller's effort knob (the knobs of ``calibrate``) over
     ``points`` log-spaced factors in ``factor`` (``factors``: a range per label), every factor
-    on the whole task set; ``x``/``y``: the axes of the figure (:mod:`fjr_mj.front`)."""
+    on the whole task set; ``variants``: per label, settings to replace (γ, degree), one curve
+    each; ``x``/``y``: the axes of the figure (:mod:`fjr_mj.front`)."""
 
     points: int = Field(5, ge=2, le=64)
     factor: FactorRange = Field(default_factory=lambda: [0.1, 10.0])
     factors: dict[Label, FactorRange] = Field(default_factory=dict)
     controllers: list[Label] | None = Field(None, min_length=1)
+    variants: dict[Label, list[dict[str, Any]]] = Field(default_factory=dict)
     x: str = "peak_voltage_V:worst"
     y: str = "iae_rad_s:mean"
 
