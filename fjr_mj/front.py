@@ -32,6 +32,7 @@ from fjr_mj.scenario.schema import (
     FRONT_PERFORMANCE_METRICS,
     MAX_RUNS,
 )
+from fjr_mj.simulator import Impact
 
 __all__ = [
     "EFFORT_METRICS",
@@ -70,7 +71,7 @@ FORMAT = "fjr_mj.front/1"
 
 #: Metrics defined only for a task with a step-like target (rise, settling, overshoot).
 _STEP_METRICS = frozenset({"settling_time_s", "overshoot_pct"})
-#: Metrics defined only for a task with disturbances.
+#: Metrics defined only for a task with impacts.
 _IMPACT_METRICS = frozenset({"impact_recovery_s"})
 #: Marks of a point, most severe first; "diverged" and "failed" points are not interpolated.
 MARKS = ("failed", "diverged", "unsettled")
@@ -490,8 +491,8 @@ def _applicable(metric: str, spec: Any) -> bool:
     achieve it: a step that never settles, an impact never recovered from)."""
     if metric in _STEP_METRICS:
         return spec.step_target_rad is not None
-    if metric in _IMPACT_METRICS:
-        return bool(spec.disturbances)
+    if metric in _IMPACT_METRICS:  # impacts only: a constant load has no recovery
+        return any(isinstance(d, Impact) for d in spec.disturbances)
     return True
 
 

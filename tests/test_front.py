@@ -312,3 +312,18 @@ def test_variants_are_curves_of_their_own():
     with pytest.raises(ScenarioError, match=r"front\.variants\.pd\[0\].*cannot make 'pd'"):
         scn = _tiny(variants={"pd": [{"nope": 1.0}]})
         front_settings(scn, expand(scn))
+
+
+def test_impact_recovery_aggregates_over_impact_tasks():
+    data = json.loads(json.dumps(TINY))
+    data["disturbances"] = [{"type": "impact", "link": 1, "at_s": 0.3, "torque_Nm": 1.0}]
+    scn = parse_scenario(data)
+    specs = expand(scn)
+    plan = plan_front(front_settings(scn, specs), specs)
+    rows = []
+    for r in plan.runs:
+        rec = 0.25 if r.task == 0 else 0.5  # binary fractions: the mean is exact
+        rows.append({"id": r.spec.id, "status": "completed", "metrics": {"impact_recovery_s": rec}})
+    p = analyse_front(plan, rows).curve("pd").points[0]
+    assert p.values["impact_recovery_s:worst"] == 0.5
+    assert p.values["impact_recovery_s:mean"] == 0.375
