@@ -327,3 +327,40 @@ def test_impact_recovery_aggregates_over_impact_tasks():
     p = analyse_front(plan, rows).curve("pd").points[0]
     assert p.values["impact_recovery_s:worst"] == 0.5
     assert p.values["impact_recovery_s:mean"] == 0.375
+
+
+def test_interrupted_front_writes_no_front_and_resume_completes_it(
+    tiny_front, tmp_path, monkeypatch
+):
+    import fjr_mj.sweep as sweep
+
+    ref = tiny_front[0]  # the same front, uninterrupted, in other batches
+    real = sweep.iter_chunks
+
+    def stops_after_one(*args, **kwargs):
+        gen = real(*args, **kwargs)
+        yield next(gen)
+        gen.close()
+        raise KeyboardInterrupt  # as SIGINT between two batches
+
+    out = tmp_path / "cut"
+    out.mkdir()
+    (out / "front.json").write_text("{}")  # an earlier front: must not pass for this one
+    monkeypatch.setattr(sweep, "iter_chunks", stops_after_one)
+    cut = run_front(
+        _tiny(), out, workers=1, batch_size=4, recording=False, progress=False, signals=False
+    )
+    assert cut.sweep.state == "interrupted" and cut.front is None
+    assert not (out / "front.json").exists()
+    monkeypatch.setattr(sweep, "iter_chunks", real)
+    again = run_front(
+        _tiny(),
+        out,
+        workers=1,
+        batch_size=4,
+        recording=False,
+        progress=False,
+        signals=False,
+        resume=True,
+    )
+    assert again.sweep.kept == 4 and again.front == ref.front
