@@ -3,6 +3,7 @@ value marked, diverged, failed and unsettled knob values marked apart (:mod:`fjr
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +42,54 @@ def axis_label(axis: str) -> str:
     return f"{metric}, {what} over tasks [{_UNITS.get(metric, '')}]"
 
 
+def _limits(values: list[float], log: bool) -> tuple[float, float] | None:
+    """Axis limits around ``values`` with a 5 % margin (of the decades on a log axis)."""
+    if not values:
+        return None
+    lo, hi = min(values), max(values)
+    if log:
+        span = max(math.log10(hi / lo), 0.1)
+        return lo / 10 ** (0.05 * span), hi * 10 ** (0.05 * span)
+    pad = 0.05 * (hi - lo) if hi > lo else 0.05 * abs(hi) or 1.0
+    return lo - pad, hi + pad
+
+
+def _mark_points(ax: Any, c: Any, color: str, x: str, y: str, box: Any) -> None:
+    """Every knob value of curve ``c`` with its marker and factor; a point off the usable
+    points' box (a diverged run's kilovolts) is drawn on the box's edge, said off scale."""
+    for p in c.points:
+        px, py = p.values.get(x), p.values.get(y)
+        if px is None or py is None:
+            continue
+        mark = next(iter(p.marks), None)
+        text = f"×{p.factor:.3g}"
+        if box is not None:
+            (x0, x1), (y0, y1) = box
+            cx, cy = min(max(px, x0), x1), min(max(py, y0), y1)
+            if (cx, cy) != (px, py):
+                text += f" {mark or ''} off scale ({px:.3g}, {py:.3g})"
+                px, py = cx, cy
+        hollow = mark is not None and mark != "unsettled"
+        ax.plot(
+            [px],
+            [py],
+            _MARKERS[mark],
+            color=color,
+            ms=6,
+            mfc="none" if hollow else color,
+            clip_on=False,
+        )
+        ax.annotate(
+            text, (px, py), textcoords="offset points", xytext=(4, 3), fontsize=6, color=color
+        )
+
+
 def front_figure(front: Front, x: str | None = None, y: str | None = None) -> Any:
     """The figure of ``front`` on axes ``x`` (effort) and ``y`` (performance), default the
-    front's own. Lines join the knob values in knob order; a failed or diverged point is drawn
-    at its values when it has them, with its own marker, and breaks no line it is not on.
-    Logarithmic axes where every drawn value is > 0.
+    front's own. Lines join the usable knob values (not failed, not diverged) in knob order;
+    every knob value is marked with its factor, failed, diverged and unsettled ones with their
+    own markers. The axes fit the usable points (log where every value is > 0); a point
+    outside them is drawn on the edge and labelled with its values.
 
     Raises:
         ValueError: an unknown axis.
@@ -57,41 +101,34 @@ def front_figure(front: Front, x: str | None = None, y: str | None = None) -> An
         )
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 5.0), constrained_layout=True)
-    xs_all: list[float] = []
-    ys_all: list[float] = []
-    for i, c in enumerate(front.curves):
+    lines = []
+    for c in front.curves:
+        pts = [(p.values.get(x), p.values.get(y)) for p in c.points if p.usable]
+        lines.append([(px, py) for px, py in pts if px is not None and py is not None])
+    xs = [px for line in lines for px, _ in line]
+    ys = [py for line in lines for _, py in line]
+    logx, logy = bool(xs) and min(xs) > 0, bool(ys) and min(ys) > 0
+    xl, yl = _limits(xs, logx), _limits(ys, logy)
+    box = (xl, yl) if xl is not None and yl is not None else None
+    for i, (c, line) in enumerate(zip(front.curves, lines, strict=True)):
         color = f"C{i % 10}"
-        pts = [(p, p.values.get(x), p.values.get(y)) for p in c.points]
-        line = [(px, py) for p, px, py in pts if p.usable and px is not None and py is not None]
         if line:
             ax.plot(
                 *zip(*line, strict=True), "-", color=color, lw=1.2, label=f"{c.label} ({c.knob})"
             )
-        for p, px, py in pts:
-            if px is None or py is None:
-                continue
-            mark = next(iter(p.marks), None)
-            hollow = mark is not None and mark != "unsettled"
-            ax.plot([px], [py], _MARKERS[mark], color=color, ms=6, mfc="none" if hollow else color)
-            ax.annotate(
-                f"×{p.factor:.3g}",
-                (px, py),
-                textcoords="offset points",
-                xytext=(4, 3),
-                fontsize=6,
-                color=color,
-            )
-            xs_all.append(px)
-            ys_all.append(py)
+        _mark_points(ax, c, color, x, y, box)
     for mark, m in _MARKERS.items():
         if mark is not None:
             ax.plot(
                 [], [], m, color="0.3", mfc="none" if mark != "unsettled" else "0.3", label=mark
             )
-    if xs_all and min(xs_all) > 0:
+    if logx:
         ax.set_xscale("log")
-    if ys_all and min(ys_all) > 0:
+    if logy:
         ax.set_yscale("log")
+    if box is not None:
+        ax.set_xlim(*box[0])
+        ax.set_ylim(*box[1])
     ax.set_xlabel(axis_label(x))
     ax.set_ylabel(axis_label(y))
     ax.set_title(f"{front.scenario}: effort-performance fronts over {len(front.tasks)} task(s)")
