@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from fjr_mj import impact_study as _impact_study
+from fjr_mj import studies as _studies
 from fjr_mj.report import (
     ANALYSIS_FILE,
     ReportError,
@@ -42,7 +44,8 @@ from fjr_mj.report import (
     poles_zeros_hz,
     time_to_fraction,
 )
-from fjr_mj.sensitivity import flip_text, flips_for, knife_edge
+from fjr_mj.sensitivity import flip_text, flips_for, knife_edge, pulse_flips
+from fjr_mj.stats import clopper_pearson
 
 __all__ = [
     "PAPER_SCENARIOS",
@@ -82,15 +85,25 @@ STEP_SETTINGS: tuple[str, ...] = ("fig05_07_steps", "fig05_07_matched", "fig05_0
 #: Controller labels of the paper's proposal and comparator in those scenarios.
 PROPOSAL, COMPARATOR = "fl_hinf", "nl_hinf"
 FRF_LABELS = {"paper": "fl_paper", "exact": "fl_exact"}
-#: The studies of :mod:`fjr_mj.studies`: (name, function, plot function, what it varies).
-STUDIES: tuple[tuple[str, str, str, str], ...] = (
-    ("integrator_tradeoff", "integrator_tradeoff", "plot_integrator_tradeoff",
+#: The studies (:mod:`fjr_mj.studies`, :mod:`fjr_mj.impact_study`): (name, function, plot
+#: function, what it varies).
+STUDIES: tuple[tuple[str, Callable[..., Any], Callable[..., Any], str], ...] = (
+    ("integrator_tradeoff", _studies.integrator_tradeoff, _studies.plot_integrator_tradeoff,
      "the integrator setting"),
-    ("gamma_study", "gamma_study", "plot_gamma_study", "γ"),
+    ("gamma_study", _studies.gamma_study, _studies.plot_gamma_study, "γ"),
+    ("impact_size", _impact_study.impact_size_study, _impact_study.plot_impact_size_study,
+     "the impact's size"),
 )  # fmt: skip
 
 #: "settled by t = 5 s" (Fig. 5) and "compensated at less than 5 s" (Fig. 8).
 SETTLE_BY_S = 5.0
+#: The pulse of the Fig. 8 scenario (scenarios/paper/fig08_impacts.yaml), N m for 50 ms.
+IMPACT_NM = 3.0
+#: Residuals are read over the run's last window, s (the runs' own ``residual_window_s``).
+RESIDUAL_WINDOW_S = 1.0
+#: An error that still changes faster than this over that window is "still moving", never
+#: a "steady error", deg/s.
+MOVING_DEG_S = 0.1
 #: Impact recovery: |q − q_ref| stays below this after the impact, deg.
 IMPACT_BAND_DEG = 1.0
 #: Fig. 8 needs a settled loop when the impact hits: |q − q_ref| over the PRE_IMPACT_S before
@@ -285,7 +298,29 @@ def _impact(run: RunData, index: int) -> dict[str, Any]:
     at = float(d["at_s"])
     pre = (t >= at - PRE_IMPACT_S - 1e-12) & (t < at - 1e-12)
     rec["pre_impact_error_deg"] = float(e[pre].max()) if pre.any() else None
+    rec.update(_pulse_response(run, d, link, pre))
     return rec
+
+
+def _pulse_response(run: RunData, d: dict[str, Any], link: int, pre: np.ndarray) -> dict[str, Any]:
+    """What the controller did while the pulse acted: the mean change of its voltage from the
+    holding voltage before the impact, V, and the signed deviation q − q_ref at the pulse's
+    end, deg. A change of the deviation's sign pushes the link the way the impact did (a
+    positive voltage drives q up)."""
+    t = run.series("t", link)
+    at, dur = float(d["at_s"]), float(d.get("duration_s", 0.0))
+    during = (t >= at - 1e-12) & (t < at + dur - 1e-12)
+    if not during.any() or not pre.any():
+        return {}
+    v = run.series("voltage", link)
+    dev = np.degrees(run.series("q_link", link) - run.series("q_ref", link))
+    end = int(np.flatnonzero(during)[-1]) + 1
+    if end >= t.size:
+        return {}
+    return {
+        "pulse_voltage_change_V": float(v[during].mean() - v[pre].mean()),
+        "pulse_end_deviation_deg": float(dev[end]),
+    }
 
 
 def _frf_analysis(run: RunData) -> dict[str, Any]:
@@ -567,6 +602,39 @@ def _claim_fig8_fast(rs: RunSet) -> tuple[_Measure, str, str, str]:
     return m, text, FAILS, f"neither recovers within {SETTLE_BY_S:g} s"
 
 
+def _pulse_text(rs: RunSet, m: _Measure) -> str:
+    """Why the upright recovers late: what the proposal's voltage did during the pulse, and
+    the other controllers' recovery from the same impact at 180°."""
+    out = ""
+    r = _run(rs, PROPOSAL, 180.0)
+    rec = (_an(r).get("impacts") or [{}])[0]
+    dv, dev = rec.get("pulse_voltage_change_V"), rec.get("pulse_end_deviation_deg")
+    if dv is not None and dev is not None:
+        m.put("pulse_voltage_change_V@180", dv, r)
+        m.put("pulse_end_deviation_deg@180", dev, r)
+        peak = m.values["impact_peak_deviation_deg@180"]
+        how = ("with the impact (the same sign as the deviation)" if dv * dev > 0
+               else "against the impact")  # fmt: skip
+        out += (
+            f"; during the pulse its voltage moves {fmt(dv)} V, {how}, and the deviation "
+            f"grows from {fmt(abs(dev))}° at the pulse's end to {fmt(peak)}°"
+        )
+    others = []
+    for lab in sorted({x.controller for x in rs.runs} - {PROPOSAL}):
+        try:
+            o = _run(rs, lab, 180.0)
+            imp = (_an(o).get("impacts") or [{}])[0]
+        except _Missing:
+            continue
+        if "recovery_s" in imp:
+            m.add(f"impact_recovery_s_{lab}@180", imp["recovery_s"] if imp["recovered"]
+                      else None, o, bound=imp["recovery_s"])  # fmt: skip
+            others.append(f"`{lab}` {m.show(f'impact_recovery_s_{lab}@180')} s")
+    if others:
+        out += "; the same impact at 180° is recovered by " + ", ".join(others)
+    return out
+
+
 def _claim_fig8_slow(rs: RunSet) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     recs = {tg: _recovery(m, rs, tg) for tg in (60.0, 90.0, 180.0)}
@@ -575,6 +643,7 @@ def _claim_fig8_slow(rs: RunSet) -> tuple[_Measure, str, str, str]:
         f"{fmt(m.values['impact_peak_deviation_deg@180'])}°), against "
         f"{m.show('impact_recovery_s@60')} s at 60° and {m.show('impact_recovery_s@90')} s at 90°"
     ) + _pre_text(m, list(recs))
+    text += _pulse_text(rs, m)
     r180 = recs[180.0]
     if r180 >= SETTLE_BY_S:
         return m, text, HOLDS, f"the upright takes {SETTLE_BY_S:g} s or more to recover"
@@ -753,6 +822,56 @@ def _claim_fig9_exact(rs: RunSet) -> tuple[_Measure, str, str, str]:
     return m, text, FAILS, "the loop has poles besides the designed four"
 
 
+def _residual(run: RunData) -> tuple[float | None, float | None]:
+    """(max |e| deg, max |ė| deg/s) over the run's last window (metrics ``residual_max_deg``,
+    ``residual_rate_deg_s``); from the arrays when the summary predates those metrics."""
+    res, rate = _metric(run, "residual_max_deg"), _metric(run, "residual_rate_deg_s")
+    if res is not None and rate is not None:
+        return res, rate
+    if not run.has_data or run.status != "completed":
+        return None, None
+    t = run.series("t")
+    e = np.degrees(run.series("q_ref") - run.series("q_link"))
+    w = t >= t[-1] - RESIDUAL_WINDOW_S + 1e-12
+    return float(np.abs(e[w]).max()), float(np.abs(np.diff(e[w]) / np.diff(t[w])).max())
+
+
+def _robust_counts(m: _Measure, runs: Sequence[RunData]) -> dict[str, Any]:
+    """Counts and windowed residuals of the robustness runs (into ``m``)."""
+    bounded = [r for r in runs if r.status == "completed"]
+    settled = [r for r in bounded if _settling(r) is not None]
+    m.put("runs", float(len(runs)))
+    m.put("bounded", float(len(bounded)))
+    m.put("settled", float(len(settled)))
+    m.ids.extend(r.id for r in runs)
+    worst_st = max((_settling(r) or math.inf) for r in runs)
+    m.add("worst_settling_s", None if math.isinf(worst_st) else worst_st, runs[0],
+          bound=max(_duration(r) for r in runs))  # fmt: skip
+    left = [(r, *_residual(r)) for r in bounded if _settling(r) is None]
+    left = [x for x in left if x[1] is not None]
+    moving = [x for x in left if x[2] > MOVING_DEG_S]
+    steady = [x for x in left if x[2] <= MOVING_DEG_S]
+    m.put("still_moving", float(len(moving)))
+    m.put("steady_error", float(len(steady)))
+    res = [x for x in (_residual(r)[0] for r in bounded) if x is not None]
+    if res:
+        m.put("worst_residual_max_deg", max(res))
+    if moving:
+        m.put("worst_residual_rate_deg_s", max(x[2] for x in moving))
+    if steady:
+        m.put("worst_steady_error_deg", max(x[1] for x in steady))
+    os_v = [x for x in (_metric(r, "overshoot_pct") for r in bounded) if x is not None]
+    if os_v:
+        m.put("worst_overshoot_pct", max(os_v))
+    return {"bounded": bounded, "settled": settled, "moving": moving, "steady": steady,
+            "res": res}  # fmt: skip
+
+
+def _where(rs: RunSet, r: RunData) -> str:
+    who = f"sample {r.mc_sample}" if r.mc_sample is not None else (rs.sweep_label(r) or r.id)
+    return f"{who}, {r.target_deg:g}°"
+
+
 def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
     m = _Measure()
     runs = [r for r in rs.runs if r.controller == PROPOSAL]
@@ -761,52 +880,41 @@ def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
     failed = [r for r in runs if r.status == "failed" or r.metrics is None]
     if failed:
         raise _Missing(f"run {failed[0].id} failed: {failed[0].reason}")
-    bounded = [r for r in runs if r.status == "completed"]
-    settled = [r for r in bounded if _settling(r) is not None]
-    m.put("runs", float(len(runs)))
-    m.put("bounded", float(len(bounded)))
-    m.put("settled", float(len(settled)))
-    for r in runs:
-        m.ids.append(r.id)
-    worst_st = max((_settling(r) or math.inf) for r in runs)
-    m.add("worst_settling_s", None if math.isinf(worst_st) else worst_st, runs[0],
-          bound=max(_duration(r) for r in runs))  # fmt: skip
-    sse = [_metric(r, "steady_state_error_deg") for r in bounded]
-    sse_v = [x for x in sse if x is not None]
-    if sse_v:
-        m.put("worst_steady_error_deg", max(sse_v))
-    os_v = [x for x in (_metric(r, "overshoot_pct") for r in bounded) if x is not None]
-    if os_v:
-        m.put("worst_overshoot_pct", max(os_v))
-    worst = max(bounded, key=lambda r: _metric(r, "steady_state_error_deg") or 0.0, default=None)
+    c = _robust_counts(m, runs)
+    n = len(runs)
+    b_ci = clopper_pearson(len(c["bounded"]), n)
+    s_ci = clopper_pearson(len(c["settled"]), n)
     text = (
-        f"{PROPOSAL} over {name}: {len(bounded)}/{len(runs)} bounded, {len(settled)}/{len(runs)} "
-        f"settle (2 %) within the run; worst settling {m.show('worst_settling_s')} s"
+        f"{PROPOSAL} over {name}: bounded {b_ci.text()}, settle (2 %) within the run "
+        f"{s_ci.text()}; worst settling {m.show('worst_settling_s')} s"
     )
-    if sse_v:
-        text += f", worst steady error {fmt(max(sse_v))}°"
-        if worst is not None:
-            where = (
-                f"sample {worst.mc_sample}"
-                if worst.mc_sample is not None
-                else (rs.sweep_label(worst) or worst.id)
-            )
-            text += f" ({where}, "
-            text += f"{worst.target_deg:g}°)"
-    if os_v:
-        text += f", worst overshoot {fmt(max(os_v))} %"
-    if len(bounded) < len(runs):
-        return m, text, FAILS, f"{len(runs) - len(bounded)} run(s) diverged"
-    if len(settled) < len(runs):
-        return (
-            m,
-            text,
-            PARTLY,
-            (
-                "stable at every point (the paper's 'guarantee the system stability'), but not "
-                "every run reaches the 2 % band: steady errors remain at the extremes"
-            ),
-        )
+    if c["res"]:
+        text += (f", worst |error| over the last {RESIDUAL_WINDOW_S:g} s "
+                 f"{fmt(max(c['res']))}°")  # fmt: skip
+    if c["moving"]:
+        r, res, rate = max(c["moving"], key=lambda x: x[1])
+        text += (f"; {len(c['moving'])} still moving at the end (faster than "
+                 f"{MOVING_DEG_S:g} °/s), the largest {fmt(res)}° at {fmt(rate)} °/s "
+                 f"({_where(rs, r)})")  # fmt: skip
+    if c["steady"]:
+        r, res, _ = max(c["steady"], key=lambda x: x[1])
+        text += f"; {len(c['steady'])} hold a steady error, up to {fmt(res)}° ({_where(rs, r)})"
+    if "worst_overshoot_pct" in m.values:
+        text += f", worst overshoot {fmt(m.values['worst_overshoot_pct'])} %"
+    if len(c["bounded"]) < n:
+        return m, text, FAILS, f"{n - len(c['bounded'])} run(s) diverged"
+    if len(c["settled"]) < n:
+        parts = []
+        if c["moving"]:
+            parts.append(f"{len(c['moving'])} run(s) still converge at the run's end")
+        if c["steady"]:
+            parts.append(f"{len(c['steady'])} keep a steady error")
+        if not parts:  # a summary without the windowed metrics and no arrays to read them from
+            parts.append(f"{n - len(c['settled'])} run(s) end outside it")
+        return m, text, PARTLY, (
+            "stable at every point (the paper's 'guarantee the system stability'), but not "
+            "every run reaches the 2 % band within the run: " + ", ".join(parts)
+        )  # fmt: skip
     return m, text, HOLDS, "every point stays bounded and settles within the run"
 
 
@@ -1051,6 +1159,10 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
             entries.append({"scenario": folder, "setting": label, **e})
         own = entries[0]
         flips = tuple(flips_for(key, own["measured"], own["verdict"], _RULE_CONSTANTS))
+        if key.startswith("fig8") and own["measured"]:
+            flips += tuple(pulse_flips(
+                key, studies.get("impact_size", {}).get("rows") or [], controller=PROPOSAL,
+                used_nm=IMPACT_NM, deadline_s=SETTLE_BY_S, reported=own["verdict"]))  # fmt: skip
         edges = knife_edge(flips)
         if edges:
             own["reason"] += "; a knife edge: it flips " + "; ".join(edges)
@@ -1096,9 +1208,8 @@ def run_studies(
     into ``out_dir/studies/<name>.json`` (``{"study", "status", "rows"}``) and their figures
     into ``out_dir/figures/<name>.png``.
 
-    Without ``fjr_mj.studies`` (or without a function), each study's status is ``NOT MEASURED:
-    needs fjr_mj.studies ...``; a study that raises is NOT MEASURED with the error. In quick
-    mode none runs. Returns the status by name (``measured`` or why not).
+    A study that raises is NOT MEASURED with the error (the rest of the reproduction goes
+    on). In quick mode none runs. Returns the status by name (``measured`` or why not).
     """
     from fjr_mj.scenario import jsonable
 
@@ -1107,32 +1218,18 @@ def run_studies(
     (out / "studies").mkdir(parents=True, exist_ok=True)
     chosen = [s for s in STUDIES if names is None or s[0] in names]
     status: dict[str, str] = {}
-    try:
-        import fjr_mj.studies as studies_mod  # type: ignore[import-not-found]
-    except ImportError as e:
-        studies_mod = None
-        missing = f"{NOT_MEASURED}: needs fjr_mj.studies, which is not importable here"
-        say(f"reproduce: no studies ({e})")
-    for name, fn_name, plot_name, _ in chosen:
+    for name, fn, plot, _ in chosen:
         rows: Any = None
         if quick:
             st = f"{NOT_MEASURED}: studies are not run in --quick mode"
-        elif studies_mod is None:
-            st = missing
-        elif not callable(getattr(studies_mod, fn_name, None)):
-            st = f"{NOT_MEASURED}: needs fjr_mj.studies.{fn_name}"
         else:
             say(f"reproduce: study {name}")
             try:
-                rows = _call(getattr(studies_mod, fn_name), workers=workers, progress=False)
+                rows = _call(fn, workers=workers, progress=False)
+                plot(rows, out / "figures" / f"{name}.png")
                 st = "measured"
-                plot = getattr(studies_mod, plot_name, None)
-                if callable(plot):
-                    plot(rows, out / "figures" / f"{name}.png")
-                else:
-                    st = f"measured (no figure: needs fjr_mj.studies.{plot_name})"
             except Exception as e:  # a study's own failure must not lose the reproduction
-                st = f"{NOT_MEASURED}: fjr_mj.studies.{fn_name} raised {type(e).__name__}: {e}"
+                st = f"{NOT_MEASURED}: {fn.__module__}.{fn.__name__} raised {type(e).__name__}: {e}"
                 rows = None
         status[name] = st
         doc = {"study": name, "status": st, "rows": jsonable(rows) if rows is not None else []}
@@ -1729,7 +1826,8 @@ def write_markdown(out_dir: str | Path) -> Path:
         status = str(st.get("status"))
         L += [f"### {name}: how the verdicts move with {what}", ""]
         if status.startswith("measured"):
-            L += [f"Measured (`fjr_mj.studies.{fn}`); figure `figures/{name}.png`, rows in "
+            L += [f"Measured (`{fn.__module__}.{fn.__name__}`); figure `figures/{name}.png`, "
+                  "rows in "
                   f"`studies/{name}.json`.", ""]  # fmt: skip
             L += [*_study_table(st.get("rows") or []), ""]
         else:
