@@ -695,7 +695,10 @@ def test_deep_flow_nesting_is_refused_without_parsing_it_all(tmp_path):
     [
         ("", "scenario: expected a path, got an empty one ('')"),
         ("a\x00b", "scenario: 'a\\x00b' is not a valid path (it holds a NUL character)"),
-        ("examples", "examples: is a folder of built-in scenarios; pick one: examples/front_pd_lqr,"),
+        (
+            "examples",
+            "examples: is a folder of built-in scenarios; pick one: examples/front_pd_lqr,",
+        ),
     ],
 )
 def test_odd_scenario_names(name, expected):
