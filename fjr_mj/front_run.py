@@ -21,14 +21,13 @@ from typing import Any
 from fjr_mj.front import (
     EFFORT_AXES,
     PERFORMANCE_AXES,
-    Comparison,
     Front,
     analyse_front,
-    compare_at_equal_effort,
     front_csv,
     front_settings,
     plan_front,
 )
+from fjr_mj.front_compare import Comparison, compare_at_equal_effort
 
 __all__ = ["FrontResult", "run_front", "add_arguments", "main_cli", "FRONT_FILES"]
 

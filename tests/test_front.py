@@ -20,13 +20,11 @@ from fjr_mj.front import (
     FrontCurve,
     FrontPoint,
     analyse_front,
-    at_equal_effort,
-    compare_at_equal_effort,
-    curve_at,
     front_settings,
     front_specs,
     plan_front,
 )
+from fjr_mj.front_compare import at_equal_effort, compare_at_equal_effort, curve_at
 from fjr_mj.front_run import run_front
 from fjr_mj.scenario import expand, load_scenario, parse_scenario
 from fjr_mj.sweep import run_one
