@@ -462,7 +462,8 @@ def impact_recovery(run: RunData, *, band_deg: float = 1.0, index: int = 0) -> d
     """How an impact was rejected: the peak deviation after it and the recovery time.
 
     Recovery time = time from the impact's start until |q − q_ref| stays below ``band_deg``
-    for the rest of the run (0 if it never left the band).
+    for the rest of the run (0 if it never left the band): :func:`fjr_mj.metrics.recovery`,
+    the definition the run metrics use too.
 
     Args:
         run: a run with impacts in its meta.
@@ -477,32 +478,20 @@ def impact_recovery(run: RunData, *, band_deg: float = 1.0, index: int = 0) -> d
     Raises:
         ReportError: no data, or no such impact in the run.
     """
+    from fjr_mj.metrics import recovery
+
     imps = run.impacts
     if not run.has_data or index >= len(imps):
         raise ReportError(f"run {run.id}: no impact #{index} with data to analyse")
     at = float(imps[index]["at_s"])
     link = int(imps[index].get("link", 1)) - 1
     t = run.series("t", link)
-    e = np.degrees(np.abs(run.series("q_ref", link) - run.series("q_link", link)))
-    after = t >= at - 1e-12
-    if not after.any():
-        raise ReportError(f"run {run.id}: the data ends before the impact at {at:g} s")
-    ta, ea = t[after], e[after]
-    outside = np.flatnonzero(ea > band_deg)
     truncated = t.size < np.asarray(run.arrays["t"]).size  # type: ignore[index]
-    if outside.size == 0:
-        rec, ok = 0.0, True
-    elif outside[-1] == ea.size - 1:
-        rec, ok = float(ta[-1] - at), False
-    else:
-        k = int(outside[-1])
-        rec, ok = float(ta[k + 1] - at), True
-    return {
-        "at_s": at,
-        "peak_deviation_deg": float(ea.max()),
-        "recovery_s": rec,
-        "recovered": bool(ok and not truncated),
-    }
+    e = run.series("q_ref", link) - run.series("q_link", link)
+    rec = recovery(t, e, at, band_deg=band_deg, complete=not truncated)
+    if rec is None:
+        raise ReportError(f"run {run.id}: the data ends before the impact at {at:g} s")
+    return rec
 
 
 def frequency_response(

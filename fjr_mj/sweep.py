@@ -274,6 +274,8 @@ def _outcome(spec: RunSpec, res: Any, info: Any, wall: float) -> RunOutcome:
             res.q_ref,
             step_target=spec.step_target_rad,
             bounded=completed,
+            settings=spec.metric_settings,
+            impacts=spec.disturbances,
         )
     except Exception as e:
         return _failed(spec, e, info, wall)
@@ -615,6 +617,7 @@ def run_meta(outcome: Any, hash_: str | None = None) -> dict[str, Any]:
         "disturbances": sim_meta.get("disturbances", [d.to_meta() for d in spec.disturbances]),
         "controller": outcome.controller_info or spec.controller_meta(),
         "calibration": spec.calibration,
+        "metrics": spec.metric_settings.to_meta(),
         "reference": spec.reference.to_meta(),
         "initial_q_rad": list(spec.initial_q_rad),
         "seed": spec.seed,
@@ -756,6 +759,8 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("peak_V", "peak_voltage_V", "{:.2f}"),
     ("tv_V", "voltage_tv_V", "{:.1f}"),
     ("defl_rad", "peak_deflection_rad", "{:.3f}"),
+    ("resid_deg", "residual_max_deg", "{:.3f}"),
+    ("settled", "settled", "{}"),
 )
 #: Characters of a reason shown in the table (the summary keeps it whole).
 REASON_WIDTH = 72
@@ -779,6 +784,8 @@ def format_table(outcomes: Sequence[Any]) -> str:
         row = [o.id, o.status]
         for _, key, fmt in TABLE_COLUMNS:
             v = m.get(key)
+            if isinstance(v, bool):
+                v = "yes" if v else "no"
             row.append("-" if v is None else fmt.format(v))
         if with_reason:
             row.append(_one_line(o.reason) if o.reason else "")

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.errors import ParameterError
+from fjr_mj.metrics import MetricSettings
 from fjr_mj.params import RobotParams
 from fjr_mj.scenario.problems import Problems
 from fjr_mj.scenario.schema import Scenario
@@ -49,6 +50,8 @@ class RunSpec:
             scenario's ``seed``).
         calibration: the record of how ``controller_settings`` were calibrated
             (:mod:`fjr_mj.calibration`; None: as the scenario set them).
+        metric_settings: how the run's windowed metrics are measured (the scenario's
+            ``metrics``); part of the run hash, so a resumed run's metrics match them.
     """
 
     id: str
@@ -74,6 +77,7 @@ class RunSpec:
     integrator: str
     seed: int
     calibration: dict[str, Any] | None = None
+    metric_settings: MetricSettings = MetricSettings()
 
     def nominal_params(self) -> RobotParams:
         """What the controller is designed with (:attr:`nominal`)."""
@@ -252,6 +256,7 @@ def expand(scenario: Scenario, *, calibrate: bool = True) -> list[RunSpec]:
                             integrator=scenario.integrator,
                             seed=res.mc_seed,
                             calibration=record,
+                            metric_settings=MetricSettings(**scenario.metrics.model_dump()),
                         )
                     )
     return specs

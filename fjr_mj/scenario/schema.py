@@ -47,6 +47,7 @@ __all__ = [
     "MonteCarloSpec",
     "CalibrateSpec",
     "CalibrateOnSpec",
+    "MetricsSpec",
     "settings_model",
     "add_validation_errors",
 ]
@@ -197,6 +198,13 @@ class ImpactSpec(_Base):
     duration_s: float = Field(0.05, gt=0)
 
 
+class MetricsSpec(_Base):
+    """``metrics``: how the windowed metrics are measured (:class:`fjr_mj.metrics.MetricSettings`)."""
+
+    residual_window_s: float = Field(1.0, gt=0)
+    impact_band_deg: float = Field(1.0, gt=0)
+
+
 class SweepSpec(_Base):
     """``sweep``: ``scale`` multiplies, ``set`` assigns; their keys span a grid."""
 
@@ -258,6 +266,7 @@ class Scenario(_Base):
     sweep: SweepSpec | None = None
     monte_carlo: MonteCarloSpec | None = None
     calibrate: CalibrateSpec | None = None
+    metrics: MetricsSpec = MetricsSpec()
     seed: int = Field(0, ge=0)
 
     _source: str = PrivateAttr(default="<scenario>")
@@ -364,6 +373,7 @@ _SECTION_MODELS: dict[str, type[BaseModel]] = {
     "monte_carlo": MonteCarloSpec,
     "calibrate": CalibrateSpec,
     "calibrate.on": CalibrateOnSpec,
+    "metrics": MetricsSpec,
 }
 
 
