@@ -78,7 +78,10 @@ class MetricSettings:
 
     def to_meta(self) -> dict[str, float]:
         """JSON-ready: ``{"residual_window_s", "impact_band_deg"}``."""
-        return {"residual_window_s": self.residual_window_s, "impact_band_deg": self.impact_band_deg}
+        return {
+            "residual_window_s": self.residual_window_s,
+            "impact_band_deg": self.impact_band_deg,
+        }
 
 
 def _first_crossing(t: np.ndarray, s: np.ndarray, level: float) -> float | None:

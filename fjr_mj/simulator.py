@@ -18,7 +18,7 @@ import enum
 import math
 import threading
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import mujoco
@@ -33,6 +33,7 @@ from fjr_mj.controllers.base import (
     as_batch_controller,
 )
 from fjr_mj.controllers.chain import gravity_torque, spring_deflection_for_torque
+from fjr_mj.disturbances import Disturbance, Impact, Load, merged_events
 from fjr_mj.errors import ParameterError
 from fjr_mj.model import ModelIndex, build_model
 from fjr_mj.numbers import finite
@@ -44,6 +45,7 @@ __all__ = [
     "SPEED_BOUND_RAD_S",
     "RunStatus",
     "Impact",
+    "Load",
     "SimResult",
     "Reference",
     "BatchSimulator",
@@ -67,34 +69,6 @@ class RunStatus(str, enum.Enum):
 
 
 _finite_number = finite
-
-
-@dataclass(frozen=True)
-class Impact:
-    """A torque pulse on link joint ``link`` (its dof's ``qfrc_applied``).
-
-    Attributes:
-        link: 1-based link number.
-        at_s: start of the pulse, s.
-        torque_Nm: torque, N m (positive along +q).
-        duration_s: the pulse acts on the physics steps starting in [at_s, at_s + duration_s).
-    """
-
-    link: int
-    at_s: float
-    torque_Nm: float
-    duration_s: float
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.link, int) or isinstance(self.link, bool) or self.link < 1:
-            raise ParameterError(f"impact.link: expected a link number >= 1, got {self.link!r}")
-        _finite_number("impact.at_s", self.at_s, nonneg=True)
-        _finite_number("impact.torque_Nm", self.torque_Nm)
-        _finite_number("impact.duration_s", self.duration_s, positive=True)
-
-    def to_meta(self) -> dict[str, Any]:
-        """JSON-ready: ``{"type": "impact", "link", "at_s", "torque_Nm", "duration_s"}``."""
-        return {"type": "impact", **asdict(self)}
 
 
 @dataclass(frozen=True)
@@ -136,34 +110,6 @@ def static_equilibrium(plant: RobotParams, q: np.ndarray) -> np.ndarray:
     """Motor angles θ0 = q + δ(g(q)) that hold the links at rest at q, rad, shape (n,)."""
     q = np.asarray(q, dtype=float)
     return q + spring_deflection_for_torque(plant, gravity_torque(plant, q))
-
-
-def _pulse_profile(
-    impacts: Sequence[Impact], n_links: int, timestep: float, n_steps: int
-) -> list[tuple[int, np.ndarray]]:
-    """Piecewise-constant link torques as (first physics step, torque (n,)) change points."""
-    edges: set[int] = set()
-    spans: list[tuple[int, int, int, float]] = []
-    for imp in impacts:
-        if imp.link > n_links:
-            raise ParameterError(
-                f"impact.link: link {imp.link} out of range; links are numbered 1..{n_links}"
-            )
-        # Step j covers [j h, (j+1) h); it is inside the pulse when j h ∈ [at, at + duration).
-        j0 = math.ceil(imp.at_s / timestep - 1e-9)
-        j1 = math.ceil((imp.at_s + imp.duration_s) / timestep - 1e-9)
-        j0, j1 = min(j0, n_steps), min(j1, n_steps)
-        if j1 > j0:
-            spans.append((j0, j1, imp.link - 1, imp.torque_Nm))
-            edges.update((j0, j1))
-    out: list[tuple[int, np.ndarray]] = []
-    for e in sorted(edges):
-        tau = np.zeros(n_links)
-        for j0, j1, i, torque in spans:
-            if j0 <= e < j1:
-                tau[i] += torque
-        out.append((e, tau))
-    return out
 
 
 _QUIET_LOCK = threading.Lock()
@@ -435,7 +381,7 @@ class BatchSimulator:
         *,
         duration_s: float,
         initial_q: Sequence[Any] | None = None,
-        disturbances: Sequence[Sequence[Impact]] | None = None,
+        disturbances: Sequence[Sequence[Disturbance]] | None = None,
     ) -> list[SimResult]:
         """Run every closed loop for ``duration_s``, logged at the control rate.
 
@@ -449,7 +395,8 @@ class BatchSimulator:
                 sampled once on the control grid before the loop.
             duration_s: run length, s; N = round(duration_s / control_dt_s) samples.
             initial_q: per simulation, link angles at t = 0 (rad, (n,); None: hanging down).
-            disturbances: per simulation, a sequence of :class:`Impact` torque pulses.
+            disturbances: per simulation, a sequence of :class:`Impact` torque pulses and
+                :class:`Load` constant torques.
 
         Returns:
             One :class:`SimResult` per simulation; DIVERGED (arrays truncated) instead of an
@@ -476,13 +423,15 @@ class BatchSimulator:
                 )
         for ds in dists:
             for dist in ds:
-                if not isinstance(dist, Impact):
-                    raise ParameterError(f"disturbances: expected Impact items, got {dist!r}")
+                if not isinstance(dist, (Impact, Load)):
+                    raise ParameterError(
+                        f"disturbances: expected Impact or Load items, got {dist!r}"
+                    )
         b, idx = self.batch, self.index
         n, K, dt = idx.n_links, self.steps_per_control, self.control_dt_s
         N = max(1, round(duration_s / dt))
         t_log = np.arange(N) * dt
-        events = _merged_events(dists, n, self.timestep_s, N * K)
+        events = merged_events(dists, n, self.timestep_s, N * K)
         refs = _ReferenceGrid(references, t_log, n)
         groups = _controller_groups(controllers)
 
@@ -678,7 +627,7 @@ class BatchSimulator:
         refs: _ReferenceGrid,
         taken: int,
         reason: str | None,
-        dists: Sequence[Impact],
+        dists: Sequence[Disturbance],
     ) -> SimResult:
         n = self.index.n_links
         cmd = vcmd[:taken, i].copy()
@@ -771,17 +720,6 @@ def _out_of_bounds(pos: np.ndarray, vel: np.ndarray, a2_max: float, v2_max: floa
     return np.flatnonzero(~((a2 <= a2_max) & (v2 <= v2_max))).tolist()
 
 
-def _merged_events(
-    dists: Sequence[Sequence[Impact]], n: int, timestep: float, n_steps: int
-) -> list[tuple[int, list[tuple[int, np.ndarray]]]]:
-    """Every simulation's impact change points merged: (physics step, [(sim, torque (n,))])."""
-    merged: dict[int, list[tuple[int, np.ndarray]]] = {}
-    for i, ds in enumerate(dists):
-        for e, tau in _pulse_profile(ds, n, timestep, n_steps):
-            merged.setdefault(e, []).append((i, tau))
-    return sorted(merged.items())
-
-
 def _controller_groups(controllers: Sequence[Any]) -> list[tuple[Any, np.ndarray | None]]:
     """(batch controller, its simulations or None for all) per distinct controller object."""
     order: dict[int, list[int]] = {}
@@ -853,7 +791,7 @@ class Simulator:
         *,
         duration_s: float,
         initial_q: Sequence[float] | np.ndarray | None = None,
-        disturbances: Sequence[Impact] = (),
+        disturbances: Sequence[Disturbance] = (),
     ) -> SimResult:
         """Run the closed loop for ``duration_s`` and log it at the control rate.
 
@@ -865,7 +803,7 @@ class Simulator:
             duration_s: run length, s; N = round(duration_s / control_dt_s) samples.
             initial_q: initial link angles, rad (n,); zeros (hanging down) by default. Motors
                 start at their static equilibrium, all speeds zero.
-            disturbances: :class:`Impact` torque pulses.
+            disturbances: :class:`Impact` torque pulses and :class:`Load` constant torques.
 
         Returns:
             A :class:`SimResult`; DIVERGED (with truncated arrays) instead of an exception when
@@ -895,7 +833,7 @@ def simulate(
     control_dt_s: float = 0.001,
     integrator: str = "RK4",
     initial_q: Sequence[float] | np.ndarray | None = None,
-    disturbances: Sequence[Impact] = (),
+    disturbances: Sequence[Disturbance] = (),
 ) -> SimResult:
     """One closed-loop run: ``Simulator(plant, ...).run(controller, reference, ...)``.
 

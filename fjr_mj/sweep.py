@@ -291,10 +291,12 @@ def _outcome(spec: RunSpec, res: Any, info: Any, wall: float) -> RunOutcome:
 
 
 def _impacts(spec: RunSpec) -> tuple[Any, ...]:
-    from fjr_mj.simulator import Impact
+    from fjr_mj.simulator import Impact, Load
 
     return tuple(
-        Impact(link=d.link, at_s=d.at_s, torque_Nm=d.torque_Nm, duration_s=d.duration_s)
+        d
+        if isinstance(d, Load)
+        else Impact(link=d.link, at_s=d.at_s, torque_Nm=d.torque_Nm, duration_s=d.duration_s)
         for d in spec.disturbances
     )
 

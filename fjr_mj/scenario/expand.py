@@ -17,7 +17,7 @@ from fjr_mj.metrics import MetricSettings
 from fjr_mj.params import RobotParams
 from fjr_mj.scenario.problems import Problems
 from fjr_mj.scenario.schema import Scenario
-from fjr_mj.simulator import Impact
+from fjr_mj.simulator import Impact, Load
 
 __all__ = ["RunSpec", "expand", "jsonable"]
 
@@ -44,7 +44,8 @@ class RunSpec:
         controller_settings: the law's settings dataclass.
         reference: the reference (a frozen dataclass of :mod:`fjr_mj.reference`).
         initial_q_rad: link angles at t = 0, rad.
-        disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses.
+        disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses and
+            :class:`~fjr_mj.simulator.Load` constant torques.
         duration_s, timestep_s, control_dt_s, integrator: timing.
         seed: the seed that drew the Monte Carlo samples (``monte_carlo.seed``, else the
             scenario's ``seed``).
@@ -70,7 +71,7 @@ class RunSpec:
     controller_settings: Any
     reference: Any
     initial_q_rad: tuple[float, ...]
-    disturbances: tuple[Impact, ...]
+    disturbances: tuple[Impact | Load, ...]
     duration_s: float
     timestep_s: float
     control_dt_s: float

@@ -329,5 +329,7 @@ def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
     data["duration_s"] = duration_s
     data["name"] = scenario.resolved().name
     if "disturbances" in data:
-        data["disturbances"] = [d for d in data["disturbances"] if d["at_s"] < duration_s]
+        data["disturbances"] = [
+            d for d in data["disturbances"] if d.get("at_s", d.get("from_s", 0.0)) < duration_s
+        ]
     return parse_scenario(data, source=scenario.source, positions=scenario.positions)

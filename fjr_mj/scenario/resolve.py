@@ -39,7 +39,7 @@ from fjr_mj.scenario.schema import (
     add_validation_errors,
     settings_model,
 )
-from fjr_mj.simulator import Impact
+from fjr_mj.simulator import Impact, Load
 
 __all__ = ["ControllerChoice", "Resolved", "resolve"]
 
@@ -69,7 +69,7 @@ class Resolved:
     controllers: tuple[ControllerChoice, ...]
     references: tuple[Reference, ...]
     initial_q_rad: tuple[float, ...]
-    disturbances: tuple[Impact, ...]
+    disturbances: tuple[Impact | Load, ...]
     sweep_axes: tuple[tuple[str, str, tuple[Any, ...]], ...]  # (kind, name, values)
     mc_tolerances: dict[str, float] | None
     mc_seed: int
@@ -538,9 +538,9 @@ def _calibration(
 # --------------------------------------------------------------------------------------------
 
 
-def _disturbances(scn: Scenario, problems: Problems) -> list[Impact]:
+def _disturbances(scn: Scenario, problems: Problems) -> list[Impact | Load]:
     n = scn.n_links
-    out: list[Impact] = []
+    out: list[Impact | Load] = []
     for i, d in enumerate(scn.disturbances):
         path = ("disturbances", i)
         if d.link > n:
@@ -548,12 +548,16 @@ def _disturbances(scn: Scenario, problems: Problems) -> list[Impact]:
                 path + ("link",),
                 f"expected a link number from 1 to {n} (model.links = {n}), got {d.link}",
             )
-        if d.at_s >= scn.duration_s:
+        start, key = (d.at_s, "at_s") if d.type == "impact" else (d.from_s, "from_s")
+        if start >= scn.duration_s:
             problems.add(
-                path + ("at_s",),
-                f"expected a time within the run, 0 <= at_s < duration_s = "
-                f"{scn.duration_s:g} s, got {d.at_s:g}",
+                path + (key,),
+                f"expected a time within the run, 0 <= {key} < duration_s = "
+                f"{scn.duration_s:g} s, got {start:g}",
             )
+        if d.type == "load":
+            out.append(Load(link=d.link, torque_Nm=d.torque_Nm, from_s=d.from_s, until_s=d.until_s))
+            continue
         out.append(Impact(link=d.link, at_s=d.at_s, torque_Nm=d.torque_Nm, duration_s=d.duration_s))
     return out
 

@@ -15,8 +15,10 @@ from typing import Annotated, Any, Literal
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     PrivateAttr,
+    Tag,
     ValidationError,
     WrapValidator,
     create_model,
@@ -43,6 +45,7 @@ __all__ = [
     "MultisineSpec",
     "InitialSpec",
     "ImpactSpec",
+    "LoadSpec",
     "SweepSpec",
     "MonteCarloSpec",
     "CalibrateSpec",
@@ -199,10 +202,55 @@ class ImpactSpec(_Base):
 
 
 class MetricsSpec(_Base):
-    """``metrics``: how the windowed metrics are measured (:class:`fjr_mj.metrics.MetricSettings`)."""
+    """``metrics``: how the windowed metrics are measured
+    (:class:`fjr_mj.metrics.MetricSettings`)."""
 
     residual_window_s: float = Field(1.0, gt=0)
     impact_band_deg: float = Field(1.0, gt=0)
+
+
+class LoadSpec(_Base):
+    """``disturbances[i]: {type: load, ...}``: a constant link torque over [from_s, until_s)
+    (``until_s`` null or left out: to the end of the run)."""
+
+    type: Literal["load"]
+    link: int = Field(1, ge=1)
+    torque_Nm: float
+    from_s: float = Field(0.0, ge=0)
+    until_s: float | None = None
+
+    @model_validator(mode="after")
+    def _interval(self) -> LoadSpec:
+        if self.until_s is not None and not self.until_s > self.from_s:
+            raise PydanticCustomError(
+                "start",
+                "start",
+                {
+                    "problems": [
+                        (
+                            "until_s",
+                            f"expected a time after from_s = {self.from_s:g} s (or null: to "
+                            f"the end of the run), got {self.until_s:g}",
+                        )
+                    ]
+                },
+            )
+        return self
+
+
+def _disturbance_tag(value: Any) -> str:
+    """The disturbance model of a ``disturbances`` item: its ``type`` (``impact`` when left
+    out, as before loads existed)."""
+    if isinstance(value, Mapping):
+        return value.get("type", "impact")  # type: ignore[no-any-return]
+    return getattr(value, "type", "impact")  # type: ignore[no-any-return]
+
+
+DisturbanceSpec = Annotated[
+    Annotated[ImpactSpec, Tag("impact")] | Annotated[LoadSpec, Tag("load")],
+    Discriminator(_disturbance_tag),
+]
+DISTURBANCE_MODELS: dict[str, type[BaseModel]] = {"impact": ImpactSpec, "load": LoadSpec}
 
 
 class SweepSpec(_Base):
@@ -258,7 +306,7 @@ class Scenario(_Base):
     controllers: list[dict[str, Any]] = Field(min_length=1)
     reference: ReferenceSpec
     initial: InitialSpec = InitialSpec()
-    disturbances: list[ImpactSpec] = Field(default_factory=list)
+    disturbances: list[DisturbanceSpec] = Field(default_factory=list)
     duration_s: float = Field(10.0, gt=0)
     timestep_s: float = Field(0.0005, gt=0)
     control_dt_s: float = Field(0.001, gt=0)
@@ -414,6 +462,11 @@ def _model_at(loc: KeyPath, data: Any) -> type[BaseModel] | None:
         ref = data.get("reference") if isinstance(data, Mapping) else None
         tag = ref.get("type") if isinstance(ref, Mapping) else None
         return REFERENCE_MODELS.get(tag) if isinstance(tag, str) else None
+    if keys == ["disturbances"] and len(loc) >= 2 and isinstance(loc[1], int):
+        items = data.get("disturbances") if isinstance(data, Mapping) else None
+        item = items[loc[1]] if isinstance(items, list) and loc[1] < len(items) else None
+        tag = _disturbance_tag(item) if isinstance(item, Mapping) else "impact"
+        return DISTURBANCE_MODELS.get(tag) if isinstance(tag, str) else None
     return _SECTION_MODELS.get(".".join(keys))
 
 
@@ -442,6 +495,8 @@ def add_validation_errors(
         # Drop the discriminator tag pydantic inserts: ('reference', 'step', 'target_deg').
         if len(loc) >= 2 and loc[0] == "reference" and loc[1] in REFERENCE_MODELS:
             loc = (loc[0],) + loc[2:]
+        if len(loc) >= 3 and loc[0] == "disturbances" and loc[2] in DISTURBANCE_MODELS:
+            loc = loc[:2] + loc[3:]
         path = prefix + loc
         kind, got, ctx = err["type"], err.get("input"), err.get("ctx") or {}
         if kind in ("finite_number", "expected") and any(s[: len(path)] == path for s in skip):
