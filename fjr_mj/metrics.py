@@ -64,8 +64,8 @@ class MetricSettings:
     """How a run's windowed metrics are measured (a scenario's ``metrics`` key).
 
     Attributes:
-        residual_window_s: the window at the end of the run over which ``residual_max_deg``,
-            ``residual_rate_deg_s`` and ``settled`` are taken, s (> 0).
+        residual_window_s: the window (T − W, T] at the end of the run over which
+            ``residual_max_deg``, ``residual_rate_deg_s`` and ``settled`` are taken, s (> 0).
         impact_band_deg: |e| below which an impact counts as recovered, degrees (> 0).
     """
 
@@ -296,10 +296,10 @@ def _link_metrics(
     m["voltage_tv_V"] = float(np.sum(np.abs(np.diff(v))))
     m["voltage_energy_V2s"] = float(np.sum(v[:-1] ** 2 * np.diff(t)))
     m["peak_deflection_rad"] = float(np.max(np.abs(th - y)))
-    m["residual_max_deg"] = float(np.degrees(np.max(np.abs(e[window]))))
-    tw, ew = t[window], e[window]
+    tw, ew = t[window], np.degrees(e[window])
+    m["residual_max_deg"] = float(np.max(np.abs(ew)))
     m["residual_rate_deg_s"] = (
-        float(np.degrees(np.max(np.abs(np.diff(ew) / np.diff(tw))))) if tw.size >= 2 else None
+        float(np.max(np.abs(np.diff(ew) / np.diff(tw)))) if tw.size >= 2 else None
     )
     return m, defined, settled if defined else None
 
@@ -355,7 +355,11 @@ def compute_metrics(
 
     target = None if step_target is None else np.asarray(step_target, dtype=float).reshape(n)
     ss = t >= t[-1] - ss_window_s
-    window = t >= t[-1] - settings.residual_window_s
+    # the last W s, (T − W, T]: W / h samples on a grid of step h (the 1e-12 s keeps the
+    # sample at T − W out whatever the rounding of T − W)
+    window = t >= t[-1] - settings.residual_window_s + 1e-12
+    if not window.any():  # a window shorter than 1e-12 s: the last sample
+        window[-1] = True
     per: dict[str, list[Any]] = {k: [] for k in METRIC_KEYS}
     step_defined: list[bool] = []
     settled: list[bool] = []

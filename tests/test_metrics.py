@@ -362,3 +362,23 @@ def test_metric_settings_reject_bad_values():
         MetricSettings(residual_window_s=0.0)
     with pytest.raises(ParameterError, match="impact_band_deg"):
         MetricSettings(impact_band_deg=float("nan"))
+
+
+def test_windowed_metrics_equal_the_reports_reading_of_the_arrays():
+    # fjr_mj.reproduce reads residuals from summary.json, or from the npz arrays for summaries
+    # written before these metrics existed: both readings must be the same numbers, bit for bit.
+    from fjr_mj.report import RunData
+    from fjr_mj.reproduce import RESIDUAL_WINDOW_S, _residual
+
+    dt = 1e-3
+    t = np.arange(0.0, T_END + dt / 2, dt)
+    e = 0.05 * np.exp(-0.2 * t) * np.sin(3.0 * t) + 0.01
+    q, ref = -e[:, None], np.zeros((t.size, 1))
+    m = compute_metrics(t, q, q, np.zeros_like(q), ref,
+                        settings=MetricSettings(residual_window_s=RESIDUAL_WINDOW_S))  # fmt: skip
+    run = RunData(
+        id="r", controller="pd", controller_type="pd", settings={},
+        reference={"type": "sine"}, overrides={}, status="completed", reason=None, metrics={},
+        mc_sample=None, arrays={"t": t, "q_link": q, "q_ref": ref, "voltage": ref}, meta={},
+    )  # fmt: skip
+    assert _residual(run) == (m["residual_max_deg"], m["residual_rate_deg_s"])
