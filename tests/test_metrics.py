@@ -382,3 +382,32 @@ def test_windowed_metrics_equal_the_reports_reading_of_the_arrays():
         mc_sample=None, arrays={"t": t, "q_link": q, "q_ref": ref, "voltage": ref}, meta={},
     )  # fmt: skip
     assert _residual(run) == (m["residual_max_deg"], m["residual_rate_deg_s"])
+
+
+def test_a_diverged_run_shows_dashes_and_stores_nulls():
+    # A 50 ms control period with a huge gain: the sampled loop blows up within 0.4 s. Its
+    # table row shows '-' for every metric and summary.json holds null, not the prefix's
+    # numbers (which read as a perfect or an absurd result: IAE 0, a peak of 1e12 V).
+    import json
+
+    from fjr_mj.scenario import expand, parse_scenario
+    from fjr_mj.sweep import TABLE_COLUMNS, format_table, run_one, summary
+
+    scn = parse_scenario(
+        {
+            "model": {"links": 1, "preset": "paper_sec6"},
+            "controllers": [{"type": "pd", "kp": 20000, "kd": 0}],
+            "reference": {"type": "step", "target_deg": 90},
+            "control_dt_s": 0.05,
+            "duration_s": 2,
+        },
+        source="<test>",
+    )
+    out = run_one(expand(scn)[0])
+    assert out.status == "diverged"
+    row = format_table([out]).splitlines()[2].split()
+    cells = row[2 : 2 + len(TABLE_COLUMNS)]
+    assert cells == ["no" if key == "settled" else "-" for _, key, _ in TABLE_COLUMNS]
+    stored = json.loads(json.dumps(summary("div", [out])))["runs"][0]["metrics"]
+    assert all(stored[k] is None for k in METRIC_KEYS)
+    assert stored["bounded"] is False and stored["settled"] is False
