@@ -58,6 +58,7 @@ _EXPORTS: dict[str, str] = {
     "SimResult": "fjr_mj.simulator",
     "RunStatus": "fjr_mj.simulator",
     "Impact": "fjr_mj.simulator",
+    "Load": "fjr_mj.simulator",
     "build_controller": "fjr_mj.controllers.registry",
     "CONTROLLERS": "fjr_mj.controllers.registry",
     "Measurement": "fjr_mj.controllers.base",
