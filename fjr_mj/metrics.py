@@ -207,7 +207,7 @@ def _worst(values: Sequence[float | None], defined: Sequence[bool]) -> float | N
     vals = [v for v, d in zip(values, defined, strict=True) if d]
     if not vals or any(v is None for v in vals):
         return None
-    return float(max(vals))  # type: ignore[type-var]
+    return float(max(vals))  # type: ignore[type-var,arg-type]
 
 
 def _impact_list(impacts: Sequence[Any], n: int) -> list[tuple[int, float]]:
@@ -376,6 +376,15 @@ def compute_metrics(
     rec, peak, hit = _impact_metrics(t, e, imps, settings.impact_band_deg)
     per["impact_recovery_s"], per["impact_peak_deviation_deg"] = rec, peak
 
+    return _aggregate(per, step_defined, hit, settled)
+
+
+def _aggregate(
+    per: dict[str, list[Any]], step_defined: list[bool], hit: list[bool], settled: list[bool]
+) -> dict[str, Any]:
+    """The run's metrics from the per-link ones: the worst link's (the largest) of each;
+    step metrics over the links with a nonzero step, impact metrics over the links with
+    impacts; settled when every link with a step settled; ``per_link`` for n > 1."""
     out: dict[str, Any] = {}
     for k in METRIC_KEYS:
         if k in STEP_KEYS:
@@ -387,7 +396,7 @@ def compute_metrics(
             out[k] = None if any(x is None for x in vals) else float(max(vals))
     out["bounded"] = True
     out["settled"] = all(settled) if settled else None
-    if n > 1:
+    if len(step_defined) > 1:
         out["per_link"] = {k: per[k] for k in METRIC_KEYS}
     for k, val in out.items():
         if isinstance(val, float) and not math.isfinite(val):
