@@ -832,14 +832,25 @@ def _residual(run: RunData) -> tuple[float | None, float | None]:
         return None, None
     t = run.series("t")
     e = np.degrees(run.series("q_ref") - run.series("q_link"))
-    w = t >= t[-1] - RESIDUAL_WINDOW_S + 1e-12
+    w = t > t[-1] - RESIDUAL_WINDOW_S
+    if np.count_nonzero(w) < 2:
+        return None, None
     return float(np.abs(e[w]).max()), float(np.abs(np.diff(e[w]) / np.diff(t[w])).max())
+
+
+def _settled(run: RunData) -> bool:
+    """The run held the 2 % band over its last window (metric ``settled``); for a summary that
+    predates it, that it has a settling time."""
+    v = (run.metrics or {}).get("settled")
+    if v is not None:
+        return bool(v) and run.status == "completed"
+    return _settling(run) is not None
 
 
 def _robust_counts(m: _Measure, runs: Sequence[RunData]) -> dict[str, Any]:
     """Counts and windowed residuals of the robustness runs (into ``m``)."""
     bounded = [r for r in runs if r.status == "completed"]
-    settled = [r for r in bounded if _settling(r) is not None]
+    settled = [r for r in bounded if _settled(r)]
     m.put("runs", float(len(runs)))
     m.put("bounded", float(len(bounded)))
     m.put("settled", float(len(settled)))
@@ -847,7 +858,7 @@ def _robust_counts(m: _Measure, runs: Sequence[RunData]) -> dict[str, Any]:
     worst_st = max((_settling(r) or math.inf) for r in runs)
     m.add("worst_settling_s", None if math.isinf(worst_st) else worst_st, runs[0],
           bound=max(_duration(r) for r in runs))  # fmt: skip
-    left = [(r, *_residual(r)) for r in bounded if _settling(r) is None]
+    left = [(r, *_residual(r)) for r in bounded if not _settled(r)]
     left = [x for x in left if x[1] is not None]
     moving = [x for x in left if x[2] > MOVING_DEG_S]
     steady = [x for x in left if x[2] <= MOVING_DEG_S]

@@ -448,17 +448,29 @@ def test_impact_on_a_loop_that_has_not_settled_is_not_measured():
 
 
 def test_robustness_verdict_holds_and_partly():
-    ok = {"settling_time_s": 2.0, "steady_state_error_deg": 0.1, "overshoot_pct": 1.0}
-    late = {"settling_time_s": None, "steady_state_error_deg": 3.0, "overshoot_pct": 0.0}
+    ok = {"settling_time_s": 2.0, "steady_state_error_deg": 0.1, "overshoot_pct": 1.0,
+          "settled": True, "residual_max_deg": 0.05, "residual_rate_deg_s": 0.01}
+    # outside the band at the end: one whose error no longer moves (a steady error), one whose
+    # error still moves at 1.5 deg/s (still converging: never called a steady error)
+    steady = {"settling_time_s": None, "steady_state_error_deg": 3.0, "overshoot_pct": 0.0,
+              "settled": False, "residual_max_deg": 3.0, "residual_rate_deg_s": 0.01}
+    moving = {"settling_time_s": None, "steady_state_error_deg": 2.0, "overshoot_pct": 0.0,
+              "settled": False, "residual_max_deg": 2.5, "residual_rate_deg_s": 1.5}
     m, _, v, _ = _claim("fig10_mass")(RunSet("x", Path("."), (
         _run(PROPOSAL, 90.0, ok), _run(PROPOSAL, 160.0, ok),
     )))  # fmt: skip
     assert v == HOLDS and m.values["settled"] == 2.0 and m.values["worst_settling_s"] == 2.0
-    m, _, v, _ = _claim("fig10_mass")(RunSet("x", Path("."), (
-        _run(PROPOSAL, 90.0, ok), _run(PROPOSAL, 160.0, late),
+    m, text, v, reason = _claim("fig10_mass")(RunSet("x", Path("."), (
+        _run(PROPOSAL, 90.0, ok), _run(PROPOSAL, 160.0, steady), _run(PROPOSAL, 120.0, moving),
     )))  # fmt: skip
-    assert v == PARTLY and m.values["bounded"] == 2.0 and m.values["settled"] == 1.0
-    assert m.values["worst_steady_error_deg"] == 3.0 and "worst_settling_s" in m.lower
+    assert v == PARTLY and m.values["bounded"] == 3.0 and m.values["settled"] == 1.0
+    assert m.values["steady_error"] == 1.0 and m.values["still_moving"] == 1.0
+    assert m.values["worst_steady_error_deg"] == 3.0
+    assert m.values["worst_residual_rate_deg_s"] == 1.5 and "worst_settling_s" in m.lower
+    assert "1 still moving at the end" in text and "1 hold a steady error, up to 3°" in text
+    # 1 of 3 settled: the exact binomial interval is 0.84 % to 90.6 % (beta quantiles)
+    assert "1/3 (95 % CI 1–91 %)" in text
+    assert "1 run(s) still converge" in reason and "1 keep a steady error" in reason
 
 
 # Fig. 9: gains of (s + 6)^4 and its response, written out here (independent of report.py).
