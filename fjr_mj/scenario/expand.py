@@ -13,10 +13,11 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.errors import ParameterError
+from fjr_mj.metrics import MetricSettings
 from fjr_mj.params import RobotParams
 from fjr_mj.scenario.problems import Problems
 from fjr_mj.scenario.schema import Scenario
-from fjr_mj.simulator import Impact
+from fjr_mj.simulator import Impact, Load
 
 __all__ = ["RunSpec", "expand", "jsonable"]
 
@@ -43,12 +44,15 @@ class RunSpec:
         controller_settings: the law's settings dataclass.
         reference: the reference (a frozen dataclass of :mod:`fjr_mj.reference`).
         initial_q_rad: link angles at t = 0, rad.
-        disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses.
+        disturbances: :class:`~fjr_mj.simulator.Impact` torque pulses and
+            :class:`~fjr_mj.simulator.Load` constant torques.
         duration_s, timestep_s, control_dt_s, integrator: timing.
         seed: the seed that drew the Monte Carlo samples (``monte_carlo.seed``, else the
             scenario's ``seed``).
         calibration: the record of how ``controller_settings`` were calibrated
             (:mod:`fjr_mj.calibration`; None: as the scenario set them).
+        metric_settings: how the run's windowed metrics are measured (the scenario's
+            ``metrics``); part of the run hash, so a resumed run's metrics match them.
     """
 
     id: str
@@ -67,13 +71,14 @@ class RunSpec:
     controller_settings: Any
     reference: Any
     initial_q_rad: tuple[float, ...]
-    disturbances: tuple[Impact, ...]
+    disturbances: tuple[Impact | Load, ...]
     duration_s: float
     timestep_s: float
     control_dt_s: float
     integrator: str
     seed: int
     calibration: dict[str, Any] | None = None
+    metric_settings: MetricSettings = MetricSettings()
 
     def nominal_params(self) -> RobotParams:
         """What the controller is designed with (:attr:`nominal`)."""
@@ -252,6 +257,7 @@ def expand(scenario: Scenario, *, calibrate: bool = True) -> list[RunSpec]:
                             integrator=scenario.integrator,
                             seed=res.mc_seed,
                             calibration=record,
+                            metric_settings=MetricSettings(**scenario.metrics.model_dump()),
                         )
                     )
     return specs
