@@ -112,10 +112,16 @@ def front_figure(front: Front, x: str | None = None, y: str | None = None) -> An
     box = (xl, yl) if xl is not None and yl is not None else None
     for i, (c, line) in enumerate(zip(front.curves, lines, strict=True)):
         color = f"C{i % 10}"
+        lost = [
+            f"×{p.factor:.3g} {' '.join(p.marks) or 'no value'}"
+            for p in c.points
+            if p.values.get(x) is None or p.values.get(y) is None
+        ]
+        label = f"{c.label} ({c.knob})" + (f"; not drawn: {', '.join(lost)}" if lost else "")
         if line:
-            ax.plot(
-                *zip(*line, strict=True), "-", color=color, lw=1.2, label=f"{c.label} ({c.knob})"
-            )
+            ax.plot(*zip(*line, strict=True), "-", color=color, lw=1.2, label=label)
+        else:
+            ax.plot([], [], "-", color=color, lw=1.2, label=label)
         _mark_points(ax, c, color, x, y, box)
     for mark, m in _MARKERS.items():
         if mark is not None:

@@ -101,7 +101,8 @@ def test_tiny_front_points_equal_single_runs_bit_for_bit(tiny_front):
                     # the same float (or both unavailable); a key the runs lack today is None
                     assert task[m] == single.metrics.get(m), (rid, m)
             # aggregates by hand: worst = the larger of the two tasks, mean = their half-sum
-            for m in ("peak_voltage_V", "voltage_energy_V2s", "voltage_tv_V", "iae_rad_s"):
+            for m in ("peak_voltage_V", "voltage_energy_V2s", "voltage_tv_V", "iae_rad_s",
+                      "residual_max_deg"):  # fmt: skip
                 a, b = (alone[r].metrics[m] for r in p.run_ids)
                 assert p.values[f"{m}:worst"] == max(a, b)
                 assert p.values[f"{m}:mean"] == (a + b) / 2

@@ -9,8 +9,8 @@ controllers:
   - {type: lqr}
 reference: {type: step, target_deg: [45, 90]}
 disturbances:
-  - {type: impact, link: 1, at_s: 2.5, torque_Nm: 2.0, duration_s: 0.05}
-duration_s: 4
+  - {type: impact, link: 1, at_s: 2.0, torque_Nm: 2.0, duration_s: 0.05}
+duration_s: 5
 front:
   points: 5
   factor: [0.3, 3]
