@@ -1,8 +1,8 @@
 # Effort-performance fronts (fjr-mj front): each controller's effort knob swept over a log
 # range, every knob value run on the whole task set (here the 45 and 90 deg steps, each with a
-# 2 N m impact at 2 s), and
-# the two compared at equal worst-case peak voltage. Knobs (as for calibrate): pd's gain scale
-# s (kp, kd -> s kp, s kd), lqr's r (the weight on V^2: effort falls as r rises).
+# 2 N m impact at 2 s), and the two compared at equal worst-case peak voltage. Knobs (as for
+# calibrate): pd's gain scale s (kp, kd -> s kp, s kd), lqr's r (the weight on V^2: effort
+# falls as r rises).
 description: fronts of pd and lqr on 45 and 90 deg steps with an impact, 5 knob values each
 model: {links: 1, preset: paper_sec6}
 controllers:
