@@ -382,10 +382,14 @@ def chain_drift(e: TaylorPoly, order: int, last_row: TaylorPoly | None) -> Taylo
 
 
 def unit_column(n: int, row: int, degree: int) -> TaylorPoly:
-    """The constant column e_row of an ``n``-variable game (a control or disturbance input)."""
+    """The constant column e_row of an ``n``-variable game (a control or disturbance input).
+
+    Held at truncation degree 0 whatever ``degree``: a constant has no higher terms, and a
+    degree-``degree`` copy would cost ``n C(n+degree, degree)`` zeros (300 MB at 28 states,
+    degree 6)."""
     v = np.zeros(n)
     v[row] = 1.0
-    return TaylorPoly.constant(v, n, degree)
+    return TaylorPoly.constant(v, n, 0)
 
 
 def game_penalty(

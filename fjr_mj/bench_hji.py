@@ -1,14 +1,21 @@
 """Benchmark of the Taylor-series HJI solver (`fjr-mj bench hji`): time and peak memory.
 
-Each case is one dense random stable game (``gamma = 2 gamma*``, ``gamma*`` from
-:func:`gamma_min` outside the timing); time is the median wall time of ``repeats`` calls of
-:func:`solve_hji`, memory the ``tracemalloc`` peak of one further call (LAPACK's workspace not
-counted), shown beside the size of the top-degree coefficient vector ``8 n**d`` bytes. The
-cases in full: docs/design.md, section 'Benchmarks'.
+Random cases: one dense random stable game per ``(n, degree)`` (``gamma = 2 gamma*``,
+``gamma*`` from :func:`gamma_min` outside the timing; cubic drift, so every degree has a full
+right-hand side). The design case: the game the coupled 7-link ``fl_hinf`` design builds
+(28 states, 7 inputs, 14 disturbance channels with fields to degree 4), captured from
+:func:`~fjr_mj.controllers.hinf_game.design_game` at the set-point (60, 30, 20, 10, 0, -10,
+-20) deg and solved at degree 6. Time is the median wall time of ``repeats`` calls of
+:func:`solve_hji` (the solver builds its index tables in every call), memory the
+``tracemalloc`` peak of one further call (NumPy buffers; LAPACK's workspace not counted),
+shown beside ``8 n**d`` bytes (one degree-d Kronecker coefficient vector, the storage before
+symmetric storage) and ``8 C(n+d-1, d)`` (the distinct monomials). The cases in full:
+docs/design.md, section 'Benchmarks'.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import statistics
 import time
@@ -20,7 +27,12 @@ import numpy as np
 from fjr_mj.controllers.hji import PolynomialGame, solve_hji
 from fjr_mj.controllers.riccati import gamma_min
 
-__all__ = ["run_hji_benchmark", "main"]
+__all__ = ["run_hji_benchmark", "coupled_design_game", "main"]
+
+#: (n, degree) of the random cases printed by ``fjr-mj bench hji``.
+CASES = ((4, 8), (8, 6), (8, 8), (16, 4), (28, 4), (32, 4), (48, 4), (64, 4), (16, 6))
+#: Set-point of the coupled 7-link design case, deg.
+COUPLED_TARGET_DEG = (60.0, 30.0, 20.0, 10.0, 0.0, -10.0, -20.0)
 
 
 def _case(n: int, seed: int) -> PolynomialGame:
@@ -36,60 +48,99 @@ def _case(n: int, seed: int) -> PolynomialGame:
     return PolynomialGame(f=[a, f2, f3], g=[b], gw=[bw], h=[c], gamma=2.0 * gstar)
 
 
+class _Captured(Exception):
+    def __init__(self, game: PolynomialGame) -> None:
+        super().__init__("captured")
+        self.game = game
+
+
+def coupled_design_game(n_links: int = 7, degree: int = 6) -> tuple[PolynomialGame, float]:
+    """The game of the coupled ``fl_hinf`` design on ``n_links`` links (paper_sec6 preset) and
+    the seconds spent building it (fields and drift series; the solve not included)."""
+    import fjr_mj.controllers.hinf_game as hinf_game
+    from fjr_mj.controllers.fl_hinf import FLHinfController
+    from fjr_mj.params import preset
+
+    params = preset("paper_sec6", n_links=n_links)
+    ctrl = FLHinfController(params, {"coupled": True, "degree": degree}, 0.001)
+    original = hinf_game.solve_hji
+
+    def capture(game: PolynomialGame, *, degree: int) -> None:
+        raise _Captured(game)
+
+    hinf_game.solve_hji = capture  # type: ignore[assignment]
+    start = time.perf_counter()
+    try:
+        ctrl.design_for(np.radians(COUPLED_TARGET_DEG[:n_links]))
+    except _Captured as got:
+        return got.game, time.perf_counter() - start
+    finally:
+        hinf_game.solve_hji = original  # type: ignore[assignment]
+    raise RuntimeError("the coupled design did not reach solve_hji")  # pragma: no cover
+
+
+def _measure(name: str, game: PolynomialGame, degree: int, repeats: int) -> dict:
+    n = game.n
+    solve_hji(game, degree=degree)  # imports and first-touch outside the timing
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        sol = solve_hji(game, degree=degree)
+        times.append(time.perf_counter() - start)
+    tracemalloc.start()
+    tracemalloc.reset_peak()
+    base, _ = tracemalloc.get_traced_memory()
+    solve_hji(game, degree=degree)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return {
+        "case": name,
+        "n": n,
+        "degree": degree,
+        "m": game.m,
+        "time_s": statistics.median(times),
+        "time_min_s": min(times),
+        "peak_mib": (peak - base) / 2**20,
+        "kron_mib": 8.0 * n**degree / 2**20,
+        "mono_mib": 8.0 * math.comb(n + degree - 1, degree) / 2**20,
+        "residual": float(sol.residual(np.full(n, 0.01))),
+    }
+
+
 def run_hji_benchmark(
-    cases: Sequence[tuple[int, int]] = ((4, 8), (8, 6), (16, 4), (28, 4), (32, 4)),
+    cases: Sequence[tuple[int, int]] = CASES,
     seed: int = 0,
     *,
     repeats: int = 3,
+    coupled: tuple[int, int] | None = None,
 ) -> list[dict]:
-    """Time and peak memory of :func:`solve_hji` on one dense random game per ``(n, degree)``.
+    """Time and peak memory of :func:`solve_hji` per case.
 
     Args:
-        cases: ``(n, degree)`` pairs.
+        cases: ``(n, degree)`` pairs of random games.
         seed: random seed of the systems.
         repeats: timed calls per case (the median is reported).
+        coupled: ``(n_links, degree)`` of a coupled ``fl_hinf`` design case, or None.
 
     Returns:
-        One dict per case: ``n``, ``degree``, ``m``, ``time_s`` (median), ``time_min_s``,
-        ``peak_mib`` (tracemalloc peak), ``coef_mib`` (``8 n**degree`` bytes), ``peak_over_coef``,
-        ``residual`` (HJI residual at ``x = 0.01 * ones``).
+        One dict per case: ``case``, ``n``, ``degree``, ``m``, ``time_s`` (median),
+        ``time_min_s``, ``peak_mib`` (tracemalloc peak), ``kron_mib`` (``8 n**degree``
+        bytes), ``mono_mib`` (``8 C(n+d-1, d)``), ``residual`` (HJI residual at
+        ``x = 0.01 * ones``); the design case also ``build_s`` (game building).
     """
-    rows = []
-    for n, degree in cases:
-        game = _case(n, seed)
-        solve_hji(game, degree=degree)  # warm caches / imports outside the timing
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            sol = solve_hji(game, degree=degree)
-            times.append(time.perf_counter() - start)
-        tracemalloc.start()
-        tracemalloc.reset_peak()
-        base, _ = tracemalloc.get_traced_memory()
-        solve_hji(game, degree=degree)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        coef = 8.0 * n**degree
-        rows.append(
-            {
-                "n": n,
-                "degree": degree,
-                "m": game.m,
-                "time_s": statistics.median(times),
-                "time_min_s": min(times),
-                "peak_mib": (peak - base) / 2**20,
-                "coef_mib": coef / 2**20,
-                "peak_over_coef": (peak - base) / coef,
-                "residual": float(sol.residual(np.full(n, 0.01))),
-            }
-        )
+    rows = [_measure("random", _case(n, seed), d, repeats) for n, d in cases]
+    if coupled is not None:
+        game, build_s = coupled_design_game(*coupled)
+        row = _measure(f"fl_hinf coupled {coupled[0]} links", game, coupled[1], repeats)
+        row["build_s"] = build_s
+        rows.append(row)
     return rows
 
 
 def main() -> None:
     """Print the benchmark table (median time; tracemalloc peak memory)."""
-    rows = run_hji_benchmark()
-    print("HJI Taylor solver (solve_hji), one dense random game per case; time = median of 3,")
+    rows = run_hji_benchmark(coupled=(7, 6), repeats=3)
+    print("HJI Taylor solver (solve_hji), symmetric (monomial) storage; time = median of 3,")
     print("memory = tracemalloc peak of one call (NumPy buffers; LAPACK workspace excluded)")
     threads = {v: os.environ.get(v, "unset") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     print(
@@ -97,15 +148,23 @@ def main() -> None:
         "run with OPENBLAS_NUM_THREADS=1)"
     )
     header = (
-        f"{'n':>4} {'deg':>4} {'m':>2} {'time [s]':>10} {'peak [MiB]':>11} "
-        f"{'8n^d [MiB]':>11} {'peak/8n^d':>10} {'residual':>10}"
+        f"{'case':<26} {'n':>3} {'deg':>3} {'m':>2} {'time [s]':>9} {'peak [MiB]':>10} "
+        f"{'8n^d [MiB]':>10} {'8C(n+d-1,d)':>11} {'residual':>9}"
     )
     print(header)
     for r in rows:
         print(
-            f"{r['n']:>4} {r['degree']:>4} {r['m']:>2} {r['time_s']:>10.3f} {r['peak_mib']:>11.1f} "
-            f"{r['coef_mib']:>11.2f} {r['peak_over_coef']:>10.1f} {r['residual']:>10.1e}"
+            f"{r['case']:<26} {r['n']:>3} {r['degree']:>3} {r['m']:>2} {r['time_s']:>9.3f} "
+            f"{r['peak_mib']:>10.1f} {r['kron_mib']:>10.1f} {r['mono_mib']:>11.2f} "
+            f"{r['residual']:>9.1e}"
         )
+    for r in rows:
+        if "build_s" in r:
+            print(
+                f"{r['case']}: building its game (fields, drift series) took {r['build_s']:.1f} s"
+            )
+    print("targets: n = 64 degree 4 <= 1 s and <= 100 MiB; n = 8 degree 8 <= 1 s;")
+    print("         coupled 7-link design (28 states) degree 6 <= 30 s and <= 2048 MiB")
 
 
 if __name__ == "__main__":
