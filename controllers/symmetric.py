@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 #: Entries (complex) of the largest temporary block the chunked kernels build.
-CHUNK = 1 << 18
+CHUNK = 1 << 17
 
 
 def n_monomials(n: int, k: int) -> int:
@@ -52,24 +52,6 @@ def n_monomials(n: int, k: int) -> int:
 def _tail_start(n: int, k: int) -> np.ndarray:
     """``start[i]`` (``i = 0..n``): index of the first degree-``k`` monomial in ``x_i..x_{n-1}``."""
     return np.array([n_monomials(n, k) - n_monomials(n - i, k) for i in range(n + 1)], np.int64)
-
-
-def _rank_sorted(tup: np.ndarray, n: int) -> np.ndarray:
-    """Position of each sorted tuple (rows of ``tup``, ``(N, D)``) in the canonical order.
-
-    rank = sum_t sum_{v = i_{t-1}}^{i_t - 1} N_{D-t}(n - v) (i_0 = 0): the tuples that agree on
-    the first t-1 entries and have a smaller t-th entry v, completed over ``[v, n)``.
-    """
-    d = tup.shape[1]
-    out = np.zeros(tup.shape[0], dtype=np.int64)
-    prev = np.zeros(tup.shape[0], dtype=np.int64)
-    for t in range(1, d + 1):
-        cnt = np.array([n_monomials(n - v, d - t) for v in range(n)], dtype=np.int64)
-        cum = np.concatenate([[0], np.cumsum(cnt)])
-        cur = tup[:, t - 1].astype(np.int64)
-        out += cum[cur] - cum[prev]
-        prev = cur
-    return out
 
 
 @dataclass
@@ -131,6 +113,8 @@ class MonomialTables:
             for s in range(m):
                 np.add.at(cnt, (t.tup[m][:, s].astype(np.int64), np.arange(cnt.shape[1])), 1)
             t.count.append(cnt)
+        for d in range(degree // 2 + 1, degree + 1):
+            t.tup[d] = None  # type: ignore[call-overload]  # products use the smaller factor
         return t
 
     def _add_degree(self, d: int, dt: type) -> None:
@@ -140,14 +124,20 @@ class MonomialTables:
         n = self.n
         prev, st = self.tup[d - 1], self.start[d - 1]
         counts = [prev.shape[0] - int(st[i]) for i in range(n)]
-        lead = np.repeat(np.arange(n), counts)
-        src = np.concatenate([np.arange(st[i], prev.shape[0]) for i in range(n)])
-        self.tup.append(np.concatenate([lead[:, None].astype(dt), prev[src]], axis=1))
+        lead = np.repeat(np.arange(n, dtype=dt), counts)
+        src = np.concatenate([np.arange(st[i], prev.shape[0], dtype=np.int32) for i in range(n)])
+        tup = np.empty((src.size, d), dtype=dt)
+        tup[:, 0] = lead
+        tup[:, 1:] = prev[src]
+        self.tup.append(tup)
         dn = np.empty((src.size, d), dtype=np.int32)
         dn[:, 0] = src
         if d > 1:
-            dn[:, 1:] = st[lead][:, None] + self.dn[d - 1][src] - self.start[d - 2][lead][:, None]
-        tup = self.tup[d]
+            shift = (st - self.start[d - 2]).astype(np.int32)[lead]  # block start, old and new
+            for s in range(1, d):
+                dn[:, s] = self.dn[d - 1][src, s - 1]
+                dn[:, s] += shift
+            del shift
         mask = np.ones(tup.shape, dtype=bool)
         mask[:, 1:] = tup[:, 1:] != tup[:, :-1]
         self.dn[d - 1] = None  # type: ignore[call-overload]  # only the last degree is needed
@@ -227,7 +217,9 @@ def mul_sum(tab: MonomialTables, p: np.ndarray, q: np.ndarray, a: int, b: int) -
 def gradient(tab: MonomialTables, c: np.ndarray, k: int) -> np.ndarray:
     """``(n, N_{k-1})``: monomial coefficients of ``d p / d x_j`` for ``p`` of degree ``k``:
     ``(beta_j + 1) c[beta + e_j]``."""
-    return c[tab.up[k - 1]] * (tab.count[k - 1] + 1.0)
+    out = c[tab.up[k - 1]]
+    out *= tab.count[k - 1] + np.int8(1)
+    return out
 
 
 def basis_values(x: np.ndarray, k: int, start: list[np.ndarray] | None = None) -> np.ndarray:

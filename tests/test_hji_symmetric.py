@@ -47,7 +47,8 @@ def test_tables_match_exponent_lookups(n: int, d: int) -> None:
     tab = MonomialTables.build(n, d)
     for k in range(d + 1):
         want = list(combinations_with_replacement(range(n), k))
-        assert tab.tup[k].tolist() == [list(c) for c in want]
+        if tab.tup[k] is not None:  # kept for the degrees that products use (k <= d / 2)
+            assert tab.tup[k].tolist() == [list(c) for c in want]
         exps = monomial_exponents(n, k)
         fact = np.array([[math.factorial(int(a)) for a in row] for row in exps]).prod(axis=1)
         np.testing.assert_array_equal(tab.mult[k], math.factorial(k) / fact)  # exact integers
