@@ -172,7 +172,17 @@ class MonomialTables:
 
     def size(self, k: int, first: int = 0) -> int:
         """Number of degree-``k`` monomials in the variables ``first..n-1``."""
-        return n_monomials(self.n - first, k)
+        return self.sizes[k][first]
+
+    @property
+    def sizes(self) -> list[list[int]]:
+        """``sizes[k][first]``: :meth:`size` as a table (``k <= degree``, ``first <= n``)."""
+        got = self.__dict__.get("_sizes")
+        if got is None:
+            got = [[n_monomials(self.n - i, k) for i in range(self.n + 1)] for k in
+                   range(self.degree + 1)]  # fmt: skip
+            self.__dict__["_sizes"] = got
+        return got
 
 
 # --------------------------------------------------------------------------------------
@@ -432,16 +442,20 @@ def _lie_node(ctx: _LieContext, r: np.ndarray, i: int, k: int, s: complex) -> No
     elif k == 2:
         r[:] = _lie_quadratic(ctx, r, i, s)
     else:
-        tab = ctx.tab
+        sizes = ctx.tab.sizes
         off = 0
         prev = None
+        tii = t[i, i]
         for p in range(k, -1, -1):
             deg = k - p
-            size = tab.size(deg, i + 1)
+            size = sizes[deg][i + 1]
             rp = r[off : off + size]
             if prev is not None:
                 rp -= (p + 1) * _times_linear(ctx, prev, t[i], deg, i + 1)
-            _lie_node(ctx, rp, i + 1, deg, s + p * t[i, i])
+            if deg == 0:
+                rp /= s + p * tii
+            else:
+                _lie_node(ctx, rp, i + 1, deg, s + p * tii)
             off += size
             prev = rp
 
@@ -452,14 +466,14 @@ def _times_linear(
     """``(sum_{j >= first} row_j y_j) * q`` for ``q`` of degree ``deg - 1`` in ``y_first..``:
     coefficient at gamma is ``sum_{j in gamma, distinct} row_j q[gamma - e_j]``."""
     tab = ctx.tab
-    s0, s1 = int(tab.start[deg][first]), tab.size(deg)
+    s0, s1 = int(tab.start[deg][first]), tab.sizes[deg][0]
     off = int(tab.start[deg - 1][first])
     fstart, fdn = tab.fstart[deg], tab.fdn[deg]
     if s1 - s0 < 2048:  # small: numpy
         f0 = int(fstart[s0])
         data = row[tab.fvar[deg][f0:]] * q[fdn[f0:] - off]
         return np.add.reduceat(data, fstart[s0:-1] - np.int32(f0))
-    qg = np.zeros(tab.size(deg - 1), dtype=q.dtype)  # q in the global degree-(deg-1) order
+    qg = np.zeros(tab.sizes[deg - 1][0], dtype=q.dtype)  # q in the global degree-(deg-1) order
     qg[off:] = q
     out = np.empty(s1 - s0, dtype=q.dtype)
     step = 1 << 16  # monomials per compiled sparse product (bounded temporaries)

@@ -131,7 +131,8 @@ def run_hji_benchmark(
     rows = [_measure("random", _case(n, seed), d, repeats) for n, d in cases]
     if coupled is not None:
         game, build_s = coupled_design_game(*coupled)
-        row = _measure(f"fl_hinf coupled {coupled[0]} links", game, coupled[1], repeats)
+        # one timed solve (minutes on a shared machine); warm-up and traced call as above
+        row = _measure(f"fl_hinf coupled {coupled[0]} links", game, coupled[1], 1)
         row["build_s"] = build_s
         rows.append(row)
     return rows
@@ -140,7 +141,8 @@ def run_hji_benchmark(
 def main() -> None:
     """Print the benchmark table (median time; tracemalloc peak memory)."""
     rows = run_hji_benchmark(coupled=(7, 6), repeats=3)
-    print("HJI Taylor solver (solve_hji), symmetric (monomial) storage; time = median of 3,")
+    print("HJI Taylor solver (solve_hji), symmetric (monomial) storage; time = median of 3")
+    print("(one solve for the coupled design),")
     print("memory = tracemalloc peak of one call (NumPy buffers; LAPACK workspace excluded)")
     threads = {v: os.environ.get(v, "unset") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     print(
