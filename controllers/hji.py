@@ -26,7 +26,6 @@ from scipy.linalg.lapack import ztrsyl
 
 from fjr_mj.controllers.polynomial import (
     TaylorPoly,
-    _basis,
     kron_to_monomials,
     monomial_exponents,
     monomials_to_kron,
@@ -147,10 +146,9 @@ def _input_blocks(terms: Sequence[np.ndarray], n: int, cols: int) -> tuple[Block
 
 def _taylor_blocks(poly: TaylorPoly, first: int) -> list[Block]:
     """Monomial blocks of degrees ``first..poly.degree`` (zero blocks as None, no copy of them)."""
-    b = _basis(poly.n_vars, poly.degree)
     out: list[Block] = []
     for k in range(first, poly.degree + 1):
-        view = poly.coef[:, b.start[k] : b.start[k + 1]]
+        view = poly.homogeneous_view(k)
         out.append(view.copy() if np.any(view) else None)
     return _trim(out)
 

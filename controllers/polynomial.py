@@ -465,6 +465,15 @@ class TaylorPoly:
             raise FjrError(f"degree {k} exceeds the truncation degree {self.degree}")
         return self.coef[:, b.start[k] : b.start[k + 1]].copy()
 
+    def homogeneous_view(self, k: int) -> np.ndarray:
+        """Read-only view ``(n_out, N_k)`` of the degree-``k`` monomial coefficients (no copy)."""
+        b = _basis(self.n_vars, self.degree)
+        if k > self.degree:
+            raise FjrError(f"degree {k} exceeds the truncation degree {self.degree}")
+        view = self.coef[:, b.start[k] : b.start[k + 1]]
+        view.flags.writeable = False
+        return view
+
     def to_kron(self, k: int) -> np.ndarray:
         """Symmetric Kronecker coefficient matrix ``(n_out, n**k)`` of the degree-``k`` part."""
         return monomials_to_kron(self.homogeneous(k), self.n_vars, k)

@@ -82,11 +82,12 @@ def coupled_design_game(n_links: int = 7, degree: int = 6) -> tuple[PolynomialGa
 def _measure(name: str, game: PolynomialGame, degree: int, repeats: int) -> dict:
     n = game.n
     solve_hji(game, degree=degree)  # imports and first-touch outside the timing
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         sol = solve_hji(game, degree=degree)
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
     tracemalloc.start()
     tracemalloc.reset_peak()
     base, _ = tracemalloc.get_traced_memory()
@@ -100,6 +101,7 @@ def _measure(name: str, game: PolynomialGame, degree: int, repeats: int) -> dict
         "m": game.m,
         "time_s": statistics.median(times),
         "time_min_s": min(times),
+        "cpu_s": statistics.median(cpu),
         "peak_mib": (peak - base) / 2**20,
         "kron_mib": 8.0 * n**degree / 2**20,
         "mono_mib": 8.0 * math.comb(n + degree - 1, degree) / 2**20,
@@ -124,9 +126,10 @@ def run_hji_benchmark(
 
     Returns:
         One dict per case: ``case``, ``n``, ``degree``, ``m``, ``time_s`` (median),
-        ``time_min_s``, ``peak_mib`` (tracemalloc peak), ``kron_mib`` (``8 n**degree``
-        bytes), ``mono_mib`` (``8 C(n+d-1, d)``), ``residual`` (HJI residual at
-        ``x = 0.01 * ones``); the design case also ``build_s`` (game building).
+        ``time_min_s``, ``cpu_s`` (median CPU time of this process, ``time.process_time``:
+        what a busy machine's other processes do not add), ``peak_mib`` (tracemalloc peak),
+        ``kron_mib`` (``8 n**degree`` bytes), ``mono_mib`` (``8 C(n+d-1, d)``), ``residual``
+        (HJI residual at ``x = 0.01 * ones``); the design case also ``build_s`` (game building).
     """
     rows = [_measure("random", _case(n, seed), d, repeats) for n, d in cases]
     if coupled is not None:
@@ -143,20 +146,22 @@ def main() -> None:
     rows = run_hji_benchmark(coupled=(7, 6), repeats=3)
     print("HJI Taylor solver (solve_hji), symmetric (monomial) storage; time = median of 3")
     print("(one solve for the coupled design),")
-    print("memory = tracemalloc peak of one call (NumPy buffers; LAPACK workspace excluded)")
+    print("memory = tracemalloc peak of one call (NumPy buffers; LAPACK workspace excluded);")
+    print("cpu = this process's CPU time (a busy machine inflates the wall time, much less this)")
     threads = {v: os.environ.get(v, "unset") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     print(
         f"BLAS threads: {threads} (the solver issues many small BLAS calls; on a busy machine "
         "run with OPENBLAS_NUM_THREADS=1)"
     )
     header = (
-        f"{'case':<26} {'n':>3} {'deg':>3} {'m':>2} {'time [s]':>9} {'peak [MiB]':>10} "
-        f"{'8n^d [MiB]':>10} {'8C(n+d-1,d)':>11} {'residual':>9}"
+        f"{'case':<24} {'n':>3} {'deg':>3} {'m':>2} {'time [s]':>9} {'cpu [s]':>8} "
+        f"{'peak [MiB]':>10} {'8n^d [MiB]':>10} {'8C(n+d-1,d)':>11} {'residual':>9}"
     )
     print(header)
     for r in rows:
         print(
-            f"{r['case']:<26} {r['n']:>3} {r['degree']:>3} {r['m']:>2} {r['time_s']:>9.3f} "
+            f"{r['case']:<24} {r['n']:>3} {r['degree']:>3} {r['m']:>2} {r['time_s']:>9.3f} "
+            f"{r['cpu_s']:>8.3f} "
             f"{r['peak_mib']:>10.1f} {r['kron_mib']:>10.1f} {r['mono_mib']:>11.2f} "
             f"{r['residual']:>9.1e}"
         )
