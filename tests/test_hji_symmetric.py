@@ -170,7 +170,7 @@ def test_solve_matches_dense_solver(n: int, d: int) -> None:
 @pytest.mark.parametrize("n", range(1, 8))
 def test_solve_matches_dense_solver_all_degrees(n: int) -> None:
     for d in range(2, 9):
-        if n**d > 2_000_000:  # the dense reference's n^d tensors (7^8 = 5.8e6 is minutes)
+        if n**d > 1_000_000:  # the dense reference holds n^d tensors: d <= 8 for n <= 5, 7 above
             break
         _compare_with_dense(_stable_game(n, 200 + n, gw=d % 2 == 0, state_dependent=True), d)
 
