@@ -25,6 +25,9 @@ import numpy as np
 
 from fjr_mj import impact_study as _impact_study
 from fjr_mj import studies as _studies
+from fjr_mj.front import analyse_front, front_settings, plan_front
+from fjr_mj.front_compare import compare_at_equal_effort
+from fjr_mj.headline import headline, load_fronts
 from fjr_mj.report import (
     ANALYSIS_FILE,
     ReportError,
@@ -49,6 +52,7 @@ from fjr_mj.stats import clopper_pearson
 
 __all__ = [
     "PAPER_SCENARIOS",
+    "FRONT_SCENARIOS",
     "STEP_SETTINGS",
     "STUDIES",
     "PROPOSAL",
@@ -78,6 +82,13 @@ PAPER_SCENARIOS: tuple[str, ...] = (
     "paper/fig11_motor_inertia",
     "paper/fig12_stiffness",
     "paper/monte_carlo_tolerances",
+)
+#: The effort-performance fronts (scenarios with a ``front:`` key) the headline is computed
+#: from: the nominal steps, the impacts, the mismatched plants.
+FRONT_SCENARIOS: tuple[str, ...] = (
+    "paper/fronts_steps",
+    "paper/fronts_impacts",
+    "paper/fronts_mismatch",
 )
 #: The scenario folders the Fig. 5–7 claims are judged on, in order: the paper's setting
 #: first (the row's own verdict), then the alternatives.
@@ -131,6 +142,7 @@ FRF_SETTLE_S, FRF_SHORT_SETTLE_S = 8.0, 2.0
 
 QUICK_S = 1.0
 QUICK_MC_SAMPLES = 2
+QUICK_FRONT_POINTS = 2
 
 HOLDS, PARTLY, FAILS, NOT_MEASURED = "HOLDS", "PARTLY", "DOES NOT HOLD", "NOT MEASURED"
 VERDICTS = (HOLDS, PARTLY, FAILS, NOT_MEASURED)
@@ -1261,8 +1273,9 @@ def folder_name(scenario: str) -> str:
 
 
 def quick_scenario(scn: Any, *, horizon_s: float = QUICK_S, mc_samples: int = QUICK_MC_SAMPLES):
-    """A copy of ``scn`` for ``--quick``: duration ≤ ``horizon_s``, impacts after the end moved
-    to half the horizon (so that the impact analysis still has one), Monte Carlo capped."""
+    """A copy of ``scn`` for ``--quick``: duration ≤ ``horizon_s``, impacts and loads after the
+    end moved to half the horizon (so that the impact analysis still has one), Monte Carlo and
+    front points capped."""
     from fjr_mj.scenario import parse_scenario
 
     data = scn.model_dump(by_alias=True, exclude_unset=True)
@@ -1273,11 +1286,20 @@ def quick_scenario(scn: Any, *, horizon_s: float = QUICK_S, mc_samples: int = QU
         moved = []
         for d in data["disturbances"]:
             d = dict(d)
-            if d["at_s"] >= t_end:
+            if d.get("type", "impact") == "load":
+                if float(d.get("from_s", 0.0)) >= t_end:
+                    d["from_s"] = 0.5 * t_end
+                    if d.get("until_s") is not None:
+                        d["until_s"] = 0.75 * t_end
+            elif d["at_s"] >= t_end:
                 d["at_s"] = 0.5 * t_end
                 d["duration_s"] = min(d.get("duration_s", 0.05), 0.25 * t_end)
             moved.append(d)
         data["disturbances"] = moved
+    if "front" in data:
+        fr = dict(data["front"])
+        fr["points"] = min(int(fr.get("points", QUICK_FRONT_POINTS)), QUICK_FRONT_POINTS)
+        data["front"] = fr
     if "monte_carlo" in data:
         mc = dict(data["monte_carlo"])
         mc["samples"] = min(int(mc["samples"]), int(mc_samples))
@@ -1348,7 +1370,7 @@ def reproduce(
 
     say = log or (lambda s: None)
     out = Path(out_dir)
-    names = tuple(scenarios) if scenarios is not None else PAPER_SCENARIOS
+    names = tuple(scenarios) if scenarios is not None else PAPER_SCENARIOS + FRONT_SCENARIOS
     if studies is None:
         studies = [s[0] for s in STUDIES] if scenarios is None else []
     t0 = time.perf_counter()
@@ -1374,8 +1396,12 @@ def reproduce(
             mode = {"quick": quick, "duration_s": scn.duration_s, "runs": 0, "error": str(e)}
             (run_dir / "reproduce.json").write_text(json.dumps(mode) + "\n", encoding="utf-8")
             continue
-        loaded.append((folder, scn, specs))
-    all_specs = [s for _, _, sp in loaded for s in sp]
+        plan = None
+        if scn.front is not None:
+            plan = plan_front(front_settings(scn, specs), specs)
+            specs = list(plan.specs)
+        loaded.append((folder, scn, specs, plan))
+    all_specs = [s for _, _, sp, _ in loaded for s in sp]
     n = workers if workers is not None else default_workers(all_specs)
     n = max(1, min(n, len(all_specs) or 1))
     say(f"reproduce: {len(loaded)} scenario(s), {len(all_specs)} run(s) as batches, {n} "
@@ -1383,12 +1409,15 @@ def reproduce(
     outcomes = run_all(all_specs, workers=n, progress=progress) if all_specs else []
     failed = []
     i = 0
-    for folder, scn, sp in loaded:
+    for folder, scn, sp, plan in loaded:
         mine = outcomes[i : i + len(sp)]
         i += len(sp)
         run_dir = out / "runs" / folder
         write_outputs(scn.resolved().name, mine, run_dir, recording=recording)
-        write_analysis(run_dir)
+        if plan is not None:
+            _write_front(plan, run_dir)
+        else:
+            write_analysis(run_dir)
         mode = {"quick": quick, "duration_s": scn.duration_s, "runs": len(sp)}
         (run_dir / "reproduce.json").write_text(json.dumps(mode) + "\n", encoding="utf-8")
         failed += [f"{folder}/{o.id}: {o.reason}" for o in mine if o.failed]
@@ -1409,6 +1438,15 @@ def reproduce(
     write_markdown(out)
     say(f"reproduce: wrote {out / 'REPRODUCTION.md'} in {time.perf_counter() - t0:.1f} s")
     return rep
+
+
+def _write_front(plan: Any, run_dir: Path) -> None:
+    """A front folder's front.json, front.csv and front.png, from its summary.json."""
+    from fjr_mj.front_run import write_front
+
+    rows = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))["runs"]
+    front = analyse_front(plan, rows)
+    write_front(front, compare_at_equal_effort(front), run_dir)
 
 
 def _write_info(rep: Reproduction) -> Path:
@@ -1745,6 +1783,7 @@ def write_markdown(out_dir: str | Path) -> Path:
             "without `--quick`.",
             "",
         ]
+    L += _headline_section(out, rows)
     L += [
         f"Verdicts: {counts[HOLDS]} HOLDS, {counts[PARTLY]} PARTLY, {counts[FAILS]} DOES NOT "
         f"HOLD, {counts[NOT_MEASURED]} NOT MEASURED.",
@@ -1896,6 +1935,37 @@ def write_markdown(out_dir: str | Path) -> Path:
     path = out / "REPRODUCTION.md"
     path.write_text("\n".join(L), encoding="utf-8")
     return path
+
+
+def _headline_section(out: Path, rows: Sequence[Claim]) -> list[str]:
+    """The answer first: the headline computed from the fronts under ``out/runs``."""
+    notes = []
+    slow = next((c for c in rows if c.key == "fig8_slow"), None)
+    if slow is not None and "pulse_voltage_change_V@180" in slow.measured:
+        v = slow.measured
+        how = ("pushes with the impact" if v["pulse_voltage_change_V@180"]
+               * v["pulse_end_deviation_deg@180"] > 0 else "pushes against the impact")
+        notes.append(
+            f"Why the upright impact lasts (Fig. 8 at 180°): during the pulse `{PROPOSAL}`'s "
+            f"voltage moves {fmt(v['pulse_voltage_change_V@180'])} V and {how}: its chain "
+            "states are computed from the nominal model, which does not know the impact "
+            "torque, so the link's jerk looks like the law's own doing; the deviation grows "
+            f"from {fmt(abs(v['pulse_end_deviation_deg@180']))}° at the pulse's end to "
+            f"{fmt(v['impact_peak_deviation_deg@180'])}°. That is a controller-made effect, "
+            "not the upright's physics: the other laws recover from the same impact faster "
+            "(claim 7)."
+        )  # fmt: skip
+    head = headline(load_fronts(out / "runs"), notes)
+    L = ["## The answer at equal effort", "",
+         "Computed from the effort-performance fronts (`runs/fronts_*/front.json`, figures "
+         "`runs/fronts_*/front.png`): every law's effort knob swept over a log range, every "
+         "knob value run on the whole task set, and the laws compared where their curves "
+         "overlap in effort (log-log interpolation between knob values). \"Lowest over X %\" "
+         "is the share of that effort range, in log effort, where the law's performance is "
+         "the best.", ""]  # fmt: skip
+    L += [f"- {_md(x.strip())}" if not x.startswith("  ") else f"  - {_md(x.strip())}"
+          for x in head["sentences"]]
+    return [*L, ""]
 
 
 def _settings_section(

@@ -18,6 +18,7 @@ from fjr_mj.reproduce import (
     COMPARATOR,
     FAILS,
     FRF_LABELS,
+    FRONT_SCENARIOS,
     HOLDS,
     NOT_MEASURED,
     PAPER_SCENARIOS,
@@ -67,7 +68,7 @@ def rep(tmp_path_factory):
 def test_every_paper_scenario_file_is_listed():
     root = Path(__file__).resolve().parents[1] / "scenarios" / "paper"
     files = sorted(p.stem for p in root.glob("*.yaml"))
-    assert files == sorted(folder_name(s) for s in PAPER_SCENARIOS)
+    assert files == sorted(folder_name(s) for s in PAPER_SCENARIOS + FRONT_SCENARIOS)
     assert {c[3] for c in CLAIMS} <= set(files)
 
 

@@ -26,6 +26,7 @@ import pytest
 
 from fjr_mj.reproduce import (
     CLAIMS,
+    FRONT_SCENARIOS,
     INFO_FILE,
     NOT_MEASURED,
     PAPER_SCENARIOS,
@@ -80,7 +81,7 @@ def committed(tmp_path_factory) -> Path:
 def test_every_paper_scenario_has_its_committed_outputs(committed):
     info = json.loads((committed / INFO_FILE).read_text())
     assert not info["quick"], "the committed reproduction must be a full one; " + REGENERATE
-    assert info["scenarios"] == list(PAPER_SCENARIOS), REGENERATE
+    assert info["scenarios"] == list(PAPER_SCENARIOS + FRONT_SCENARIOS), REGENERATE
     for s in PAPER_SCENARIOS:
         folder = committed / "runs" / folder_name(s)
         mode = json.loads((folder / "reproduce.json").read_text())

@@ -1,0 +1,245 @@
+"""The reproduction's plain answer, computed from its effort-performance fronts: which law
+reaches a given performance at the least effort, where each one wins, and what the paper's
+conclusion becomes at equal effort.
+
+Each front folder (``runs/fronts_*``, written by :func:`fjr_mj.front_run.run_front`) holds one
+task set: the nominal steps, the impacts, the mismatched plants. For each set, each way of
+matching effort (worst-case peak voltage, mean energy, mean voltage TV) and each performance
+axis, the curves are compared at equal effort over the effort range where all of them exist
+(:func:`fjr_mj.front_compare.compare_at_equal_effort`); a law "wins" there over the share of
+that range (in log effort) where its performance is the lowest. The same is done per task
+(one step size, one impact position), with effort still matched over the whole set.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from fjr_mj.front import Front, FrontCurve
+from fjr_mj.front_compare import Comparison, compare_at_equal_effort
+
+__all__ = ["FRONT_SETS", "EFFORTS", "Match", "matches", "winner_shares", "headline",
+           "load_fronts", "task_front"]  # fmt: skip
+
+#: (folder under runs/, what its task set is, its performance axes).
+FRONT_SETS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("fronts_steps", "the nominal steps (90°, 120°, 180°)",
+     ("iae_rad_s:mean", "settling_time_s:worst")),
+    ("fronts_impacts", "the impacts on a loop at rest (60°, 90°, 180°)",
+     ("impact_recovery_s:mean", "iae_rad_s:mean")),
+    ("fronts_mismatch", "the mismatched plants (m ×0.5/×1.5 with K ×0.8/×1.2; 90°, 160°)",
+     ("iae_rad_s:mean", "residual_max_deg:worst")),
+)  # fmt: skip
+#: The ways of matching effort, each over the whole task set.
+EFFORTS: tuple[tuple[str, str], ...] = (
+    ("peak_voltage_V:worst", "worst-case peak voltage"),
+    ("voltage_energy_V2s:mean", "mean energy ∫V² dt"),
+    ("voltage_tv_V:mean", "mean voltage variation Σ|ΔV|"),
+)
+PROPOSAL, COMPARATOR = "fl_hinf", "nl_hinf"
+
+
+@dataclass(frozen=True)
+class Match:
+    """One comparison at equal effort, boiled down.
+
+    Attributes:
+        folder, effort, perf: the task set's folder and the two axes.
+        overlap: the effort range compared (None: the curves do not overlap).
+        shares: per law, the share of the overlap (log effort) where it is lowest.
+        flips: ``(effort, before, after)`` where the winner changes.
+        pair: the proposal's share against the comparator alone (None without both, or
+            without an overlap of the two).
+    """
+
+    folder: str
+    effort: str
+    perf: str
+    overlap: tuple[float, float] | None
+    shares: dict[str, float]
+    flips: tuple[tuple[float, str, str], ...]
+    pair: float | None
+
+    @property
+    def winner(self) -> str | None:
+        return max(self.shares, key=self.shares.__getitem__) if self.shares else None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"folder": self.folder, "effort": self.effort, "perf": self.perf,
+                "overlap": None if self.overlap is None else list(self.overlap),
+                "shares": dict(self.shares), "flips": [list(f) for f in self.flips],
+                "proposal_share_against_comparator": self.pair}  # fmt: skip
+
+
+def winner_shares(cmp: Comparison) -> dict[str, float]:
+    """Each law's share of the overlap, in log effort, where it has the lowest performance:
+    the segments between the comparison's flips, weighted by their log length."""
+    if cmp.overlap is None:
+        return {}
+    lo, hi = cmp.overlap
+    first = next((w for _, _, w in cmp.samples if w is not None), None)
+    edges = [lo, *(f.effort for f in cmp.flips), hi]
+    winners = [first, *(f.after for f in cmp.flips)]
+    span = math.log(hi / lo) if hi > lo else 0.0
+    out: dict[str, float] = {}
+    for a, b, w in zip(edges[:-1], edges[1:], winners, strict=True):
+        if w is None:
+            continue
+        part = math.log(b / a) / span if span > 0 else 1.0
+        out[w] = out.get(w, 0.0) + part
+    return out
+
+
+def task_front(front: Front, task: int, metric: str, effort_axis: str) -> Front:
+    """The front of one task of the set: each point keeps its effort matched over the whole
+    set (``effort_axis``) and takes that task's own value of ``metric`` as ``metric:task``."""
+    axis = f"{metric}:mean"  # one task: its value is its mean and its worst
+    curves = []
+    for c in front.curves:
+        pts = []
+        for p in c.points:
+            v = p.tasks[task].get(metric) if task < len(p.tasks) else None
+            pts.append(replace(p, values={effort_axis: p.values.get(effort_axis), axis: v}))
+        curves.append(FrontCurve(c.label, c.controller_type, c.knob, c.knob_text,
+                                 c.effort_rises, tuple(pts), dict(c.variant)))  # fmt: skip
+    return Front(front.scenario, (front.tasks[task],), effort_axis, axis, tuple(curves))
+
+
+def _match(folder: str, front: Front, effort: str, perf: str) -> Match:
+    cmp = compare_at_equal_effort(front, effort, perf)
+    labels = {c.label for c in front.curves}
+    pair = None
+    if {PROPOSAL, COMPARATOR} <= labels:
+        two = compare_at_equal_effort(front, effort, perf, labels=(PROPOSAL, COMPARATOR))
+        if two.overlap is not None:
+            pair = winner_shares(two).get(PROPOSAL, 0.0)
+    return Match(folder, effort, perf, cmp.overlap, winner_shares(cmp),
+                 tuple((f.effort, f.before, f.after) for f in cmp.flips), pair)  # fmt: skip
+
+
+def load_fronts(runs_root: str | Path) -> dict[str, Front]:
+    """The fronts of :data:`FRONT_SETS` found under ``runs_root`` (``<folder>/front.json``)."""
+    out = {}
+    for folder, _, _ in FRONT_SETS:
+        p = Path(runs_root) / folder / "front.json"
+        if p.is_file():
+            out[folder] = Front.from_json(json.loads(p.read_text(encoding="utf-8")))
+    return out
+
+
+def matches(fronts: Mapping[str, Front]) -> list[Match]:
+    """Every (task set, effort matching, performance axis) comparison."""
+    out = []
+    for folder, _, perfs in FRONT_SETS:
+        if folder not in fronts:
+            continue
+        for effort, _ in EFFORTS:
+            for perf in perfs:
+                out.append(_match(folder, fronts[folder], effort, perf))
+    return out
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f} %"
+
+
+def _g(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def _shares_text(m: Match) -> str:
+    order = sorted(m.shares.items(), key=lambda kv: -kv[1])
+    return ", ".join(f"`{lab}` {_pct(s)}" for lab, s in order if s >= 0.005)
+
+
+def _per_task(front: Front, effort: str, metric: str) -> list[tuple[str, str | None]]:
+    out = []
+    for j, name in enumerate(front.tasks):
+        tf = task_front(front, j, metric, effort)
+        cmp = compare_at_equal_effort(tf, effort, f"{metric}:mean")
+        sh = winner_shares(cmp)
+        out.append((name, max(sh, key=sh.__getitem__) if sh else None))
+    return out
+
+
+def _floors(front: Front, effort: str) -> list[str]:
+    """Each curve's lowest reachable effort (its usable points)."""
+    out = []
+    for c in front.curves:
+        xs = [p.values.get(effort) for p in c.points if p.usable]
+        xs = [x for x in xs if x is not None]
+        if xs:
+            out.append(f"`{c.label}` {_g(min(xs))}")
+    return out
+
+
+def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str, Any]:
+    """The headline as ``{"sentences": [...], "matches": [...]}``: plain sentences first
+    (least effort for a given performance, where each law wins and why, the paper's
+    conclusion at equal effort, what would flip it), then every comparison's numbers.
+    ``notes``: measured mechanisms to add to the 'why' (e.g. Fig. 8 at 180°)."""
+    ms = matches(fronts)
+    S: list[str] = []
+    if not ms:
+        return {"sentences": ["NOT MEASURED: no effort-performance front was run into this "
+                              "folder (scenarios/paper/fronts_*.yaml)."],
+                "matches": []}  # fmt: skip
+    by = {(m.folder, m.effort, m.perf): m for m in ms}
+    first_effort = EFFORTS[0][0]
+    for folder, what, perfs in FRONT_SETS:
+        if folder not in fronts:
+            S.append(f"On {what}: NOT MEASURED (no front).")
+            continue
+        m = by[(folder, first_effort, perfs[0])]
+        if m.overlap is None:
+            S.append(f"On {what}: the fronts do not overlap in {EFFORTS[0][1]}, so no law can "
+                     "be compared with all the others at equal effort.")  # fmt: skip
+            continue
+        lo, hi = m.overlap
+        S.append(
+            f"On {what}, at equal {EFFORTS[0][1]} ({_g(lo)}–{_g(hi)} V, where every curve "
+            f"exists), the lowest {perfs[0].split(':')[0]} ({perfs[0].split(':')[1]} over the "
+            f"set) belongs to **`{m.winner}`** over most of the range ({_shares_text(m)})."
+        )
+        others = []
+        for effort, ename in EFFORTS[1:]:
+            o = by[(folder, effort, perfs[0])]
+            if o.winner is not None:
+                others.append(f"`{o.winner}` at equal {ename}")
+        second = by[(folder, first_effort, perfs[1])]
+        if second.winner is not None:
+            others.append(f"`{second.winner}` on {perfs[1].replace(':', ' (')}) at equal "
+                          f"{EFFORTS[0][1]}")  # fmt: skip
+        if others:
+            S.append("  The same set judged otherwise: " + "; ".join(others) + ".")
+        tasks = _per_task(fronts[folder], first_effort, perfs[0].split(":")[0])
+        if len(tasks) > 1:
+            S.append("  Task by task (effort still matched over the whole set): " + "; ".join(
+                f"{name}: `{w}`" if w else f"{name}: no overlap" for name, w in tasks) + ".")
+        fl = _floors(fronts[folder], first_effort)
+        if fl:
+            S.append(f"  The least {EFFORTS[0][1]} each law reaches on this set (V): "
+                     + ", ".join(fl) + ".")  # fmt: skip
+    pair_lines = []
+    for folder, what, perfs in FRONT_SETS:
+        for effort, ename in EFFORTS:
+            m = by.get((folder, effort, perfs[0]))
+            if m is None or m.pair is None:
+                continue
+            pair_lines.append((what, ename, m.pair))
+    if pair_lines:
+        wins = [x for x in pair_lines if x[2] > 0.5]
+        S.append(
+            f"The paper's conclusion at equal effort: the proposal `{PROPOSAL}` beats the "
+            f"comparator `{COMPARATOR}` in {len(wins)} of the {len(pair_lines)} (task set, "
+            "effort) comparisons, on the first performance axis of each set: "
+            + "; ".join(f"{w}, {e}: `{PROPOSAL}` lowest over {_pct(p)} of the overlap"
+                        for w, e, p in pair_lines) + "."
+        )  # fmt: skip
+    S.extend(notes)
+    return {"sentences": S, "matches": [m.to_json() for m in ms]}
