@@ -42,6 +42,16 @@ EFFORTS: tuple[tuple[str, str], ...] = (
     ("voltage_tv_V:mean", "mean voltage variation Σ|ΔV|"),
 )
 PROPOSAL, COMPARATOR = "fl_hinf", "nl_hinf"
+#: Performance metrics in words.
+WORDS = {"iae_rad_s": "IAE", "settling_time_s": "settling time", "overshoot_pct": "overshoot",
+         "residual_max_deg": "windowed residual", "impact_recovery_s": "impact recovery time"}
+UNITS = {"iae_rad_s": "rad s", "settling_time_s": "s", "overshoot_pct": "%",
+         "residual_max_deg": "°", "impact_recovery_s": "s"}
+
+
+def _words(axis: str) -> str:
+    metric, agg = axis.split(":")
+    return f"{agg} {WORDS.get(metric, metric)}"
 
 
 @dataclass(frozen=True)
@@ -178,6 +188,45 @@ def _floors(front: Front, effort: str) -> list[str]:
     return out
 
 
+def _gap(front: Front, m: Match) -> str:
+    """', e.g. at 184 V: nl_hinf 1.6 rad s against lqr's 2.3 (+44 %)' at the overlap's
+    geometric middle."""
+    from fjr_mj.front_compare import at_equal_effort
+
+    if m.overlap is None:
+        return ""
+    mid = math.sqrt(m.overlap[0] * m.overlap[1])
+    vals = {k: v for k, v in at_equal_effort(front, m.effort, mid, m.perf).items()
+            if v is not None}  # fmt: skip
+    if len(vals) < 2:
+        return ""
+    order = sorted(vals, key=vals.__getitem__)
+    a, b = order[0], order[1]
+    unit = UNITS.get(m.perf.split(":")[0], "")
+    return (f"; e.g. at {_g(mid)} V: `{a}` {_g(vals[a])} {unit} against the next best, `{b}`, "
+            f"{_g(vals[b])} (+{100 * (vals[b] / vals[a] - 1):.0f} %)")
+
+
+def _series_floor(front: Front, effort: str) -> str:
+    """Where the proposal's effort floor comes from: its degree-2 variant against degree 4."""
+    labels = {c.label: c for c in front.curves}
+    two = next((lab for lab in labels if lab.startswith(PROPOSAL) and "degree=2" in lab), None)
+    if PROPOSAL not in labels or two is None:
+        return ""
+
+    def floor(c: FrontCurve) -> float | None:
+        xs = [p.values.get(effort) for p in c.points if p.usable]
+        xs = [x for x in xs if x is not None]
+        return min(xs) if xs else None
+
+    f4, f2 = floor(labels[PROPOSAL]), floor(labels[two])
+    if f4 is None or f2 is None or f4 <= 1.5 * f2:
+        return ""
+    return (f" `{PROPOSAL}` cannot go below {_g(f4)} V however its knob is set, while the same "
+            f"design at degree 2 (the linear H∞ law) reaches {_g(f2)} V: the floor comes from "
+            "the truncated series' higher-degree terms, not from the method.")
+
+
 def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str, Any]:
     """The headline as ``{"sentences": [...], "matches": [...]}``: plain sentences first
     (least effort for a given performance, where each law wins and why, the paper's
@@ -202,9 +251,10 @@ def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str
             continue
         lo, hi = m.overlap
         S.append(
-            f"On {what}, at equal {EFFORTS[0][1]} ({_g(lo)}–{_g(hi)} V, where every curve "
-            f"exists), the lowest {perfs[0].split(':')[0]} ({perfs[0].split(':')[1]} over the "
-            f"set) belongs to **`{m.winner}`** over most of the range ({_shares_text(m)})."
+            f"On {what}, **`{m.winner}`** reaches a given {_words(perfs[0])} at the least "
+            f"{EFFORTS[0][1]}: at equal effort it is the lowest over "
+            f"{_pct(m.shares[m.winner])} of the range where every curve exists "
+            f"({_g(lo)}–{_g(hi)} V; {_shares_text(m)}){_gap(fronts[folder], m)}."
         )
         others = []
         for effort, ename in EFFORTS[1:]:
@@ -213,7 +263,7 @@ def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str
                 others.append(f"`{o.winner}` at equal {ename}")
         second = by[(folder, first_effort, perfs[1])]
         if second.winner is not None:
-            others.append(f"`{second.winner}` on {perfs[1].replace(':', ' (')}) at equal "
+            others.append(f"`{second.winner}` on {_words(perfs[1])} at equal "
                           f"{EFFORTS[0][1]}")  # fmt: skip
         if others:
             S.append("  The same set judged otherwise: " + "; ".join(others) + ".")
@@ -224,7 +274,15 @@ def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str
         fl = _floors(fronts[folder], first_effort)
         if fl:
             S.append(f"  The least {EFFORTS[0][1]} each law reaches on this set (V): "
-                     + ", ".join(fl) + ".")  # fmt: skip
+                     + ", ".join(fl) + "." + _series_floor(fronts[folder], first_effort))
+
+        flips = [f for e, _ in EFFORTS for pf in perfs for f in by[(folder, e, pf)].flips]
+        S.append("  What would flip it: " + (
+            "; ".join(f"at {_g(e)} the lowest changes from `{b}` to `{a}`"
+                      for e, b, a in by[(folder, first_effort, perfs[0])].flips)
+            or f"no effort inside the overlap changes the winner on {_words(perfs[0])}")
+            + (f"; over all {len(EFFORTS)} effort matchings and both performance axes "
+               f"the winner changes {len(flips)} time(s)") + ".")  # fmt: skip
     pair_lines = []
     for folder, what, perfs in FRONT_SETS:
         for effort, ename in EFFORTS:
