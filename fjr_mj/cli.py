@@ -78,8 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="WHERE",
         help="run the batches on Dask: dask-local[:N] (a LocalCluster of N processes on "
-        "127.0.0.1) or tcp://HOST:PORT (a running scheduler); needs fjr-mj[dask]",
+        "127.0.0.1, N at most 4 per CPU), tls://HOST:PORT (a running scheduler, over TLS) or "
+        "tcp://HOST:PORT (plain TCP: whoever reaches the scheduler can run code on its "
+        "workers); needs fjr-mj[dask]",
     )
+    for flag, what in (
+        ("--tls-ca-file", "the CA certificate that signed the cluster's certificates"),
+        ("--tls-cert", "this client's certificate"),
+        ("--tls-key", "this client's private key (if not in the --tls-cert file)"),
+    ):
+        r.add_argument(
+            flag,
+            default=None,
+            metavar="PEM",
+            help=f"for --executor tls://: {what} (default: Dask's distributed.comm.tls config)",
+        )
     r.add_argument(
         "--batch-size",
         type=int,
@@ -344,13 +357,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return bad("--resume and --overwrite exclude each other")
     if args.executor is not None and args.workers is not None:
         return bad("--workers is for local processes; with --executor use dask-local:N")
-    dask = parse_executor(args.executor) if args.executor is not None else None
-    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
-    name = scn.resolved().name
-    from fjr_mj.calibration import records
+    tls = dict(tls_ca_file=args.tls_ca_file, tls_cert=args.tls_cert, tls_key=args.tls_key)
+    if args.executor is None and any(v is not None for v in tls.values()):
+        return bad("--tls-ca-file, --tls-cert, --tls-key: only with --executor tls://HOST:PORT")
+    dask = parse_executor(args.executor, **tls) if args.executor is not None else None
+    if dask is not None and dask.warning:
+        print(dask.warning, file=sys.stderr)
     from fjr_mj.scenario import validate_out_path
 
     out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
+    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
+    name = scn.resolved().name
+    from fjr_mj.calibration import records
     from fjr_mj.pool import usable_cpus
     from fjr_mj.sweep import default_workers
 
