@@ -104,8 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--resume",
         action="store_true",
-        help="continue the scenario in DIR: simulate only runs missing, failed, not run, or "
-        "changed since (by content hash)",
+        help="continue the scenario in DIR: simulate only runs missing, failed, not run, "
+        "changed since (by content hash), or whose npz does not verify (a notice each)",
     )
     r.add_argument(
         "--overwrite",

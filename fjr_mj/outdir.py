@@ -35,14 +35,29 @@ __all__ = [
     "TMP_PREFIX",
     "stage_write",
     "commit_staged",
+    "check_path_limits",
 ]
 
 STATE_DIR = ".fjr_mj"
 TMP_PREFIX = ".fjr_mj-tmp-"
+#: Characters of a file's stem kept in its temporary name (the rest only identifies it).
+TMP_STEM_CHARS = 32
+#: Bytes of a name, and of a whole path, where the file system does not say (Linux's
+#: NAME_MAX and PATH_MAX).
+NAME_MAX, PATH_MAX = 255, 4096
+#: Bytes left in a path for what fjr-mj writes inside ``--out``: a file name of NAME_MAX
+#: bytes under ``.fjr_mj/``.
+INSIDE_BYTES = NAME_MAX + len(STATE_DIR) + 2
 MANIFEST_FORMAT = 1
 #: Files a scenario writes in DIR besides one ``<id>.npz`` per run.
 FIXED_OUTPUTS = ("summary.json", "errors.log", "recording.rrd")
 DONE_STATUSES = ("completed", "diverged")
+#: Journal statuses of runs that did not finish: ``--resume`` simulates them again.
+UNFINISHED = ("failed", "not run")
+#: The keys of a journal entry (one line of ``journal.jsonl``).
+ENTRY_KEYS = ("id", "hash", "status", "reason", "metrics")
+#: ``(run id, hash, npz path, verified meta) -> journal entry or None``: see OutputFolder.plan.
+Rebuild = Callable[[str, str, Path, dict[str, Any]], "dict[str, Any] | None"]
 
 
 class OutputError(FjrError):
@@ -80,9 +95,11 @@ def _temp_beside(path: Path) -> str:
     """A new empty temporary file beside ``path`` (``TMP_PREFIX`` name, the mode ``open()``
     would give)."""
     suffix = "".join(path.suffixes[-1:])
+    # the stem cut to TMP_STEM_CHARS: a file name that fits the file system keeps fitting
+    # with the prefix and mkstemp's random part added
     try:
         fd, tmp = tempfile.mkstemp(
-            prefix=f"{TMP_PREFIX}{path.stem}-", suffix=suffix, dir=path.parent
+            prefix=f"{TMP_PREFIX}{path.stem[:TMP_STEM_CHARS]}-", suffix=suffix, dir=path.parent
         )
         if hasattr(os, "fchmod"):
             os.fchmod(fd, _file_mode())
@@ -143,6 +160,46 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, lambda f: f.write(data))
 
 
+def check_path_limits(path: str | Path, what: str = "--out") -> None:
+    """Raise :class:`OutputError` unless ``path`` can be a folder here: each name in it
+    encodable and at most the file system's NAME_MAX bytes, and the whole (absolute) path
+    short enough that the files written inside still fit PATH_MAX (:data:`INSIDE_BYTES`).
+    Nothing is created."""
+    p = Path(path)
+    try:
+        names = [os.fsencode(n) for n in p.parts]
+        whole = len(os.fsencode(os.path.abspath(p)))
+    except (UnicodeEncodeError, ValueError) as e:
+        raise OutputError(f"{what} {p!r}: not a valid file name here ({e})") from None
+    name_max, path_max = _limits(p)
+    for n in names:
+        if len(n) > name_max:
+            shown = n[:40].decode(errors="replace")
+            raise OutputError(
+                f"{what}: the name {shown}... is {len(n)} bytes long; this file system allows "
+                f"at most {name_max} bytes per name"
+            )
+    if whole + INSIDE_BYTES > path_max:
+        raise OutputError(
+            f"{what}: the path is {whole} bytes long; the files written inside it must stay "
+            f"under this file system's {path_max}-byte limit, so it may be at most "
+            f"{path_max - INSIDE_BYTES} bytes"
+        )
+
+
+def _limits(p: Path) -> tuple[int, int]:
+    """(NAME_MAX, PATH_MAX) of the file system holding ``p``'s nearest existing folder."""
+    here = Path(os.path.abspath(p))
+    for cand in (here, *here.parents):
+        try:
+            if not cand.is_dir():
+                continue
+            return os.pathconf(cand, "PC_NAME_MAX"), os.pathconf(cand, "PC_PATH_MAX")
+        except (OSError, ValueError, AttributeError):  # too long to stat, or not POSIX
+            continue
+    return NAME_MAX, PATH_MAX
+
+
 def _unlink(path: str | Path) -> None:
     with contextlib.suppress(OSError):
         os.unlink(path)
@@ -156,6 +213,7 @@ class Plan:
     remove: list[str] = field(default_factory=list)
     previous: str | None = None  # the scenario found there (None: none)
     freed_bytes: int = 0
+    notices: list[str] = field(default_factory=list)  # one line per file not kept, and why
 
 
 class OutputFolder:
@@ -190,6 +248,7 @@ class OutputFolder:
         from filelock import FileLock, Timeout
 
         where = f"--out {self.path}"
+        check_path_limits(self.path)
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"{where}: exists and is not a folder")
         try:
@@ -267,8 +326,11 @@ class OutputFolder:
             m = json.loads(p.read_text(encoding="utf-8"))
             if not isinstance(m, dict) or not isinstance(m.get("scenario"), str):
                 raise ValueError("not a manifest object")
+            files = m.get("files", [])
+            if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+                raise ValueError("its 'files' is not a list of file names")
             return m
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, RecursionError) as e:
             raise OutputError(
                 f"--out {self.path}: its manifest {p} is unreadable ({e}); choose another "
                 "--out, or remove the folder"
@@ -290,14 +352,20 @@ class OutputFolder:
         *,
         resume: bool = False,
         overwrite: bool = False,
+        rebuild: Rebuild | None = None,
     ) -> Plan:
         """Decide, without changing anything, which runs are kept and which files go.
 
         Args:
             name: the scenario to write.
             runs: its (run id, run hash) pairs.
-            resume: keep the finished runs of the same scenario whose hash is unchanged.
+            resume: keep the finished runs of the same scenario whose hash is unchanged and
+                whose npz verifies (:mod:`fjr_mj.resume`); ``Plan.notices`` says which were
+                not, and why.
             overwrite: replace another scenario's outputs (only the files its manifest lists).
+            rebuild: ``(run id, hash, npz path, verified meta) -> journal entry or None``,
+                for a run whose npz verifies but whose journal entry is missing or malformed
+                (:func:`fjr_mj.resume.rebuilder`); None: such runs are simulated again.
 
         Raises:
             OutputError: the folder holds another scenario's outputs (or outputs no manifest
@@ -327,14 +395,7 @@ class OutputFolder:
                     "the files that folder's manifest lists)"
                 )
         elif resume:
-            hashes = dict(runs)
-            for rid, entry in self.journal().items():
-                if (
-                    hashes.get(rid) == entry.get("hash")
-                    and entry.get("status") in DONE_STATUSES
-                    and (self.path / f"{rid}.npz").is_file()
-                ):
-                    out.kept[rid] = entry
+            out.kept, out.notices = self._verified(runs, rebuild)
         keep = {f"{rid}.npz" for rid in out.kept}
         out.remove = [n for n in listed if n not in keep and (self.path / n).is_file()]
         out.freed_bytes = sum(_size(self.path / n) for n in out.remove)
@@ -374,20 +435,68 @@ class OutputFolder:
 
     def journal(self) -> dict[str, dict[str, Any]]:
         """The last journal entry of each run id (lines that do not parse are skipped)."""
+        return self._read_journal()[0]
+
+    def _read_journal(self) -> tuple[dict[str, dict[str, Any]], list[int]]:
+        """(the last entry of each run id, the numbers of the lines that are no entry)."""
         p = self.state / "journal.jsonl"
         out: dict[str, dict[str, Any]] = {}
+        bad: list[int] = []
         try:
             text = p.read_text(encoding="utf-8", errors="replace")
         except OSError:
-            return out
-        for line in text.splitlines():
+            return out, bad
+        for number, line in enumerate(text.splitlines(), 1):
             try:
                 e = json.loads(line)
-            except ValueError:
-                continue  # a line cut short by a crash
+            except (ValueError, RecursionError):
+                e = None  # a line cut short by a crash, or edited
             if isinstance(e, dict) and isinstance(e.get("id"), str):
                 out[e["id"]] = e
-        return out
+            elif line.strip():
+                bad.append(number)
+        return out, bad
+
+    def _verified(
+        self, runs: Sequence[tuple[str, str]], rebuild: Rebuild | None
+    ) -> tuple[dict[str, dict[str, Any]], list[str]]:
+        """The runs ``--resume`` may keep (:mod:`fjr_mj.resume`), and a notice per file
+        that is not kept although it claims a finished run."""
+        from fjr_mj.resume import entry_problem, npz_problem
+
+        journal, bad = self._read_journal()
+        notices: list[str] = []
+        if bad:
+            shown = ", ".join(map(str, bad[:5])) + (" ..." if len(bad) > 5 else "")
+            notices.append(
+                f"--resume: {self.state / 'journal.jsonl'}: {len(bad)} line(s) unreadable "
+                f"(line {shown}; cut short by a crash, or edited): skipped"
+            )
+        kept: dict[str, dict[str, Any]] = {}
+        for rid, h in runs:
+            e = journal.get(rid)
+            npz = self.path / f"{rid}.npz"
+            if e is not None and (e.get("hash") != h or e.get("status") in UNFINISHED):
+                continue  # changed since, or never finished: simulated again, as asked
+            if e is None and not npz.is_file():
+                continue  # not reached
+            meta, why = npz_problem(npz, rid, h, e.get("status") if e is not None else None)
+            if why is not None:
+                notices.append(f"--resume: {npz.name}: {why}; simulating it again")
+                continue
+            detail = None if e is None else entry_problem(e)
+            if e is not None and detail is None:
+                kept[rid] = {k: e.get(k) for k in ENTRY_KEYS}  # type: ignore[union-attr]
+                continue
+            problem = "missing" if e is None else f"malformed ({detail})"
+            entry = None if rebuild is None or meta is None else rebuild(rid, h, npz, meta)
+            if entry is not None:
+                kept[rid] = entry
+                how = "rebuilt from its verified npz"
+            else:
+                how = "simulating it again"
+            notices.append(f"--resume: {rid}: its journal entry is {problem}; {how}")
+        return kept, notices
 
     def append_journal(self, entry: dict[str, Any]) -> None:
         """Append one finished run to the journal (flushed at once).

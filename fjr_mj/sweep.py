@@ -51,6 +51,7 @@ from fjr_mj.outdir import (
 )
 from fjr_mj.pool import release_memory, usable_cpus
 from fjr_mj.recording import NpzRun
+from fjr_mj.resume import rebuilder
 from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec
 from fjr_mj.scenario import jsonable as _jsonable
@@ -1129,7 +1130,8 @@ def run_sweep(
         name: the scenario's name.
         specs: its runs.
         out_dir: the folder (created).
-        resume: simulate only the runs missing, failed or not run, or whose hash changed.
+        resume: simulate only the runs missing, failed or not run, whose hash changed, or
+            whose npz does not verify (:mod:`fjr_mj.resume`; a notice on stderr each).
         overwrite: replace another scenario's outputs there.
         executor, workers, batch_size, nthread: as :func:`iter_chunks`.
         recording: write ``recording.rrd`` (only when every run was reached).
@@ -1155,7 +1157,9 @@ def run_sweep(
     if recording:
         outputs.add("recording.rrd")
     with OutputFolder(out_dir) as folder, _StopSignals(signals) as stop:
-        plan = folder.plan(name, runs, resume=resume, overwrite=overwrite)
+        plan = folder.plan(name, runs, resume=resume, overwrite=overwrite, rebuild=rebuilder(specs))
+        for line in plan.notices:  # runs --resume does not keep, though files claim them
+            print(line, file=sys.stderr)
         todo = [s for s in specs if s.id not in plan.kept]
         folder.check_writable(estimate_bytes(todo, recording=recording), plan.freed_bytes)
         result = SweepResult([], "done", folder.path, kept=len(specs) - len(todo))

@@ -94,8 +94,12 @@ def validate_out_path(path: str | os.PathLike[str]) -> Path:
     Raises:
         ScenarioError: an empty path, a NUL character, an existing file, or a file where one
             of its parent folders would have to be.
+        OutputError: a name in it, or the whole path, too long for the file system.
     """
+    from fjr_mj.outdir import check_path_limits
+
     out = Path(_checked_text(path, "--out"))
+    check_path_limits(out)  # OutputError: a name or the path too long for the file system
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out}: exists and is not a folder; give a folder path")
     for parent in out.parents:
