@@ -2,7 +2,9 @@
 
 - ``dask-local`` or ``dask-local:N``: a ``distributed.LocalCluster`` of N worker processes
   (default: the CPU count; at most :func:`max_local_workers`), bound to 127.0.0.1, started
-  for the sweep and closed after it.
+  for the sweep and closed after it; over TLS with certificates made for it when
+  ``cryptography`` is installed (the ``dask`` extra brings it), so that other users of the
+  machine cannot submit work to it.
 - ``tls://HOST:PORT``: a running Dask scheduler, over mutually authenticated TLS: the
   ``--tls-ca-file``, ``--tls-cert`` and ``--tls-key`` files (PEM), or Dask's own
   configuration (``distributed.comm.tls.ca-file``, ``distributed.comm.tls.client.cert``,
@@ -225,6 +227,17 @@ def _shown(value: str) -> str:
     return "(PEM text from Dask's configuration)" if "\n" in value else value
 
 
+def _can_make_certificates() -> bool:
+    """Whether ``distributed.Security.temporary()`` works here (it needs ``cryptography``,
+    which the ``dask`` extra installs): ``dask-local`` then speaks TLS with certificates
+    made for the one sweep, so that nobody else on 127.0.0.1 can submit work to it."""
+    try:
+        import cryptography  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def _import_distributed() -> Any:
     try:
         import distributed
@@ -267,6 +280,7 @@ def open_executor(
     try:
         if which.local_workers is not None:
             n = which.local_workers
+            tls = _can_make_certificates()
             with _sigint_ignored():  # inherited: Ctrl-C reaches this process alone
                 cluster = distributed.LocalCluster(
                     n_workers=n,
@@ -275,11 +289,14 @@ def open_executor(
                     host="127.0.0.1",
                     dashboard_address=None,
                     silence_logs=logging.ERROR,
+                    # throwaway certificates: another user of this machine cannot connect
+                    security=True if tls else None,
+                    protocol="tls" if tls else None,
                 )
-            address = cluster.scheduler_address
+            address, security = cluster.scheduler_address, cluster.security
         else:
-            address = which.address
-        client = _connect(distributed, address, which.security)
+            address, security = which.address, which.security
+        client = _connect(distributed, address, security)
         try:
             if cluster is not None:
                 workers = which.local_workers or 1

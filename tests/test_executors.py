@@ -287,3 +287,23 @@ def test_bad_executor_values():
         with pytest.raises(ExecutorError):
             parse_executor(bad)
     assert parse_executor("tcp://[::1]:8786").address == "tcp://[::1]:8786"
+
+
+def test_dask_local_speaks_tls_with_throwaway_certificates(pki):
+    distributed = pytest.importorskip("distributed")
+
+    from fjr_mj.executors import DaskExecutor, open_executor
+
+    with open_executor(DaskExecutor(local_workers=1), processes=False) as (executor, n, _):
+        assert n == 1 and executor.submit(sum, [40, 2]).result(timeout=30) == 42
+        client = executor._client
+        address = client.scheduler.address
+        assert address.startswith("tls://127.0.0.1:")
+        # a client holding certificates of another CA is turned away
+        f = pki["other"]
+        stranger = distributed.Security(
+            tls_ca_file=str(f["ca"]), tls_client_cert=str(f["cert"]),
+            tls_client_key=str(f["key"]), require_encryption=True,
+        )  # fmt: skip
+        with pytest.raises((OSError, TimeoutError)):
+            distributed.Client(address, timeout=2, set_as_default=False, security=stranger)

@@ -280,3 +280,11 @@ def test_out_names_too_long_are_refused_before_anything_runs(tmp_path, capsys, m
     check_path_limits(tmp_path / ("a" * 255))  # the longest name that fits: accepted
     with pytest.raises(OutputError, match="not a valid file name"):
         check_path_limits("out-\udc80\ud800")  # a lone surrogate no file system encodes
+
+
+def test_a_file_name_of_255_bytes_is_written_through_its_temporary_name(tmp_path):
+    from fjr_mj.outdir import atomic_write_text
+
+    target = tmp_path / ("r" * 251 + ".npz")  # NAME_MAX exactly: the temporary name is cut
+    atomic_write_text(target, "whole")
+    assert target.read_text() == "whole" and [p.name for p in tmp_path.iterdir()] == [target.name]
