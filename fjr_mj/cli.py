@@ -546,8 +546,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from fjr_mj.outdir import check_path_limits
     from fjr_mj.report import load_runs, write_report
 
+    if args.out is not None:
+        check_path_limits(args.out)  # OutputError (exit 2): too long for the file system
     rs = load_runs(args.dir)  # ReportError (an FjrError) -> exit 2
     paths = write_report(rs, args.out)
     for r in rs.runs:
@@ -564,8 +567,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from fjr_mj.outdir import check_path_limits
     from fjr_mj.reproduce import main_cli
 
+    check_path_limits(args.out)  # OutputError (exit 2): too long for the file system
     return main_cli(args)
 
 

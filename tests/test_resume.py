@@ -288,3 +288,13 @@ def test_a_file_name_of_255_bytes_is_written_through_its_temporary_name(tmp_path
     target = tmp_path / ("r" * 251 + ".npz")  # NAME_MAX exactly: the temporary name is cut
     atomic_write_text(target, "whole")
     assert target.read_text() == "whole" and [p.name for p in tmp_path.iterdir()] == [target.name]
+
+
+def test_report_and_reproduce_refuse_an_out_too_long(tmp_path, capsys):
+    long_name = str(tmp_path / ("f" * 300))
+    for argv in (["report", str(tmp_path), "--out", long_name],
+                 ["reproduce", "--quick", "--out", long_name]):  # fmt: skip
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "bytes per name" in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []  # nothing written, nothing run
