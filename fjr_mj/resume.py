@@ -131,12 +131,12 @@ def rebuilder(specs: Sequence[Any]) -> Callable[[str, str, Path, dict[str, Any]]
         from fjr_mj.recording import load_run
         from fjr_mj.scenario import jsonable
         from fjr_mj.simulator import RunStatus
-        from fjr_mj.sweep import _outcome
+        from fjr_mj.sweep import outcome_of
 
         run = load_run(path)
         res = _Stored(run, RunStatus(meta["status"]), meta.get("reason"))
         try:
-            outcome = _outcome(spec, res, None, 0.0)
+            outcome = outcome_of(spec, res)
         except Exception:
             return None
         if outcome.status != meta["status"]:

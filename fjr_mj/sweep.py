@@ -68,6 +68,7 @@ __all__ = [
     "FAILED",
     "NOT_RUN",
     "run_one",
+    "outcome_of",
     "run_batch",
     "run_batch_staged",
     "StagedNpz",
@@ -287,6 +288,13 @@ def _outcome(spec: RunSpec, res: Any, info: Any, wall: float) -> RunOutcome:
         controller_info=info,
         wall_s=wall,
     )
+
+
+def outcome_of(spec: RunSpec, result: Any) -> RunOutcome:
+    """What a sweep records of a finished simulation's ``result`` (status, reason, metrics):
+    :func:`run_batch`'s own step, also how ``--resume`` rebuilds a lost journal entry from a
+    verified npz (:mod:`fjr_mj.resume`)."""
+    return _outcome(spec, result, None, 0.0)
 
 
 def _impacts(spec: RunSpec) -> tuple[Any, ...]:
