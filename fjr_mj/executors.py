@@ -328,7 +328,12 @@ def _connect(distributed: Any, address: str, security: Any) -> Any:
         )
     except (OSError, TimeoutError) as e:
         if security is None:
-            raise ExecutorError(f"--executor {address}: no Dask scheduler answers ({e})") from None
+            hint = ""
+            if address.startswith("tcp://"):
+                hint = "; if that scheduler speaks TLS, its address starts with tls://"
+            raise ExecutorError(
+                f"--executor {address}: no Dask scheduler answers ({e}){hint}"
+            ) from None
         raise ExecutorError(
             f"--executor {address}: cannot connect over TLS ({e}); check that a scheduler runs "
             "there, that the CA file is the one that signed its certificate, and that it "
