@@ -51,7 +51,7 @@ def npz_problem(
                 return None, why
             with zf.open("meta.npy") as f:
                 meta = json.loads(str(np.lib.format.read_array(f, allow_pickle=False)))
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError, RecursionError) as e:
         return None, f"unreadable (truncated or not an npz: {_brief(e)})"
     if not isinstance(meta, dict):
         return None, "its meta is not a JSON object"

@@ -298,3 +298,17 @@ def test_report_and_reproduce_refuse_an_out_too_long(tmp_path, capsys):
         err = capsys.readouterr().err
         assert "bytes per name" in err and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == []  # nothing written, nothing run
+
+
+def test_a_lost_journal_is_rebuilt_from_every_verified_npz(folders, capsys):
+    scn, out, fresh, sim = folders
+    (out / ".fjr_mj" / "journal.jsonl").unlink()
+    capsys.readouterr()
+    assert _run(scn, out, "--resume", "--no-recording") == 0
+    notes = _notices(capsys.readouterr().err)
+    assert notes == [
+        f"--resume: {rid}: its journal entry is missing; rebuilt from its verified npz"
+        for rid in _ids(scn)
+    ]
+    assert sim.take() == []
+    _assert_same(out, fresh)
