@@ -78,9 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="WHERE",
         help="run the batches on Dask: dask-local[:N] (a LocalCluster of N processes on "
-        "127.0.0.1, N at most 4 per CPU), tls://HOST:PORT (a running scheduler, over TLS) or "
-        "tcp://HOST:PORT (plain TCP: whoever reaches the scheduler can run code on its "
-        "workers); needs fjr-mj[dask]",
+        "127.0.0.1 over TLS; N at most 4 per CPU, or 8), tls://HOST:PORT (a running "
+        "scheduler, over TLS) or tcp://HOST:PORT (plain TCP: whoever reaches the scheduler can "
+        "run code on its workers); needs fjr-mj[dask]",
     )
     for flag, what in (
         ("--tls-ca-file", "the CA certificate that signed the cluster's certificates"),
