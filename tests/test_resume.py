@@ -312,3 +312,24 @@ def test_a_lost_journal_is_rebuilt_from_every_verified_npz(folders, capsys):
     ]
     assert sim.take() == []
     _assert_same(out, fresh)
+
+
+def test_a_diverged_run_is_kept_and_rebuilt_like_a_completed_one(tmp_path, monkeypatch, capsys):
+    # a 50 ms control period with a huge gain: the sampled loop is unstable (test_cli's case)
+    div = dict(SCENARIO, name="diverging", duration_s=2, control_dt_s=0.05,
+               controllers=[{"type": "pd", "kp": 20000, "kd": 0}])  # fmt: skip
+    div.pop("sweep")
+    scn = _write(tmp_path, div)
+    out, fresh = tmp_path / "out", tmp_path / "fresh"
+    assert _run(scn, out, "--no-recording") == 0 and _run(scn, fresh, "--no-recording") == 0
+    (rid,) = _ids(scn)
+    assert json.loads((out / "summary.json").read_text())["runs"][0]["status"] == "diverged"
+    sim = _Simulated(monkeypatch)
+    assert _run(scn, out, "--resume", "--no-recording") == 0 and sim.take() == []
+    (out / ".fjr_mj" / "journal.jsonl").write_text("")
+    capsys.readouterr()
+    assert _run(scn, out, "--resume", "--no-recording") == 0 and sim.take() == []
+    assert _notices(capsys.readouterr().err) == [
+        f"--resume: {rid}: its journal entry is missing; rebuilt from its verified npz"
+    ]
+    _assert_same(out, fresh)  # status, reason and metrics (nulls included) as the sweep wrote
