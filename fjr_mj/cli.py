@@ -78,8 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="WHERE",
         help="run the batches on Dask: dask-local[:N] (a LocalCluster of N processes on "
-        "127.0.0.1) or tcp://HOST:PORT (a running scheduler); needs fjr-mj[dask]",
+        "127.0.0.1 over TLS; N at most 4 per CPU, or 8), tls://HOST:PORT (a running "
+        "scheduler, over TLS) or tcp://HOST:PORT (plain TCP: whoever reaches the scheduler can "
+        "run code on its workers); needs fjr-mj[dask]",
     )
+    for flag, what in (
+        ("--tls-ca-file", "the CA certificate that signed the cluster's certificates"),
+        ("--tls-cert", "this client's certificate"),
+        ("--tls-key", "this client's private key (if not in the --tls-cert file)"),
+    ):
+        r.add_argument(
+            flag,
+            default=None,
+            metavar="PEM",
+            help=f"for --executor tls://: {what} (default: Dask's distributed.comm.tls config)",
+        )
     r.add_argument(
         "--batch-size",
         type=int,
@@ -91,8 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--resume",
         action="store_true",
-        help="continue the scenario in DIR: simulate only runs missing, failed, not run, or "
-        "changed since (by content hash)",
+        help="continue the scenario in DIR: simulate only runs missing, failed, not run, "
+        "changed since (by content hash), or whose npz does not verify (a notice each)",
     )
     r.add_argument(
         "--overwrite",
@@ -363,13 +376,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return bad("--resume and --overwrite exclude each other")
     if args.executor is not None and args.workers is not None:
         return bad("--workers is for local processes; with --executor use dask-local:N")
-    dask = parse_executor(args.executor) if args.executor is not None else None
-    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
-    name = scn.resolved().name
-    from fjr_mj.calibration import records
+    tls = dict(tls_ca_file=args.tls_ca_file, tls_cert=args.tls_cert, tls_key=args.tls_key)
+    if args.executor is None and any(v is not None for v in tls.values()):
+        return bad("--tls-ca-file, --tls-cert, --tls-key: only with --executor tls://HOST:PORT")
+    dask = parse_executor(args.executor, **tls) if args.executor is not None else None
+    if dask is not None and dask.warning:
+        print(dask.warning, file=sys.stderr)
     from fjr_mj.scenario import validate_out_path
 
     out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
+    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
+    name = scn.resolved().name
+    from fjr_mj.calibration import records
     from fjr_mj.pool import usable_cpus
     from fjr_mj.sweep import default_workers
 
@@ -547,8 +565,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from fjr_mj.outdir import check_path_limits
     from fjr_mj.report import load_runs, write_report
 
+    if args.out is not None:
+        check_path_limits(args.out)  # OutputError (exit 2): too long for the file system
     rs = load_runs(args.dir)  # ReportError (an FjrError) -> exit 2
     paths = write_report(rs, args.out)
     for r in rs.runs:
@@ -565,8 +586,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from fjr_mj.outdir import check_path_limits
     from fjr_mj.reproduce import main_cli
 
+    check_path_limits(args.out)  # OutputError (exit 2): too long for the file system
     return main_cli(args)
 
 

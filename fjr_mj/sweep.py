@@ -51,6 +51,7 @@ from fjr_mj.outdir import (
 )
 from fjr_mj.pool import release_memory, usable_cpus
 from fjr_mj.recording import NpzRun
+from fjr_mj.resume import rebuilder
 from fjr_mj.runhash import run_hash, scenario_hash
 from fjr_mj.scenario import RunSpec
 from fjr_mj.scenario import jsonable as _jsonable
@@ -67,6 +68,7 @@ __all__ = [
     "FAILED",
     "NOT_RUN",
     "run_one",
+    "outcome_of",
     "run_batch",
     "run_batch_staged",
     "StagedNpz",
@@ -288,6 +290,13 @@ def _outcome(spec: RunSpec, res: Any, info: Any, wall: float) -> RunOutcome:
         controller_info=info,
         wall_s=wall,
     )
+
+
+def outcome_of(spec: RunSpec, result: Any) -> RunOutcome:
+    """What a sweep records of a finished simulation's ``result`` (status, reason, metrics):
+    :func:`run_batch`'s own step, also how ``--resume`` rebuilds a lost journal entry from a
+    verified npz (:mod:`fjr_mj.resume`)."""
+    return _outcome(spec, result, None, 0.0)
 
 
 def _impacts(spec: RunSpec) -> tuple[Any, ...]:
@@ -1138,7 +1147,8 @@ def run_sweep(
         name: the scenario's name.
         specs: its runs.
         out_dir: the folder (created).
-        resume: simulate only the runs missing, failed or not run, or whose hash changed.
+        resume: simulate only the runs missing, failed or not run, whose hash changed, or
+            whose npz does not verify (:mod:`fjr_mj.resume`; a notice on stderr each).
         overwrite: replace another scenario's outputs there.
         executor, workers, batch_size, nthread: as :func:`iter_chunks`.
         recording: write ``recording.rrd`` (only when every run was reached).
@@ -1164,7 +1174,9 @@ def run_sweep(
     if recording:
         outputs.add("recording.rrd")
     with OutputFolder(out_dir) as folder, _StopSignals(signals) as stop:
-        plan = folder.plan(name, runs, resume=resume, overwrite=overwrite)
+        plan = folder.plan(name, runs, resume=resume, overwrite=overwrite, rebuild=rebuilder(specs))
+        for line in plan.notices:  # runs --resume does not keep, though files claim them
+            print(line, file=sys.stderr)
         todo = [s for s in specs if s.id not in plan.kept]
         folder.check_writable(estimate_bytes(todo, recording=recording), plan.freed_bytes)
         result = SweepResult([], "done", folder.path, kept=len(specs) - len(todo))
