@@ -14,6 +14,8 @@ import colorsys
 import heapq
 import json
 import math
+import os
+import tempfile
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -30,9 +32,11 @@ __all__ = [
     "load_run",
     "forward_kinematics",
     "run_color",
+    "series_colors",
     "select_series_runs",
     "log_run",
     "log_metrics",
+    "log_metrics_table",
     "default_blueprint",
     "write_recording",
 ]
@@ -50,11 +54,12 @@ MAX_SERIES_RUNS = 30
 #: rerun's default vertical field of view of a 3-D eye (re_view_spatial ``Eye::DEFAULT_FOV_Y``).
 _EYE_FOV_Y_DEG = 55.0
 
-_MOTOR_COLOR = (60, 150, 230)
-_REF_COLOR = (150, 150, 150, 110)
-_COMMAND_COLOR = (170, 170, 170)
+#: Reference and commanded-voltage series: greys, one per link (run colours are never grey).
+_GREYS = ((150, 150, 150), (95, 95, 95), (205, 205, 205), (60, 60, 60), (235, 235, 235))
+_REF_ALPHA = 110  # the reference arm in 3-D: see-through
 
-# matplotlib's tab10, then golden-angle hues: distinct for the first tens of runs.
+# matplotlib's tab10 without its grey (kept for references and commands), then golden-angle
+# hues: distinct for the first tens of runs.
 _TAB10 = (
     (31, 119, 180),
     (255, 127, 14),
@@ -63,7 +68,6 @@ _TAB10 = (
     (148, 103, 189),
     (140, 86, 75),
     (227, 119, 194),
-    (127, 127, 127),
     (188, 189, 34),
     (23, 190, 207),
 )
@@ -168,7 +172,7 @@ def forward_kinematics(q_link: np.ndarray, lengths: Sequence[float]) -> np.ndarr
 
 
 def run_color(index: int) -> tuple[int, int, int]:
-    """The colour of the ``index``-th run with series (tab10, then golden-angle hues)."""
+    """The colour of the ``index``-th run with series (tab10 less grey, then golden-angle hues)."""
     if index < len(_TAB10):
         return _TAB10[index]
     h = (index * 0.618033988749895) % 1.0
@@ -176,10 +180,44 @@ def run_color(index: int) -> tuple[int, int, int]:
     return (round(255 * r), round(255 * g), round(255 * b))
 
 
-def _shade(color: Sequence[int], link: int, n: int) -> tuple[int, ...]:
-    """Link ``link`` (0-based) of ``n``: the colour itself for link 1, darker for later ones."""
-    f = 1.0 - 0.45 * link / max(n - 1, 1)
-    return tuple(round(c * f) for c in color[:3])
+def _shade(color: Sequence[int], link: int) -> tuple[int, int, int]:
+    """Link ``link`` (0-based) of a run: the colour itself for link 1, then in turn darker
+    (towards black) and lighter (towards white) by 45 %, 70 %, ...: neighbouring links differ
+    in lightness both ways, not by ever smaller steps."""
+    c = [float(x) for x in color[:3]]
+    if link == 0:
+        return (round(c[0]), round(c[1]), round(c[2]))
+    f = min(0.45 + 0.25 * ((link - 1) // 2), 0.85)
+    if link % 2 == 1:
+        out = [x * (1.0 - f) for x in c]
+    else:
+        out = [x + (255.0 - x) * f for x in c]
+    return (round(out[0]), round(out[1]), round(out[2]))
+
+
+def _complement(color: Sequence[int]) -> tuple[int, int, int]:
+    """The colour half-way round the hue circle (same saturation and value): the motor side."""
+    h, s, v = colorsys.rgb_to_hsv(*(x / 255.0 for x in color[:3]))
+    r, g, b = colorsys.hsv_to_rgb((h + 0.5) % 1.0, s, v)
+    return (round(255 * r), round(255 * g), round(255 * b))
+
+
+def series_colors(color: Sequence[int], n: int) -> dict[str, list[tuple[int, int, int]]]:
+    """The colours of one run's series, per link (``n`` links), told apart within each view:
+
+    - ``link``: q_k, its error, deflection, applied voltage and 3-D links: the run colour,
+      shaded per link (:func:`_shade`);
+    - ``motor``: θ_k and the 3-D motor ticks: the complementary hue, shaded the same way;
+    - ``ref`` and ``command``: q_ref,k and the commanded voltage: greys, one per link.
+    """
+    motor = _complement(color)
+    greys = [_GREYS[k % len(_GREYS)] for k in range(n)]
+    return {
+        "link": [_shade(color, k) for k in range(n)],
+        "motor": [_shade(motor, k) for k in range(n)],
+        "ref": greys,
+        "command": greys,
+    }
 
 
 def _finite(x: Any) -> float | None:
@@ -333,16 +371,17 @@ def log_run(
     base = f"runs/{run_id}"
     time = [rr.TimeColumn("time", duration=t)]
     deg = np.degrees
+    pal = series_colors(col, n)
     series: list[tuple[str, np.ndarray, str, Sequence[int]]] = []
     for i in range(n):
         k = i + 1
-        c = _shade(col, i, n)
+        c = pal["link"][i]
         series += [
             (f"angle_deg/q{k}", deg(q[:, i]), f"{run_id} q{k}", c),
-            (f"angle_deg/theta{k}", deg(theta[:, i]), f"{run_id} θ{k}", _shade(_MOTOR_COLOR, i, n)),
-            (f"angle_deg/ref{k}", deg(ref[:, i]), f"{run_id} ref{k}", _REF_COLOR[:3]),
+            (f"angle_deg/theta{k}", deg(theta[:, i]), f"{run_id} θ{k}", pal["motor"][i]),
+            (f"angle_deg/ref{k}", deg(ref[:, i]), f"{run_id} ref{k}", pal["ref"][i]),
             (f"voltage_V/applied{k}", volt[:, i], f"{run_id} V{k} applied", c),
-            (f"voltage_V/command{k}", vcmd[:, i], f"{run_id} V{k} command", _COMMAND_COLOR),
+            (f"voltage_V/command{k}", vcmd[:, i], f"{run_id} V{k} command", pal["command"][i]),
             (f"deflection_deg/joint{k}", deg(theta[:, i] - q[:, i]), f"{run_id} θ{k}-q{k}", c),
             (f"error_deg/link{k}", deg(ref[:, i] - q[:, i]), f"{run_id} e{k}", c),
         ]
@@ -398,7 +437,7 @@ def log_run(
     )
     send(
         "reference",
-        rr.LineStrips3D.from_fields(colors=[_REF_COLOR], radii=[0.006]),
+        rr.LineStrips3D.from_fields(colors=[(*_GREYS[0], _REF_ALPHA)], radii=[0.006]),
         rr.LineStrips3D.columns(strips=ref_pts).partition([1] * m),
     )
     send(
@@ -417,7 +456,7 @@ def log_run(
     ticks = np.stack([pts[:, :n], ends], axis=2).reshape(m * n, 2, 3)
     send(
         "motors",
-        rr.LineStrips3D.from_fields(colors=[_MOTOR_COLOR], radii=[0.008]),
+        rr.LineStrips3D.from_fields(colors=[pal["motor"][0]], radii=[0.008]),
         rr.LineStrips3D.columns(strips=ticks).partition([n] * m),
     )
 
@@ -438,12 +477,14 @@ def log_metrics(
     metrics: Sequence[Mapping[str, Any] | None],
     labels: Sequence[str] | None = None,
     levels: Sequence[str] | None = None,
+    status: Sequence[str] | None = None,
 ) -> None:
     """Send every run's metrics on the ``run`` time line (sequence = position in ``ids``).
 
     ``metrics/<key>`` gets one scalar per run where the value is a finite number (None, a
     failed run's missing metrics, gives no row); ``metrics/bounded`` 1 or 0; ``metrics/run``
-    a text log of ``labels`` (default: the ids) at ``levels`` (default ``INFO``).
+    a text log of ``labels`` (default: the ids) at ``levels`` (default ``INFO``);
+    ``metrics/table`` the table of :func:`log_metrics_table` (``status``: per run).
     """
     import rerun as rr
 
@@ -478,6 +519,46 @@ def log_metrics(
                 level=list(levels if levels is not None else ["INFO"] * len(ids)),
             ),
         )
+        log_metrics_table(rec, ids, metrics, status)
+
+
+#: Significant digits of the metrics table (the exact values: ``metrics/<key>``, summary.json).
+TABLE_DIGITS = 4
+
+
+def _rounded(v: Any) -> float | None:
+    """``v`` to :data:`TABLE_DIGITS` significant digits (None where not a finite number)."""
+    x = _finite(v)
+    return None if x is None else float(f"{x:.{TABLE_DIGITS}g}")
+
+
+def log_metrics_table(
+    rec: Any,
+    ids: Sequence[str],
+    metrics: Sequence[Mapping[str, Any] | None],
+    status: Sequence[str] | None = None,
+) -> None:
+    """``metrics/table``: one row per run on the ``run`` time line, the run's ``id`` and
+    ``status`` and one column per metric, rounded to :data:`TABLE_DIGITS` significant digits
+    (empty where undefined: a failed run, a step metric without a step)."""
+    import pyarrow as pa
+    import rerun as rr
+
+    if not len(ids):
+        return
+    cols: dict[str, Any] = {"id": [str(r) for r in ids]}
+    cols["status"] = list(status) if status is not None else ["completed"] * len(ids)
+    for key in _metric_keys(metrics):
+        if key == "bounded":
+            continue
+        vals = [_rounded((m or {}).get(key)) for m in metrics]
+        if any(v is not None for v in vals):
+            cols[key] = pa.array(vals, type=pa.float64())
+    rec.send_columns(
+        "metrics/table",
+        indexes=[rr.TimeColumn("run", sequence=np.arange(len(ids)))],
+        columns=rr.AnyValues.columns(**cols),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -522,16 +603,22 @@ def default_blueprint(
     *,
     reach: float | Sequence[float] = 1.0,
     names: Mapping[str, str] | None = None,
+    bands: Sequence[tuple[str, str]] = (),
 ):
-    """Overview (link angles of every run), metrics table, then one tab per run of ``run_ids``.
+    """Overview (link angles of every run), metrics table, the all-samples tab of each Monte
+    Carlo group, then one tab per run of ``run_ids``.
 
     Args:
         run_ids: the runs with series.
         n_links: links per run (one number for all).
         reach: sum of link lengths per run, m (frames the 3-D camera; one number for all).
         names: tab names (default: the ids).
+        bands: ``(entity base, tab name)`` of each group logged by
+            :func:`fjr_mj.bands.log_bands`.
     """
     import rerun.blueprint as rrb
+
+    from fjr_mj.bands import band_tab
 
     ids = list(run_ids)
     ns = [n_links] * len(ids) if isinstance(n_links, int) else list(n_links)
@@ -547,15 +634,15 @@ def default_blueprint(
     )
     metrics = rrb.Vertical(
         rrb.DataframeView(
-            origin="/metrics",
-            name="metrics of every run (rows: the run time line)",
+            origin="/metrics/table",
+            name="metrics of every run (one row per run; summary.json has the exact values)",
             query=rrb.archetypes.DataframeQuery(timeline="run"),
         ),
         rrb.TextDocumentView(origin="/about", name="about this recording"),
         row_shares=[3, 1],
         name="metrics",
     )
-    tabs: list[Any] = [overview, metrics]
+    tabs: list[Any] = [overview, metrics] + [band_tab(b, name) for b, name in bands]
     for rid, L in zip(ids, reaches, strict=True):
         b = f"/runs/{rid}"
         tabs.append(
@@ -619,38 +706,75 @@ def write_recording(
 
     Returns:
         The path written.
+
+    The file opens in its own layout, in the web viewer and the native one: the blueprint is
+    the file's first store, sent as active and default. It can only be made once the runs with
+    series are known, so the data go to a scratch file next to ``path`` first and are copied
+    after the blueprint (about 1.5x the time of writing them once).
     """
     import rerun as rr
+    import rerun.chunk
 
     path = Path(path)
-    rec = rr.RecordingStream(
-        APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()), send_properties=False
-    )
-    rec.send_recording_name(scenario)
-    rec.save(path)  # the blueprint follows, once the runs with series are known
+    rid = recording_id or str(uuid.uuid4())
+    fd, name = tempfile.mkstemp(prefix=".rec", suffix=".rrd", dir=path.parent)
+    os.close(fd)
+    scratch = Path(name)
+    try:
+        data = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
+        data.save(scratch)
+        log = _Logging(data, metrics, max_series_runs)
+        for run_id, res in _pairs(runs):
+            log.add(run_id, res)
+        bp = log.finish(scenario)
+        data.flush()
+        data.disconnect()
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
+        rec.save(path)
+        rec.send_blueprint(bp, make_active=True, make_default=True)  # first: no click needed
+        rec.send_recording_name(scenario)
+        rr.send_chunks(rerun.chunk.RrdReader(scratch).store(), recording=rec)
+        rec.flush()
+        rec.disconnect()
+    finally:
+        scratch.unlink(missing_ok=True)
+    return path
 
-    planned: dict[str, str] | None = None
-    if metrics is not None:
-        planned = dict(
-            select_series_runs(
-                ((rid, m, m.get("bounded") is False) for rid, m in metrics.items() if m),
-                max_series_runs,
+
+class _Logging:
+    """One pass over the runs of :func:`write_recording`: series of the selected runs, bands
+    of the Monte Carlo groups, then (:meth:`finish`) metrics, the about text and the blueprint."""
+
+    def __init__(
+        self,
+        rec: Any,
+        metrics: Mapping[str, Mapping[str, Any] | None] | None,
+        max_series_runs: int | None,
+    ) -> None:
+        self.rec, self.metrics, self.limit = rec, metrics, max_series_runs
+        self.planned: dict[str, str] | None = None
+        if metrics is not None:
+            self.planned = dict(
+                select_series_runs(
+                    ((rid, m, m.get("bounded") is False) for rid, m in metrics.items() if m),
+                    max_series_runs,
+                )
             )
-        )
-    colour = {rid: k for k, rid in enumerate(planned or {})}
-    sel = _Selector(max_series_runs)
-    logged: list[tuple[str, int, float]] = []  # (id, links, reach)
+        self.colour = {rid: k for k, rid in enumerate(self.planned or {})}
+        self.sel = _Selector(max_series_runs)
+        self.logged: list[tuple[str, int, float]] = []  # (id, links, reach)
+        self.ids: list[str] = []
+        self.rows: list[Mapping[str, Any] | None] = []
+        self.status: list[str] = []
+        self.groups: dict[tuple[str, str], Any] = {}  # (controller, reference) -> BandBuilder
 
-    def series(rid: str, res: Any, k: int) -> None:
+    def series(self, rid: str, res: Any, k: int) -> None:
         n = _n_links(res)
-        log_run(rec, rid, res, color=run_color(k))
-        logged.append((rid, n, float(np.sum(_lengths(res, n)))))
+        log_run(self.rec, rid, res, color=run_color(k))
+        self.logged.append((rid, n, float(np.sum(_lengths(res, n)))))
 
-    ids: list[str] = []
-    rows: list[Mapping[str, Any] | None] = []
-    status: list[str] = []
-    for rid, res in _pairs(runs):
-        m = metrics.get(rid) if metrics is not None else None
+    def add(self, rid: str, res: Any) -> None:
+        m = self.metrics.get(rid) if self.metrics is not None else None
         if res is None:
             st = "failed"
         else:
@@ -659,39 +783,73 @@ def write_recording(
             st = _status(res)
             if st == "completed" and m is not None and m.get("bounded") is False:
                 st = "diverged"
-            if planned is None:
-                sel.offer(rid, m, st != "completed", res)
-            elif rid in planned:
-                series(rid, res, colour[rid])
-        ids.append(rid)
-        rows.append(m)
-        status.append(st)
-    if planned is None:
-        chosen = sel.chosen()
-        for k, (rid, _) in enumerate(chosen):
-            series(rid, sel.held[rid], k)
-    else:
-        done = {rid for rid, _, _ in logged}
-        chosen = [(rid, why) for rid, why in planned.items() if rid in done]
-    why = dict(chosen)
+            if self.planned is None:
+                self.sel.offer(rid, m, st != "completed", res)
+            elif rid in self.planned:
+                self.series(rid, res, self.colour[rid])
+            self._band(rid, res, st)
+        self.ids.append(rid)
+        self.rows.append(m)
+        self.status.append(st)
 
-    labels = [
-        rid
-        + ("" if st == "completed" else f" ({st})")
-        + (f": series, {why[rid]}" if rid in why else "")
-        for rid, st in zip(ids, status, strict=True)
-    ]
-    levels = [{"completed": "INFO", "diverged": "WARN"}.get(st, "ERROR") for st in status]
-    log_metrics(rec, ids, rows, labels, levels)
-    rec.log("about", rr.TextDocument(_about(scenario, ids, status, chosen, max_series_runs),
-                                     media_type="text/markdown"), static=True)  # fmt: skip
-    bp = default_blueprint(
-        [r for r, _, _ in logged], [n for _, n, _ in logged], reach=[x for _, _, x in logged]
-    )
-    rec.send_blueprint(bp, make_active=False, make_default=True)
-    rec.flush()
-    rec.disconnect()
-    return path
+    def _band(self, rid: str, res: Any, st: str) -> None:
+        """A Monte Carlo sample (its meta has ``mc_sample``) joins its group's band."""
+        from fjr_mj.bands import BandBuilder
+
+        meta = getattr(res, "meta", None)
+        if not isinstance(meta, Mapping) or meta.get("mc_sample") is None:
+            return
+        ctrl = meta.get("controller") or {}
+        label = str(ctrl.get("label", ctrl.get("type", "controller")))
+        key = (label, json.dumps(meta.get("reference"), sort_keys=True, default=str))
+        self.groups.setdefault(key, BandBuilder()).add(rid, res, st == "completed")
+
+    def _log_bands(self) -> list[tuple[str, str]]:
+        from fjr_mj.bands import log_bands
+
+        out: list[tuple[str, str]] = []
+        labels = [label for label, _ in self.groups]
+        for i, ((label, _), builder) in enumerate(self.groups.items()):
+            bands = builder.bands()
+            if bands is None:
+                continue
+            slug = "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in label) or "group"
+            if labels.count(label) > 1:
+                slug, label = f"{slug}_{i + 1}", f"{label} #{i + 1}"
+            base = f"samples/{slug}"
+            log_bands(self.rec, base, bands)
+            out.append((base, f"all {bands.completed} samples: {label}"))
+        return out
+
+    def finish(self, scenario: str) -> Any:
+        """Log what needs every run, and return the blueprint."""
+        import rerun as rr
+
+        if self.planned is None:
+            chosen = self.sel.chosen()
+            for k, (rid, _) in enumerate(chosen):
+                self.series(rid, self.sel.held[rid], k)
+        else:
+            done = {rid for rid, _, _ in self.logged}
+            chosen = [(rid, why) for rid, why in self.planned.items() if rid in done]
+        why = dict(chosen)
+        labels = [
+            rid
+            + ("" if st == "completed" else f" ({st})")
+            + (f": series, {why[rid]}" if rid in why else "")
+            for rid, st in zip(self.ids, self.status, strict=True)
+        ]
+        levels = [{"completed": "INFO", "diverged": "WARN"}.get(st, "ERROR") for st in self.status]
+        log_metrics(self.rec, self.ids, self.rows, labels, levels, self.status)
+        bands = self._log_bands()
+        text = _about(scenario, self.ids, self.status, chosen, self.limit, bands)
+        self.rec.log("about", rr.TextDocument(text, media_type="text/markdown"), static=True)
+        return default_blueprint(
+            [r for r, _, _ in self.logged],
+            [n for _, n, _ in self.logged],
+            reach=[x for _, _, x in self.logged],
+            bands=bands,
+        )
 
 
 def _computed_metrics(res: Any) -> dict[str, Any] | None:
@@ -712,6 +870,7 @@ def _about(
     status: Sequence[str],
     chosen: Sequence[tuple[str, str]],
     limit: int | None,
+    bands: Sequence[tuple[str, str]] = (),
 ) -> str:
     counts = {s: status.count(s) for s in dict.fromkeys(status)}
     lines = [
@@ -727,4 +886,11 @@ def _about(
         "",
     ]
     lines += [f"- `{rid}`: {reason}" for rid, reason in chosen]
+    if bands:
+        lines += [
+            "",
+            "Monte Carlo: the **all samples** tabs show, over the completed samples, "
+            "the median, 5-95 % and min-max of link angle, tracking error and voltage:",
+        ]
+        lines += [f"- {name}" for _, name in bands]
     return "\n".join(lines)

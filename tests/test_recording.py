@@ -327,7 +327,7 @@ def test_every_run_is_reachable_in_the_blueprint(tmp_path):
     assert set(overview) == {
         f"/runs/run{i:02d}/angle_deg/q{k}" for i in range(n_runs) for k in (1, 2)
     }
-    metrics = by_origin["/metrics"]
+    metrics = by_origin["/metrics/table"]
     assert metrics["ViewBlueprint:class_identifier"] == ["Dataframe"]
     assert bp[f"{metrics['id']}/DataframeQuery"]["DataframeQuery:timeline"] == ["run"]
 
