@@ -288,8 +288,49 @@ def view_model(target: str, run_id: str | None = None) -> tuple[Any, Any, str]:
     return model, data, f"scenario {scn.resolved().name!r}, run {spec.id}"
 
 
+#: What to do without a display (``fjr-mj view``).
+VIEW_HINT = (
+    "run it on a desktop, under a virtual display (xvfb-run -a fjr-mj view ...), or look "
+    "without a window: fjr-mj report DIR (PNG figures) or rerun --bind 127.0.0.1 "
+    "DIR/recording.rrd (time series, 3-D arm)"
+)
+
+
+def display_problem() -> str | None:
+    """Why ``fjr-mj view`` cannot open a window here (None: it can try). On Linux and other
+    X11/Wayland systems: no ``DISPLAY``/``WAYLAND_DISPLAY``, or GLFW cannot initialize on it
+    (checked through the ``glfw`` package first, because MuJoCo's viewer exits the process
+    on that error and writes ``MUJOCO_LOG.TXT`` into the working directory)."""
+    import os
+
+    if sys.platform in ("darwin", "win32"):
+        return None
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display: neither DISPLAY nor WAYLAND_DISPLAY is set"
+    try:
+        import warnings
+
+        import glfw
+
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            ok = glfw.init()
+            if ok:
+                glfw.terminate()
+    except Exception as e:  # no glfw library at all: the viewer cannot start either
+        return f"GLFW is not usable ({type(e).__name__}: {e})"
+    if not ok:
+        why = "; ".join(str(w.message) for w in seen) or "glfw.init() failed"
+        return f"GLFW cannot open the display ({why})"
+    return None
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
     model, data, what = view_model(args.target, args.run)
+    problem = display_problem()
+    if problem is not None:
+        print(f"error: fjr-mj view needs a window: {problem}; {VIEW_HINT}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     import mujoco.viewer
 
     print(f"fjr-mj view: {what}", file=sys.stderr)
@@ -298,7 +339,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     except Exception as e:  # no display, no GL: say so instead of a traceback
         print(
             f"error: the MuJoCo viewer could not start ({type(e).__name__}: {e}); it needs a "
-            "display (DISPLAY or WAYLAND_DISPLAY) and OpenGL",
+            f"display (DISPLAY or WAYLAND_DISPLAY) and OpenGL; {VIEW_HINT}",
             file=sys.stderr,
         )
         return EXIT_RUN_FAILED
@@ -398,7 +439,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if res.state == "interrupted":
         print(
             f"interrupted: {len(specs) - len(not_run)} of {len(specs)} run(s) in {out}, "
-            f"{len(not_run)} not run; continue with: {again}",
+            f"{len(not_run)} not run{_recording_note(res, out, args)}; continue with: {again}",
             file=sys.stderr,
         )
     elif res.state == "write_failed":
@@ -414,9 +455,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
         )
     elif not args.quiet:
         kept = f" ({res.kept} kept from before, {res.simulated} simulated)" if res.kept else ""
-        extra = "" if args.no_recording else f"; view: rerun {out / 'recording.rrd'}"
+        extra = _recording_note(res, out, args)
         print(f"wrote {out} in {res.wall_s:.1f} s{kept}{extra}", file=sys.stderr)
     return res.exit_status
+
+
+def _recording_note(res: Any, out: Path, args: argparse.Namespace) -> str:
+    """``; recording.rrd: series of ...; view: rerun ...`` (empty without a recording)."""
+    rrd = out / "recording.rrd"
+    if args.no_recording or not rrd.is_file():
+        return ""
+    from fjr_mj.recording import MAX_SERIES_RUNS, planned_series, series_note
+    from fjr_mj.sweep import NOT_RUN
+
+    ran = {r.id: r.metrics for r in res.records if r.status != NOT_RUN}
+    limit = MAX_SERIES_RUNS if args.max_series_runs is None else args.max_series_runs
+    note = series_note(planned_series(ran, limit), len(ran))
+    return f"; {rrd.name}: {note} (all runs' metrics); view: rerun --bind 127.0.0.1 {rrd}"
 
 
 def _report_runs(records: Sequence[Any], status: str, label: str) -> None:

@@ -34,6 +34,8 @@ __all__ = [
     "run_color",
     "series_colors",
     "select_series_runs",
+    "planned_series",
+    "series_note",
     "log_run",
     "log_metrics",
     "log_metrics_table",
@@ -311,6 +313,27 @@ def select_series_runs(
     for rid, metrics, diverged in runs:
         sel.offer(rid, metrics, diverged, None)
     return sel.chosen()
+
+
+def planned_series(
+    metrics: Mapping[str, Mapping[str, Any] | None], max_series_runs: int | None
+) -> list[tuple[str, str]]:
+    """The runs whose series :func:`write_recording` keeps when given ``metrics`` (run id ->
+    metrics of summary.json, in sweep order; None for a failed run), and why: what the end
+    message of ``fjr-mj run`` names."""
+    return select_series_runs(
+        ((rid, m, m.get("bounded") is False) for rid, m in metrics.items() if m), max_series_runs
+    )
+
+
+def series_note(chosen: Sequence[tuple[str, str]], total: int, shown: int = 8) -> str:
+    """``series of every run`` or ``series of 30 of 500 runs: a, b, ... (22 more)``."""
+    if len(chosen) >= total:
+        return "series of every run"
+    ids = [rid for rid, _ in chosen]
+    more = f", ... ({len(ids) - shown} more)" if len(ids) > shown else ""
+    listed = f": {', '.join(ids[:shown])}{more}" if ids else ""
+    return f"series of {len(ids)} of {total} runs{listed}"
 
 
 # --------------------------------------------------------------------------------------------
@@ -754,12 +777,7 @@ class _Logging:
         self.rec, self.metrics, self.limit = rec, metrics, max_series_runs
         self.planned: dict[str, str] | None = None
         if metrics is not None:
-            self.planned = dict(
-                select_series_runs(
-                    ((rid, m, m.get("bounded") is False) for rid, m in metrics.items() if m),
-                    max_series_runs,
-                )
-            )
+            self.planned = dict(planned_series(metrics, max_series_runs))
         self.colour = {rid: k for k, rid in enumerate(self.planned or {})}
         self.sel = _Selector(max_series_runs)
         self.logged: list[tuple[str, int, float]] = []  # (id, links, reach)

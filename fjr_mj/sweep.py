@@ -1208,12 +1208,13 @@ def run_sweep(
         try:
             with stop.deferred():
                 writer.flush()
-            if recording and result.state == "done":
+            if recording and result.state != "write_failed":  # interrupted: what finished
+                ran = [r for r in writer.records if r.status != NOT_RUN]
                 _write_recording(
                     folder.path / "recording.rrd",
                     name,
-                    _npz_runs(writer.records, folder.path),
-                    metrics={r.id: r.metrics for r in writer.records},
+                    _npz_runs(ran, folder.path),
+                    metrics={r.id: r.metrics for r in ran},
                     max_series_runs=max_series_runs,
                 )
         except OutputWriteError as e:

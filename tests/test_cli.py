@@ -333,6 +333,7 @@ def test_view_opens_the_viewer_on_a_model_or_a_scenario_run(monkeypatch, capsys)
     import mujoco.viewer
 
     seen = []
+    monkeypatch.setattr("fjr_mj.cli.display_problem", lambda: None)  # as if on a desktop
     monkeypatch.setattr(mujoco.viewer, "launch", lambda m, d: seen.append((m, d)))
     assert main(["view", "models/single_link.xml"]) == 0
     assert main(["view", "examples/sweep_pd", "--run", "002-pd-90deg-link.mass=x1.5"]) == 0
