@@ -327,9 +327,9 @@ def planned_series(
 
 
 def series_note(chosen: Sequence[tuple[str, str]], total: int, shown: int = 8) -> str:
-    """``series of every run`` or ``series of 30 of 500 runs: a, b, ... (22 more)``."""
+    """``series of all 12 runs`` or ``series of 30 of 500 runs: a, b, ... (22 more)``."""
     if len(chosen) >= total:
-        return "series of every run"
+        return f"series of all {total} runs" if total != 1 else "series of the run"
     ids = [rid for rid, _ in chosen]
     more = f", ... ({len(ids) - shown} more)" if len(ids) > shown else ""
     listed = f": {', '.join(ids[:shown])}{more}" if ids else ""

@@ -5,6 +5,7 @@ large sweeps; runs read from npz files."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import uuid
 from collections import defaultdict
@@ -522,3 +523,217 @@ def test_load_run_needs_no_memory_between_reads(tmp_path, outcomes):
     run = load_run(Path(npz))
     _ = run.q_link
     assert "q_link" not in vars(run)  # read on demand, not cached
+
+
+# --------------------------------------------------------------------------------------------
+# Opens in its own layout; the metrics table; colours; the Monte Carlo bands
+# --------------------------------------------------------------------------------------------
+
+
+def _messages(path) -> list[tuple[str, object]]:
+    """The file's messages in order, from rerun 0.41's framing (pinned <0.42 in pyproject):
+    after the 12-byte ``RRF2`` header, (kind u64 LE, length u64 LE, protobuf payload) until
+    kind 0. Kinds 1 SetStoreInfo, 2 ArrowMsg, 3 BlueprintActivationCommand. An ArrowMsg's
+    field 1 is its StoreId, whose field 1 is the store kind (1 recording, 2 blueprint); an
+    activation command's fields 2 and 3 are make_active and make_default."""
+    import struct
+
+    def varint(b: bytes, i: int) -> tuple[int, int]:
+        x = shift = 0
+        while True:
+            c = b[i]
+            i += 1
+            x |= (c & 0x7F) << shift
+            shift += 7
+            if not c & 0x80:
+                return x, i
+
+    def fields(b: bytes) -> dict[int, object]:
+        out: dict[int, object] = {}
+        i = 0
+        while i < len(b):
+            key, i = varint(b, i)
+            wire = key & 7
+            if wire == 0:
+                v, i = varint(b, i)
+            elif wire == 2:
+                n, i = varint(b, i)
+                v, i = b[i : i + n], i + n
+            elif wire in (1, 5):
+                n = 8 if wire == 1 else 4
+                v, i = b[i : i + n], i + n
+            else:
+                raise AssertionError(f"wire type {wire}")
+            out.setdefault(key >> 3, v)
+        return out
+
+    data = Path(path).read_bytes()
+    assert data[:4] == b"RRF2"
+    i, out = 12, []
+    while i + 16 <= len(data):
+        kind, n = struct.unpack_from("<QQ", data, i)
+        payload = data[i + 16 : i + 16 + n]
+        i += 16 + n
+        if kind == 0:
+            break
+        f = fields(payload)
+        if kind == 2:
+            store = {1: "recording", 2: "blueprint"}[fields(f[1])[1]]  # type: ignore[arg-type]
+            out.append(("arrow", store))
+        elif kind == 3:
+            out.append(("activate", (bool(f.get(2, 0)), bool(f.get(3, 0)))))
+        else:
+            out.append(("store_info", None))
+    return out
+
+
+def test_the_blueprint_comes_first_active_and_default(tmp_path):
+    # The viewer lays a recording out with whatever blueprint it holds when the data arrive:
+    # the blueprint must precede every recording chunk, and be active as well as default so
+    # that an earlier fjr_mj layout the viewer remembers does not win either.
+    path = write_recording(tmp_path / "r.rrd", [(f"r{i}", Synthetic(i)) for i in range(3)])
+    msgs = _messages(path)
+    arrows = [m for m in msgs if m[0] in ("arrow", "activate")]
+    first_rec = arrows.index(("arrow", "recording"))
+    before = arrows[:first_rec]
+    assert before and all(m in (("arrow", "blueprint"), ("activate", (True, True))) for m in before)
+    assert ("activate", (True, True)) in before
+    assert ("arrow", "blueprint") not in arrows[first_rec:]  # one blueprint, all of it first
+    reader = rerun.chunk.RrdReader(path)
+    assert len(reader.blueprints()) == 1 and len(reader.recordings()) == 1
+    assert reader.blueprints()[0].application_id == reader.recordings()[0].application_id
+    # The data survived the copy after the blueprint: every series row is there.
+    assert _rows(path)["/runs/r2/angle_deg/q1"] == 200
+    assert not [p for p in tmp_path.iterdir() if p.name != "r.rrd"]  # no scratch file left
+
+
+def _table(path) -> dict[str, list[object]]:
+    cols: dict[str, list[object]] = defaultdict(list)
+    for chunk in rerun.chunk.RrdReader(path).store().stream():
+        if chunk.entity_path == "/metrics/table":
+            batch = chunk.to_record_batch()
+            order = np.argsort(batch.column("run").to_numpy(), kind="stable")
+            for name in batch.schema.names:
+                if name != "rerun.controls.RowId":
+                    vals = batch.column(name).to_pylist()
+                    cols[name] += [vals[j] for j in order]
+    return dict(cols)
+
+
+def test_metrics_table_names_each_run_one_rounded_column_per_metric(tmp_path, outcomes):
+    metrics = {o.id: o.metrics for o in outcomes}
+    metrics["x-failed"] = None
+    runs = [(o.id, o.result) for o in outcomes] + [("x-failed", None)]
+    path = write_recording(tmp_path / "r.rrd", runs, metrics=metrics)
+    table = _table(path)
+    ids = [o.id for o in outcomes] + ["x-failed"]
+    assert table["run"] == list(range(len(ids)))  # one row per run, in sweep order
+    assert [v[0] for v in table["id"]] == ids
+    assert [v[0] for v in table["status"]] == ["completed"] * len(outcomes) + ["failed"]
+    from fjr_mj.metrics import METRIC_KEYS
+
+    keys = [k for k in METRIC_KEYS if k != "bounded"]
+    defined = [k for k in keys if any(o.metrics.get(k) is not None for o in outcomes)]
+    assert {"iae_rad_s", "overshoot_pct", "peak_voltage_V"} <= set(defined)
+    assert set(table) == {"run", "id", "status", *defined}  # one column per metric, no more
+    for key in defined:
+        got = [v[0] if v else None for v in table[key]]  # one value per row
+        assert got[-1] is None  # undefined for the failed run: empty, not 0 or NaN
+        for o, v in zip(outcomes, got, strict=False):
+            exact = o.metrics[key]
+            if exact is None:
+                assert v is None
+                continue
+            # 4 significant digits: x = m 10^e (1 <= m < 10) is off by at most half a unit
+            # of the 4th digit, 0.5 10^(e-3) <= 0.5e-3 |x| (1e-9: the float of the decimal)
+            assert abs(v - exact) <= 0.5e-3 * abs(exact) * (1 + 1e-9), (key, v, exact)
+            assert float(f"{v:.4g}") == v, v  # already at 4 digits: nothing more shown
+
+
+def _lab(rgb) -> np.ndarray:
+    """CIE L*a*b* (D65) of an sRGB colour, written out here (the module never uses Lab)."""
+    c = np.asarray(rgb[:3], dtype=float) / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = m @ lin / np.array([0.95047, 1.0, 1.08883])
+    d = 6 / 29
+    f = np.where(xyz > d**3, np.cbrt(xyz), xyz / (3 * d * d) + 4 / 29)
+    return np.array([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
+
+
+# CIE76 ΔE of about 2.3 is a just-noticeable difference; lines on a plot read as different
+# colours from about 10. Measured minimum over runs 0-39 with 1-3 links: 14.1 (brown run).
+MIN_DELTA_E = 12.0
+
+
+def test_series_colours_are_distinct_within_each_view(tmp_path):
+    runs = [(f"r{i:02d}", Synthetic(i, n=1 + i % 3, samples=20)) for i in range(40)]
+    path = write_recording(tmp_path / "r.rrd", runs, max_series_runs=40)
+    static = _static(path)
+    views = {"angle_deg": [], "voltage_V": [], "error_deg": [], "deflection_deg": []}
+    for rid, _ in runs:
+        for view in views:
+            colours = {
+                e: v["SeriesLines:colors"][0]
+                for e, v in static.items()
+                if e.startswith(f"/runs/{rid}/{view}/") and "SeriesLines:colors" in v
+            }
+            assert colours, (rid, view)
+            labs = {e: _lab(struct_rgb(c)) for e, c in colours.items()}
+            for (a, la), (b, lb) in itertools.combinations(labs.items(), 2):
+                d = float(np.linalg.norm(la - lb))
+                assert d >= MIN_DELTA_E, (a, b, d)
+
+
+def struct_rgb(packed: int) -> tuple[int, int, int]:
+    """rerun stores a colour as one u32, 0xRRGGBBAA."""
+    return ((packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255)
+
+
+class MCSample(Synthetic):
+    """Monte Carlo sample i of 0..N: link 1 ramps to i/10 rad, link 2 to -i/20 rad."""
+
+    def __init__(self, i: int, *, status: str = "completed", samples: int = 300):
+        super().__init__(i, samples=samples, status=status)
+        self.q_link = self.q_link * np.array([1.0, -0.5])
+        self.voltage = np.outer(np.ones(samples), [2.0 * i, -float(i)])
+        self.meta = {**self.meta, "mc_sample": i, "controller": {"type": "pd"},
+                     "reference": {"type": "step", "target_deg": [10, 0]}}  # fmt: skip
+
+
+def test_monte_carlo_gets_an_all_samples_band(tmp_path):
+    # 21 completed samples i = 0..20, plus one diverged that must stay out of the band.
+    runs = [(f"mc{i:02d}", MCSample(i)) for i in range(21)]
+    runs.insert(5, ("mc-div", MCSample(99, status="diverged")))
+    path = write_recording(tmp_path / "r.rrd", runs, max_series_runs=3)
+    base = "/samples/pd"
+    t = np.arange(300) * 1e-3
+    ramp = np.minimum(t / t[-1], 1.0)
+    # numpy's linear percentile over 21 values i = 0..20 sits at position p/100 * 20: the
+    # 5 % at sample 1, the median at 10, the 95 % at 19 (exactly, no interpolation).
+    for stat, i in {"min": 0, "p5": 1, "median": 10, "p95": 19, "max": 20}.items():
+        times, q1 = _temporal(path, f"{base}/angle_deg/link1/{stat}", "Scalars:scalars")
+        np.testing.assert_allclose(times, t, atol=1e-9)  # 300 < BAND_POINTS: every sample
+        np.testing.assert_allclose([v[0] for v in q1], np.degrees(0.1 * i * ramp), rtol=1e-12,
+                                   atol=1e-12, err_msg=stat)  # fmt: skip
+        # link 2 ramps the other way: its 5 % is sample 19's, its maximum sample 0's
+        _, q2 = _temporal(path, f"{base}/angle_deg/link2/{stat}", "Scalars:scalars")
+        np.testing.assert_allclose([v[0] for v in q2], np.degrees(-0.05 * (20 - i) * ramp),
+                                   rtol=1e-12, atol=1e-12, err_msg=stat)  # fmt: skip
+        _, e1 = _temporal(path, f"{base}/error_deg/link1/{stat}", "Scalars:scalars")
+        # e = q_ref - q = 0.1 i (1 - ramp): decreasing in nothing but i, so the same order
+        np.testing.assert_allclose([v[0] for v in e1], np.degrees(0.1 * i * (1 - ramp)),
+                                   rtol=1e-12, atol=1e-12, err_msg=stat)  # fmt: skip
+        _, v1 = _temporal(path, f"{base}/voltage_V/link1/{stat}", "Scalars:scalars")
+        np.testing.assert_allclose([v[0] for v in v1], 2.0 * i, rtol=1e-12, err_msg=stat)
+    bp = _blueprint(path)
+    views = {_origin(v): v for v in _reachable_views(bp)}
+    for q in ("angle_deg", "error_deg", "voltage_V"):
+        assert views[f"{base}/{q}"]["tab"] == "all 21 samples: pd"
+    about = _static(path)["/about"]["TextDocument:text"][0]
+    assert "all 21 samples: pd" in about
+
+
+def test_a_sweep_without_monte_carlo_gets_no_band(tmp_path):
+    path = write_recording(tmp_path / "r.rrd", [(f"r{i}", Synthetic(i)) for i in range(3)])
+    assert not [e for e in _rows(path) if e.startswith("/samples")]
