@@ -1198,7 +1198,11 @@ def figure(rs: RunSet, kind: str) -> Any:
     """The matplotlib Figure of one of :func:`figure_kinds` (not saved; close it when done)."""
     if kind == "bode":
         return bode_figure(rs)
-    if kind in ("monte_carlo", "sweep"):
+    if kind == "monte_carlo":
+        from fjr_mj.report_mc import monte_carlo_figure
+
+        return monte_carlo_figure(rs)
+    if kind == "sweep":
         return sweep_figure(rs)
     if kind == "impacts":
         return impacts_figure(rs)

@@ -486,38 +486,50 @@ def test_arrays_are_read_when_used_and_the_cache_is_bounded(tmp_path, monkeypatc
         rs.runs[0].arrays["nope"]
 
 
-def test_a_large_monte_carlo_is_drawn_as_bands(tmp_path, monkeypatch):
-    """Beyond MAX_TRACES samples a panel shows the completed runs' median, 5-95 % and min-max
-    over time (checked against the samples themselves), not one line per sample."""
-    import matplotlib.pyplot as plt
+def _by_label(ax, label: str):
+    return next(a for a in ax.lines + ax.collections if a.get_label() == label)
 
-    from fjr_mj import report
+
+def test_a_monte_carlo_figure_is_bands_of_angle_error_and_voltage(tmp_path):
+    """Every panel shows the completed samples' median, 5-95 % and min-max over time, checked
+    against the samples themselves (numpy over the runs' own arrays); rows: angle, error,
+    voltage; one legend; full size."""
+    import matplotlib.pyplot as plt
 
     folder = _run_folder(tmp_path, MONTE_CARLO, "tiny_mc")
     rs = load_runs(folder)
     fig = figure(rs, "monte_carlo")
-    assert len(_data_axes(fig)[0].lines) == 6 + 1  # the samples and the reference
-    plt.close(fig)
-    monkeypatch.setattr(report, "MAX_TRACES", 4)
-    fig = figure(rs, "monte_carlo")
-    (ax,) = _data_axes(fig)
-    labels = [str(a.get_label()) for a in ax.lines + ax.collections]
-    assert "median of 6 completed" in labels and "min–max" in labels and "5–95 %" in labels
-    ys = np.array([np.degrees(r.arrays["q_link"][:, 0]) for r in rs.runs])
-    median = next(ln for ln in ax.lines if ln.get_label() == "median of 6 completed")
-    np.testing.assert_allclose(median.get_ydata(), np.median(ys, axis=0), rtol=0, atol=1e-12)
-    band = next(c for c in ax.collections if c.get_label() == "min–max")
-    verts = band.get_paths()[0].vertices[:, 1]
-    assert verts.min() == pytest.approx(ys.min()) and verts.max() == pytest.approx(ys.max())
+    w, h = fig.get_size_inches() * 110  # save_figure's dpi
+    assert w >= 1000 and h >= 700  # not the 594x339 of old
+    axes = _data_axes(fig)
+    assert [ax.get_ylabel() for ax in axes] == ["angle (deg)", "tracking error (deg)",
+                                                "voltage (V)"]  # fmt: skip
+    q = np.array([np.degrees(r.arrays["q_link"][:, 0]) for r in rs.runs])
+    ref = np.array([np.degrees(r.arrays["q_ref"][:, 0]) for r in rs.runs])
+    v = np.array([r.arrays["voltage"][:, 0] for r in rs.runs])
+    for ax, ys in zip(axes, (q, ref - q, v), strict=True):
+        median = _by_label(ax, "pd: median of 6 completed")
+        # 200 samples < BAND_POINTS: every instant, so the values are the samples' own
+        np.testing.assert_allclose(median.get_ydata(), np.median(ys, axis=0), rtol=0,
+                                   atol=1e-12)  # fmt: skip
+        for label, lo, hi in (("pd: min–max", ys.min(), ys.max()),
+                              ("pd: 5–95 %", np.percentile(ys, 5, axis=0).min(),
+                               np.percentile(ys, 95, axis=0).max())):  # fmt: skip
+            verts = _by_label(ax, label).get_paths()[0].vertices[:, 1]
+            assert verts.min() == pytest.approx(lo) and verts.max() == pytest.approx(hi)
+    (legend,) = fig.legends
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert texts == ["pd: min–max", "pd: 5–95 %", "pd: median of 6 completed",
+                     "reference (first sample)"]  # fmt: skip
     plt.close(fig)
 
 
-def test_bands_keep_the_runs_that_stopped_early_as_traces(tmp_path, monkeypatch):
-    """In band mode the diverged samples stay visible (each its own trace, clipped to the
-    band's range and marked), at most MAX_TRACES of them, and the legend counts the rest."""
+def test_monte_carlo_samples_that_stopped_early_are_traces(tmp_path, monkeypatch):
+    """The diverged samples stay visible (each its own trace, clipped to the band's range and
+    marked), out of the bands, at most MAX_TRACES of them, and the legend counts the rest."""
     import matplotlib.pyplot as plt
 
-    from fjr_mj import report
+    from fjr_mj import report_mc
 
     runs = [
         {"id": f"00{i}-pd-30_10deg-mc00{i}", "target_deg": (30.0, 10.0), "tau": 0.1 + 0.02 * i,
@@ -530,18 +542,28 @@ def test_bands_keep_the_runs_that_stopped_early_as_traces(tmp_path, monkeypatch)
         e["mc_sample"] = i
     (folder / "summary.json").write_text(json.dumps(summary))
     rs = load_runs(folder)
-    monkeypatch.setattr(report, "MAX_TRACES", 3)
     fig = figure(rs, "monte_carlo")
-    ax = _data_axes(fig)[0]  # link 1
-    labels = [str(ln.get_label()) for ln in ax.lines]
-    assert "median of 4 completed" in labels and "2 stopped early" in labels
-    drawn = [ln for ln in ax.lines if len(ln.get_xdata()) > 1 and ln.get_color() != "C0"]
-    assert len(drawn) == 2 + 1  # the two diverged samples and the reference
-    hi = max(np.degrees(r.arrays["q_link"][:, 0]).max() for r in rs.runs if not r.reason)
+    axes = _data_axes(fig)
+    assert len(axes) == 6  # angle, error, voltage for each of 2 links
+    ax = axes[0]  # link 1 angle
+    labels = [str(a.get_label()) for a in ax.lines + ax.collections]
+    assert "pd: median of 4 completed" in labels and "pd: 2 stopped early" in labels
+    ok = [r for r in rs.runs if r.status == "completed"]
+    med = np.median([np.degrees(r.arrays["q_link"][:, 0]) for r in ok], axis=0)
+    line = _by_label(ax, "pd: median of 4 completed")
+    # 1001 samples thinned to BAND_POINTS instants, each one of the runs' own
+    pick = np.searchsorted(ok[0].arrays["t"], line.get_xdata())
+    np.testing.assert_array_equal(ok[0].arrays["t"][pick], line.get_xdata())
+    np.testing.assert_allclose(line.get_ydata(), med[pick], rtol=0, atol=1e-12)
+    traces = [ln for ln in ax.lines if len(ln.get_xdata()) > 1 and ln.get_label().startswith("_")]
+    assert len(traces) == 2 + 1  # the two diverged samples and the reference
+    marks = [ln.get_marker() for ln in ax.lines if len(ln.get_xdata())]  # not the legend's
+    assert marks.count("x") == 2  # where each stopped
+    hi = max(np.degrees(r.arrays["q_link"][:, 0]).max() for r in ok)
     assert ax.get_ylim()[1] < hi + 0.2 * 30.0  # clipped near the completed range
     plt.close(fig)
-    monkeypatch.setattr(report, "MAX_TRACES", 1)
+    monkeypatch.setattr(report_mc, "MAX_TRACES", 1)
     fig = figure(rs, "monte_carlo")
     labels = [str(ln.get_label()) for ln in _data_axes(fig)[0].lines]
-    assert "2 stopped early; 1 more not drawn" in labels
+    assert "pd: 2 stopped early; 1 more not drawn" in labels
     plt.close(fig)
