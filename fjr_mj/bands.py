@@ -76,17 +76,19 @@ class BandBuilder:
         if not completed:
             self.left_out.append(run_id)
             return
-        t = np.asarray(result.t, dtype=float)  # type: ignore[attr-defined]
+        names = ("t", "q_link", "q_ref", "voltage")
+        read = getattr(result, "read", None)  # an npz run: one opening for the four arrays
+        got = read(*names) if callable(read) else [getattr(result, k) for k in names]
+        t, q, ref, volt = (np.asarray(a, dtype=float) for a in got)
         if t.size == 0:
             self.left_out.append(run_id)
             return
-        q = np.asarray(result.q_link, dtype=float).reshape(t.size, -1)  # type: ignore[attr-defined]
+        q = q.reshape(t.size, -1)
         n = q.shape[1]
         if self.n is not None and n != self.n:
             self.left_out.append(run_id)
             return
-        ref = np.asarray(result.q_ref, dtype=float).reshape(t.size, n)  # type: ignore[attr-defined]
-        volt = np.asarray(result.voltage, dtype=float).reshape(t.size, n)  # type: ignore[attr-defined]
+        ref, volt = ref.reshape(t.size, n), volt.reshape(t.size, n)
         if self.t is None:
             self.n = n
             self._full_t = t

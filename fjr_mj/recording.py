@@ -114,6 +114,11 @@ class NpzRun:
                 return np.asarray(z[name], dtype=float)
         raise AttributeError(name)
 
+    def read(self, *names: str) -> list[np.ndarray]:
+        """Several arrays in one opening of the file (each attribute opens it anew)."""
+        with np.load(self.path, allow_pickle=False) as z:
+            return [np.asarray(z[name], dtype=float) for name in names]
+
     @property
     def meta(self) -> dict[str, Any]:
         """The npz's ``meta`` (params, reference, status, ...)."""
