@@ -1202,5 +1202,13 @@ def figure(rs: RunSet, kind: str) -> Any:
     raise ReportError(f"unknown figure kind {kind!r}; expected one of {_KINDS}")
 
 
+# The figure helpers that fjr_mj.report_mc (the Monte Carlo figure) draws with.
+Panel = _Panel
+plotted = _plotted
+no_data = _no_data
+key_label = _key_label
+link_title = _link_title
+
+
 def _safe(s: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in s)

@@ -81,13 +81,13 @@ def _draw_group(panels: dict[str, Any], runs: list[Any], k: int, color: Any, nam
 def monte_carlo_figure(rs: Any, *, title: str | None = None) -> Any:
     """The Monte Carlo figure of a :class:`fjr_mj.report.RunSet` (see the module text)."""
     from fjr_mj.report import (
-        _key_label,
-        _link_title,
-        _no_data,
-        _Panel,
-        _plotted,
+        Panel,
         agg_pyplot,
+        key_label,
         line_colors,
+        link_title,
+        no_data,
+        plotted,
     )
 
     plt = agg_pyplot()
@@ -98,11 +98,11 @@ def monte_carlo_figure(rs: Any, *, title: str | None = None) -> Any:
     rows = 3 * n
     fig, axes = plt.subplots(rows, len(keys), figsize=(6.0 * len(keys) + 3.5, 2.3 * rows + 1.2),
                              sharex=True, squeeze=False)  # fmt: skip
-    plotted = _plotted(rs.runs)
+    drawn = plotted(rs.runs)
     for j, key in enumerate(keys):
-        runs = [r for r in plotted if r.targets_deg == key]
+        runs = [r for r in drawn if r.targets_deg == key]
         for k in range(n):
-            panels = {q: _Panel(axes[3 * k + i, j]) for i, (q, _, _) in enumerate(_ROWS)}
+            panels = {q: Panel(axes[3 * k + i, j]) for i, (q, _, _) in enumerate(_ROWS)}
             for c, name in zip(cols, ctrls, strict=False):
                 mine = [r for r in runs if r.controller == name and k < r.n_links]
                 if mine:
@@ -112,15 +112,15 @@ def monte_carlo_figure(rs: Any, *, title: str | None = None) -> Any:
                 p.finish()
                 p.ax.grid(True, alpha=0.3)
                 if not runs:
-                    _no_data(p.ax)
+                    no_data(p.ax)
                 if quantity == "error_deg":
                     p.ax.axhline(0.0, color="0.6", lw=0.6)
                 if j == 0:
                     which = f"link {k + 1} " if n > 1 else ""
                     p.ax.set_ylabel(f"{which}{label}", fontsize=8)
                 if i == 0:
-                    head = _link_title(k, n, runs) if n > 1 else ""
-                    head = head or (f"target {_key_label(key)}" if key is not None else "")
+                    head = link_title(k, n, runs) if n > 1 else ""
+                    head = head or (f"target {key_label(key)}" if key is not None else "")
                     p.ax.set_title(head, fontsize=9, loc="left")
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import threading
 from collections import defaultdict
 
 import rerun.chunk
@@ -23,10 +24,12 @@ SCENARIO = {
 
 
 class StopsAfterFirst(cf.Executor):
-    """Runs the first task; every later one ends as if Ctrl-C hit while waiting for it."""
+    """Runs the first task at once; every later one ends a second later as if Ctrl-C hit
+    while the sweep waited for it (by then the first batch is long written: milliseconds)."""
 
     def __init__(self) -> None:
         self.n = 0
+        self.timers: list[threading.Timer] = []
 
     def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
         fut: cf.Future = cf.Future()
@@ -34,7 +37,9 @@ class StopsAfterFirst(cf.Executor):
         if self.n == 1:
             fut.set_result(fn(*args, **kwargs))
         else:
-            fut.set_exception(KeyboardInterrupt())
+            timer = threading.Timer(1.0, fut.set_exception, (KeyboardInterrupt(),))
+            timer.start()
+            self.timers.append(timer)
         return fut
 
 
