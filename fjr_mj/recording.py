@@ -549,6 +549,8 @@ def log_metrics(
 
 #: Significant digits of the metrics table (the exact values: ``metrics/<key>``, summary.json).
 TABLE_DIGITS = 4
+#: The yes/no metrics the table shows as booleans (after the numbers).
+TABLE_FLAGS = ("bounded", "settled")
 
 
 def _rounded(v: Any) -> float | None:
@@ -579,6 +581,11 @@ def log_metrics_table(
         vals = [_rounded((m or {}).get(key)) for m in metrics]
         if any(v is not None for v in vals):
             cols[key] = pa.array(vals, type=pa.float64())
+    for key in TABLE_FLAGS:  # yes/no metrics, as booleans
+        flags = [(m or {}).get(key) for m in metrics]
+        flags = [f if isinstance(f, bool) else None for f in flags]
+        if any(f is not None for f in flags):
+            cols[key] = pa.array(flags, type=pa.bool_())
     rec.send_columns(
         "metrics/table",
         indexes=[rr.TimeColumn("run", sequence=np.arange(len(ids)))],

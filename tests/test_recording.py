@@ -635,7 +635,13 @@ def test_metrics_table_names_each_run_one_rounded_column_per_metric(tmp_path, ou
     keys = [k for k in METRIC_KEYS if k != "bounded"]
     defined = [k for k in keys if any(o.metrics.get(k) is not None for o in outcomes)]
     assert {"iae_rad_s", "overshoot_pct", "peak_voltage_V"} <= set(defined)
-    assert set(table) == {"run", "id", "status", *defined}  # one column per metric, no more
+    flags = [k for k in ("bounded", "settled") if any(k in o.metrics for o in outcomes)]
+    assert "bounded" in flags
+    assert set(table) == {"run", "id", "status", *defined, *flags}  # one column per metric
+    for k in flags:  # yes/no as booleans; empty for the failed run
+        assert [v[0] if v else None for v in table[k]] == [
+            o.metrics.get(k) for o in outcomes
+        ] + [None]
     for key in defined:
         got = [v[0] if v else None for v in table[key]]  # one value per row
         assert got[-1] is None  # undefined for the failed run: empty, not 0 or NaN
