@@ -228,8 +228,11 @@ def _controller(
     settings = _settings(ctype.name, ctype.settings, values, path, problems)
     if settings is None:
         return None
-    if label in used_labels:
-        label = f"{label}{i + 1}"
+    if label in used_labels:  # a repeated label gets a suffix no other controller has
+        k = i + 1
+        while f"{label}{k}" in used_labels:
+            k += 1
+        label = f"{label}{k}"
     used_labels.append(label)
     return ControllerChoice(index=i, type=tname, label=label, settings=settings)
 
