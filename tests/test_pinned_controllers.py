@@ -54,8 +54,11 @@ def test_fl_hinf_feeds_forward_the_fourth_derivative_through_one_over_g(sec6):
     th = q + 0.2 + rng.normal(0.0, 0.02, m)
     meas = _meas(0.0, q, dq, th, dth)
     base = rng.normal(0.0, 0.5, (m, 4, 1))  # a non-step reference: q', q'', q''', q''''
-    g = p.joints[0].stiffness * p.motors[0].torque_constant / p.motors[0].resistance / (
-        p.motors[0].inertia * p.links[0].inertia
+    g = (
+        p.joints[0].stiffness
+        * p.motors[0].torque_constant
+        / p.motors[0].resistance
+        / (p.motors[0].inertia * p.links[0].inertia)
     )
     ctrl.reset_batch(m)
     v0 = ctrl.batch(meas, _ref(m, Q_D, base))[:, 0]
@@ -165,8 +168,8 @@ def test_lqr_with_a_cubic_spring_designs_on_the_true_equilibrium_and_its_jacobia
     d = theta_d[0] - Q_D
     np.testing.assert_allclose(jt.stiffness * d + jt.stiffness_cubic * d**3, mgl, rtol=1e-12)
     assert d < mgl / jt.stiffness  # the cubic term carries part of the torque
-    np.testing.assert_allclose(v_hold[0], mgl * p.motors[0].resistance / p.motors[0].torque_constant,
-                               rtol=1e-12)  # fmt: skip
+    gain = p.motors[0].torque_constant / p.motors[0].resistance
+    np.testing.assert_allclose(v_hold[0], mgl / gain, rtol=1e-12)
     x0 = np.array([Q_D, 0.0, theta_d[0], 0.0])
     np.testing.assert_allclose(_plant_rhs(p, x0, v_hold[0]), 0.0, atol=1e-12)
     a, b = linearize_at_rest(p, np.array([Q_D]))
@@ -212,7 +215,8 @@ def test_nl_hinf_friction_feed_forward_is_feeny_moon_over_g(sec6):
     f = sec6.frictions[0]
     mo = sec6.motors[0]
     f2 = f.coulomb * (f.mu_k + (1 - f.mu_k) / np.cosh(f.beta * dth)) * np.tanh(f.alpha * dth)
-    np.testing.assert_allclose(diff, f2 * mo.resistance / mo.torque_constant, rtol=1e-12, atol=1e-13)
+    gain = mo.torque_constant / mo.resistance
+    np.testing.assert_allclose(diff, f2 / gain, rtol=1e-12, atol=1e-13)
     assert np.abs(diff[1:]).min() > 0
 
 

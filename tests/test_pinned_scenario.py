@@ -94,7 +94,8 @@ def test_the_default_preset_is_the_paper_sec6_arm(tmp_path):
 def test_a_sweep_and_a_monte_carlo_scaling_the_same_parameter_multiply(tmp_path, key):
     # The plant's value is nominal × sweep factor × Monte Carlo factor: neither replaces the
     # other. rtol 1e-14: the code multiplies the factors in another order (a few ulp).
-    text = ONE + f'sweep: {{scale: {{"{key}": [0.5, 2.0]}}}}\nmonte_carlo: {{samples: 2, seed: 3}}\n'
+    text = ONE + f'sweep: {{scale: {{"{key}": [0.5, 2.0]}}}}\n'
+    text += "monte_carlo: {samples: 2, seed: 3}\n"
     specs = _specs(tmp_path, text)
     assert len(specs) == 4
     j0 = preset("paper_sec6", 1).motors[0].inertia
