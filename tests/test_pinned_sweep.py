@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import fjr_mj.sweep as sweep
+from fjr_mj.controllers.registry import build_controller
 from fjr_mj.params import preset
 from fjr_mj.reference import StepReference
 from fjr_mj.scenario import expand, parse_scenario
@@ -216,3 +217,30 @@ def test_not_run_outcomes_never_enter_the_journal_and_are_run_on_resume(tmp_path
     entries = [json.loads(x) for x in jpath.read_text().splitlines()]
     assert sorted(e["id"] for e in entries) == sorted(s.id for s in specs)
     assert all(e["status"] == "completed" for e in entries)
+
+
+# -- the friction plugin's per-simulation configuration -------------------------------------------
+
+
+def test_plugin_values_of_unequal_text_length_step_in_one_batch_each_with_its_own_friction():
+    """Two plants whose friction values print to texts of different lengths (0.1 against
+    0.123456789012345, 50 against 47.5) in one batch: the padded configuration keeps one model
+    structure (the plugin text becomes a per-simulation field, not a fallback to one model per
+    simulation), and each simulation equals its run alone bit for bit. The two frictions give
+    different runs, so a batch that used one friction for both would fail the comparison."""
+    p = preset("paper_sec6", 1)
+    q = p.with_values({"friction.coulomb": 0.123456789012345, "friction.alpha": 47.5})
+    assert len(repr(q.frictions[0].coulomb)) != len(repr(p.frictions[0].coulomb))
+    ref = StepReference((math.radians(60),))
+
+    def pd():
+        return build_controller("pd", p, 1e-3, {})
+
+    sim = BatchSimulator([p, q])
+    assert sim.per_sim_fields and all("plugin" in f for f in sim.per_sim_fields), sim.per_sim_fields
+    c = pd()
+    res = sim.run([c, c], [ref, ref], duration_s=0.3)
+    for plant, r in zip((p, q), res, strict=True):
+        (alone,) = BatchSimulator([plant]).run([pd()], [ref], duration_s=0.3)
+        _same_result(r, alone)
+    assert not np.array_equal(res[0].q_motor, res[1].q_motor)
