@@ -40,13 +40,17 @@ def _ref(m, q_d, derivs=None):
 # -- fl_hinf: the feed-forward is y_d^(4), at the chain input --------------------------------------
 
 
-def test_fl_hinf_feeds_forward_the_fourth_derivative_through_one_over_g(sec6):
+@pytest.mark.parametrize("lin, damping", [("paper", None), ("exact", 0.0)])
+def test_fl_hinf_feeds_forward_the_fourth_derivative_through_one_over_g(sec6, lin, damping):
     """Paper chain x'''' = α + g V (eq. 42–45), g = K G / (J I) (G = Km/R). The error jet holds
     q_d .. q_d''' only, so a change Δ in q_d'''' alone moves V by exactly Δ / g (v = u + y_d^(4)
     + f_L(e)); a change in q_d''' moves it through the error instead (not by Δ / g). rtol 1e-9:
-    V is O(1e2) V, formed by differences of terms of that size (round-off ~1e-13 relative)."""
-    p = sec6
-    ctrl = build_controller("fl_hinf", p, 1e-3, {"q6": 0, "degree": 2, "design_targets_deg": [90]})
+    V is O(1e2) V, formed by differences of terms of that size (round-off ~1e-13 relative).
+    The exact linearization is checked at D = 0, where its flat output is q itself and the same
+    g holds (with D > 0 the flat output mixes in q' and θ, and y_d^(4) is another sum)."""
+    p = sec6 if damping is None else sec6.with_values({"joint.damping": damping})
+    settings = {"q6": 0, "degree": 2, "design_targets_deg": [90], "linearization": lin}
+    ctrl = build_controller("fl_hinf", p, 1e-3, settings)
     m = 4
     rng = np.random.default_rng(1)
     q = Q_D + rng.normal(0.0, 0.05, m)
