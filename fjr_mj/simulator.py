@@ -159,7 +159,7 @@ def steps_per_control(timestep_s: float, control_dt_s: float) -> int:
     if k < 1 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
         raise ParameterError(
             f"control_dt_s: expected a whole multiple of timestep_s = {timestep_s:g} s, "
-            f"got control_dt_s = {control_dt_s:g} s ({ratio:.6g} steps)"
+            f"got control_dt_s = {control_dt_s:g} s ({ratio:.12g} steps)"
         )
     return int(k)
 

@@ -174,6 +174,8 @@ def test_a_step_ratio_clearly_off_an_integer_is_refused(rel, tmp_path):
         steps_per_control(5e-4, 1e-3 * (1 + rel))
     msg = _refused(tmp_path, ONE + f"timestep_s: 0.0005\ncontrol_dt_s: {1e-3 * (1 + rel)!r}\n")
     assert "control_dt_s" in msg and "whole multiple" in msg, msg
+    # the refusal shows a ratio that is visibly not a whole number (2 (1 + rel), 12 digits)
+    assert f"(ratio {2 * (1 + rel):.12g})" in msg and "(ratio 2)" not in msg, msg
 
 
 def test_a_run_with_a_ratio_just_off_an_integer_steps_twice_per_control_step(tmp_path):

@@ -332,10 +332,10 @@ class Scenario(_Base):
         except (ParameterError, OverflowError):  # OverflowError: an infinite ratio
             if "control_dt_s" in given or "timestep_s" not in given:
                 msg = f"expected a whole multiple of timestep_s = {ts:g} s, got {dt:g} s"
-                out.append(("control_dt_s", f"{msg} (ratio {dt / ts:.6g})"))
+                out.append(("control_dt_s", f"{msg} (ratio {dt / ts:.12g})"))
             else:
                 msg = f"expected a whole fraction of control_dt_s = {dt:g} s, got {ts:g} s"
-                out.append(("timestep_s", f"{msg} (ratio {dt / ts:.6g})"))
+                out.append(("timestep_s", f"{msg} (ratio {dt / ts:.12g})"))
         if dt > d:
             key = "control_dt_s" if "control_dt_s" in given else "duration_s"
             out.append((key, f"expected control_dt_s <= duration_s, got {dt:g} s > {d:g} s"))
