@@ -78,8 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="WHERE",
         help="run the batches on Dask: dask-local[:N] (a LocalCluster of N processes on "
-        "127.0.0.1) or tcp://HOST:PORT (a running scheduler); needs fjr-mj[dask]",
+        "127.0.0.1 over TLS; N at most 4 per CPU, or 8), tls://HOST:PORT (a running "
+        "scheduler, over TLS) or tcp://HOST:PORT (plain TCP: whoever reaches the scheduler can "
+        "run code on its workers); needs fjr-mj[dask]",
     )
+    for flag, what in (
+        ("--tls-ca-file", "the CA certificate that signed the cluster's certificates"),
+        ("--tls-cert", "this client's certificate"),
+        ("--tls-key", "this client's private key (if not in the --tls-cert file)"),
+    ):
+        r.add_argument(
+            flag,
+            default=None,
+            metavar="PEM",
+            help=f"for --executor tls://: {what} (default: Dask's distributed.comm.tls config)",
+        )
     r.add_argument(
         "--batch-size",
         type=int,
@@ -91,8 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--resume",
         action="store_true",
-        help="continue the scenario in DIR: simulate only runs missing, failed, not run, or "
-        "changed since (by content hash)",
+        help="continue the scenario in DIR: simulate only runs missing, failed, not run, "
+        "changed since (by content hash), or whose npz does not verify (a notice each)",
     )
     r.add_argument(
         "--overwrite",
@@ -302,8 +315,49 @@ def view_model(target: str, run_id: str | None = None) -> tuple[Any, Any, str]:
     return model, data, f"scenario {scn.resolved().name!r}, run {spec.id}"
 
 
+#: What to do without a display (``fjr-mj view``).
+VIEW_HINT = (
+    "run it on a desktop, under a virtual display (xvfb-run -a fjr-mj view ...), or look "
+    "without a window: fjr-mj report DIR (PNG figures) or rerun --bind 127.0.0.1 "
+    "DIR/recording.rrd (time series, 3-D arm)"
+)
+
+
+def display_problem() -> str | None:
+    """Why ``fjr-mj view`` cannot open a window here (None: it can try). On Linux and other
+    X11/Wayland systems: no ``DISPLAY``/``WAYLAND_DISPLAY``, or GLFW cannot initialize on it
+    (checked through the ``glfw`` package first, because MuJoCo's viewer exits the process
+    on that error and writes ``MUJOCO_LOG.TXT`` into the working directory)."""
+    import os
+
+    if sys.platform in ("darwin", "win32"):
+        return None
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display: neither DISPLAY nor WAYLAND_DISPLAY is set"
+    try:
+        import warnings
+
+        import glfw
+
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            ok = glfw.init()
+            if ok:
+                glfw.terminate()
+    except Exception as e:  # no glfw library at all: the viewer cannot start either
+        return f"GLFW is not usable ({type(e).__name__}: {e})"
+    if not ok:
+        why = "; ".join(str(w.message) for w in seen) or "glfw.init() failed"
+        return f"GLFW cannot open the display ({why})"
+    return None
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
     model, data, what = view_model(args.target, args.run)
+    problem = display_problem()
+    if problem is not None:
+        print(f"error: fjr-mj view needs a window: {problem}; {VIEW_HINT}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     import mujoco.viewer
 
     print(f"fjr-mj view: {what}", file=sys.stderr)
@@ -312,7 +366,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     except Exception as e:  # no display, no GL: say so instead of a traceback
         print(
             f"error: the MuJoCo viewer could not start ({type(e).__name__}: {e}); it needs a "
-            "display (DISPLAY or WAYLAND_DISPLAY) and OpenGL",
+            f"display (DISPLAY or WAYLAND_DISPLAY) and OpenGL; {VIEW_HINT}",
             file=sys.stderr,
         )
         return EXIT_RUN_FAILED
@@ -363,13 +417,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return bad("--resume and --overwrite exclude each other")
     if args.executor is not None and args.workers is not None:
         return bad("--workers is for local processes; with --executor use dask-local:N")
-    dask = parse_executor(args.executor) if args.executor is not None else None
-    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
-    name = scn.resolved().name
-    from fjr_mj.calibration import records
+    tls = dict(tls_ca_file=args.tls_ca_file, tls_cert=args.tls_cert, tls_key=args.tls_key)
+    if args.executor is None and any(v is not None for v in tls.values()):
+        return bad("--tls-ca-file, --tls-cert, --tls-key: only with --executor tls://HOST:PORT")
+    dask = parse_executor(args.executor, **tls) if args.executor is not None else None
+    if dask is not None and dask.warning:
+        print(dask.warning, file=sys.stderr)
     from fjr_mj.scenario import validate_out_path
 
     out = validate_out_path(args.out)  # ScenarioError (exit 2) before anything is written
+    scn, specs = _load(args.scenario, args.duration, args.out if args.resume else None)
+    name = scn.resolved().name
+    from fjr_mj.calibration import records
     from fjr_mj.pool import usable_cpus
     from fjr_mj.sweep import default_workers
 
@@ -417,7 +476,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if res.state == "interrupted":
         print(
             f"interrupted: {len(specs) - len(not_run)} of {len(specs)} run(s) in {out}, "
-            f"{len(not_run)} not run; continue with: {again}",
+            f"{len(not_run)} not run{_recording_note(res, out, args)}; continue with: {again}",
             file=sys.stderr,
         )
     elif res.state == "write_failed":
@@ -433,9 +492,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
         )
     elif not args.quiet:
         kept = f" ({res.kept} kept from before, {res.simulated} simulated)" if res.kept else ""
-        extra = "" if args.no_recording else f"; view: rerun {out / 'recording.rrd'}"
+        extra = _recording_note(res, out, args)
         print(f"wrote {out} in {res.wall_s:.1f} s{kept}{extra}", file=sys.stderr)
     return res.exit_status
+
+
+def _recording_note(res: Any, out: Path, args: argparse.Namespace) -> str:
+    """``; recording.rrd: series of ...; view: rerun ...`` (empty without a recording)."""
+    rrd = out / "recording.rrd"
+    if args.no_recording or not rrd.is_file():
+        return ""
+    from fjr_mj.recording import MAX_SERIES_RUNS, planned_series, series_note
+    from fjr_mj.sweep import NOT_RUN
+
+    ran = {r.id: r.metrics for r in res.records if r.status != NOT_RUN}
+    limit = MAX_SERIES_RUNS if args.max_series_runs is None else args.max_series_runs
+    note = series_note(planned_series(ran, limit), len(ran))
+    return f"; {rrd.name}: {note} (all runs' metrics); view: rerun --bind 127.0.0.1 {rrd}"
 
 
 def _report_runs(records: Sequence[Any], status: str, label: str) -> None:
@@ -547,8 +620,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from fjr_mj.outdir import check_path_limits
     from fjr_mj.report import load_runs, write_report
 
+    if args.out is not None:
+        check_path_limits(args.out)  # OutputError (exit 2): too long for the file system
     rs = load_runs(args.dir)  # ReportError (an FjrError) -> exit 2
     paths = write_report(rs, args.out)
     for r in rs.runs:
@@ -565,8 +641,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number, got {args.workers}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from fjr_mj.outdir import check_path_limits
     from fjr_mj.reproduce import main_cli
 
+    check_path_limits(args.out)  # OutputError (exit 2): too long for the file system
     return main_cli(args)
 
 

@@ -1187,7 +1187,11 @@ def figure(rs: RunSet, kind: str) -> Any:
     """The matplotlib Figure of one of :func:`figure_kinds` (not saved; close it when done)."""
     if kind == "bode":
         return bode_figure(rs)
-    if kind in ("monte_carlo", "sweep"):
+    if kind == "monte_carlo":
+        from fjr_mj.report_mc import monte_carlo_figure
+
+        return monte_carlo_figure(rs)
+    if kind == "sweep":
         return sweep_figure(rs)
     if kind == "impacts":
         return impacts_figure(rs)
@@ -1196,6 +1200,14 @@ def figure(rs: RunSet, kind: str) -> Any:
     if kind in ("link_angle", "tracking_error"):
         return steps_figure(rs, what="angle" if kind == "link_angle" else "error")
     raise ReportError(f"unknown figure kind {kind!r}; expected one of {_KINDS}")
+
+
+# The figure helpers that fjr_mj.report_mc (the Monte Carlo figure) draws with.
+Panel = _Panel
+plotted = _plotted
+no_data = _no_data
+key_label = _key_label
+link_title = _link_title
 
 
 def _safe(s: str) -> str:
