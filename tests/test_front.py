@@ -262,8 +262,11 @@ def test_every_builtin_front_plans(tmp_path):
         scn = load_scenario(path)
         specs = expand(scn)
         plan = plan_front(front_settings(scn, specs), specs)
-        assert len(plan.specs) == scn.front.points * len(
-            [s for s in specs if s.controller_label in dict(plan.settings.ranges)]
+        # one curve per variant of a controller (1 when it has none listed)
+        variants = dict(plan.settings.variants)
+        assert len(plan.specs) == scn.front.points * sum(
+            len(variants.get(s.controller_label, ((),)))
+            for s in specs if s.controller_label in dict(plan.settings.ranges)
         )
 
 
