@@ -435,8 +435,9 @@ class CalibrationStore:
     :func:`calibrate` looks a controller's calibration up here before searching (a record is
     turned back into settings by its knob and scale, and used only when its knob gives back
     the recorded value), and puts what it finds here. One store shared by several calls in a
-    process searches each calibration once; one :meth:`load`-ed from an output folder gives
-    ``--resume`` the calibrations of the run before.
+    process searches each calibration once; one read from an output folder
+    (:func:`fjr_mj.workflow.calibration_store`) gives ``--resume`` the calibrations of the run
+    before.
     """
 
     def __init__(self, entries: dict[str, dict[str, Any]] | None = None) -> None:
@@ -446,19 +447,13 @@ class CalibrationStore:
                 self._entries[k] = rec
         self._used: dict[str, None] = {}  # the keys asked for or found, in order
 
-    @staticmethod
-    def path(folder: str | os.PathLike[str]) -> Path:
-        """The store's file in an output folder."""
-        from fjr_mj.outdir import STATE_DIR
-
-        return Path(folder) / STATE_DIR / CALIBRATION_FILE
-
     @classmethod
-    def load(cls, folder: str | os.PathLike[str]) -> CalibrationStore:
-        """The store an output folder keeps; empty when it has none or the file does not read
-        (the controllers are then calibrated again)."""
+    def read(cls, path: str | os.PathLike[str]) -> CalibrationStore:
+        """The store kept in a file (an output folder's :data:`CALIBRATION_FILE`, see
+        :func:`fjr_mj.workflow.calibration_store`); empty when there is none or it does not
+        read (the controllers are then calibrated again)."""
         try:
-            data = json.loads(cls.path(folder).read_text("utf-8"))
+            data = json.loads(Path(path).read_text("utf-8"))
         except (OSError, ValueError):
             return cls()
         return cls(data if isinstance(data, dict) else {})

@@ -94,12 +94,10 @@ def run_front(
         OutputError: the folder cannot be used (before anything runs).
     """
     from fjr_mj import workflow
-    from fjr_mj.calibration import CalibrationStore
     from fjr_mj.sweep import NOT_RUN
 
     scn = workflow.load(scenario, duration_s=duration_s)
-    store = CalibrationStore.load(out_dir) if sweep.get("resume") else CalibrationStore()
-    context = workflow.Context(store)
+    context = workflow.Context(workflow.calibration_store(out_dir if sweep.get("resume") else None))
     specs = workflow.prepare(scn, context)  # expanded, then calibrated if it says so
     plan = plan_front(front_settings(scn, specs), specs)  # the front: a specs -> specs stage
     res = workflow.run(scn, plan.specs, out_dir, context, **sweep)

@@ -31,9 +31,9 @@ from pathlib import Path
 from typing import Any
 
 from fjr_mj import sweep
-from fjr_mj.calibration import CalibrationStore
+from fjr_mj.calibration import CALIBRATION_FILE, CalibrationStore
 from fjr_mj.calibration import calibrate as _calibrate
-from fjr_mj.outdir import OutputWriteError
+from fjr_mj.outdir import STATE_DIR, OutputWriteError
 from fjr_mj.scenario import Loaded, RunSpec, Scenario, load_scenario, with_duration
 from fjr_mj.scenario import expand as _expand
 from fjr_mj.scenario.loaded import resolved
@@ -41,6 +41,7 @@ from fjr_mj.scenario.loaded import resolved
 __all__ = [
     "Context",
     "SpecStage",
+    "calibration_store",
     "SPEC_STAGES",
     "load",
     "expand",
@@ -59,7 +60,7 @@ class Context:
     Attributes:
         store: calibrations known and found (:class:`~fjr_mj.calibration.CalibrationStore`);
             pass one store to several calls to search each calibration once, or one loaded
-            from an output folder (``CalibrationStore.load(DIR)``) to reuse its calibrations.
+            from an output folder (:func:`calibration_store`) to reuse its calibrations.
         log: where a stage says what it is doing (None: nowhere).
     """
 
@@ -70,6 +71,14 @@ class Context:
         """Tell :attr:`log` (if any) what a stage is doing."""
         if self.log is not None:
             self.log(text)
+
+
+def calibration_store(out_dir: str | os.PathLike[str] | None = None) -> CalibrationStore:
+    """The calibrations an output folder keeps (``DIR/.fjr_mj/calibration.json``, written by
+    :func:`run`), for ``--resume``; an empty store for None or a folder without them."""
+    if out_dir is None:
+        return CalibrationStore()
+    return CalibrationStore.read(Path(out_dir) / STATE_DIR / CALIBRATION_FILE)
 
 
 #: A spec stage: ``stage(loaded, specs, context) -> specs``.
@@ -202,7 +211,7 @@ def run_scenario(
     loaded = load(scenario, duration_s=duration_s)
     if context is None:
         resumed = resume and out_dir is not None
-        context = Context(CalibrationStore.load(out_dir) if resumed else CalibrationStore())
+        context = Context(calibration_store(out_dir if resumed else None))
     specs = prepare(loaded, context)
     if out_dir is None:
         return sweep.run_all(specs, executor=executor, workers=workers, progress=progress,

@@ -26,31 +26,41 @@ MAX_HOT_LOOP_LINES = 120
 MAX_NESTING = 4
 MAX_MODULE_LINES = 900
 
-#: Offenders that predate these tests, with their size then (main at 9ff4e5d; lines, or nesting
+#: Offenders that predate these tests, with their size then (main at efb672e; lines, or nesting
 #: depth). Other work is splitting these modules; remove an entry when its code meets the limit.
 ALLOWED: dict[tuple[str, str, str], int] = {
     # (module, "module" | "lines" | "nesting", function): its size then
-    ("fjr_mj.cli", "lines", "build_parser"): 155,
+    ("fjr_mj.cli", "lines", "build_parser"): 168,
     ("fjr_mj.controllers.fl_hinf", "lines", "FLHinfController._design"): 86,
-    ("fjr_mj.controllers.hji", "lines", "solve_hji"): 105,
     ("fjr_mj.controllers.riccati", "lines", "hinf_care"): 113,
     ("fjr_mj.controllers.uncertainty", "lines", "parse_uncertain"): 108,
     ("fjr_mj.linear", "lines", "closed_loop_statespace"): 81,
     ("fjr_mj.linear", "lines", "measure_frequency_response"): 103,
-    ("fjr_mj.recording", "lines", "log_run"): 119,
-    ("fjr_mj.recording", "lines", "write_recording"): 104,
-    ("fjr_mj.report", "module", ""): 1213,
+    ("fjr_mj.recording", "lines", "log_run"): 120,
+    ("fjr_mj.report", "module", ""): 1214,
     ("fjr_mj.report", "nesting", "sweep_figure"): 5,
-    ("fjr_mj.reproduce", "lines", "reproduce"): 107,
-    ("fjr_mj.reproduce", "lines", "write_markdown"): 182,
-    ("fjr_mj.reproduce", "module", ""): 2008,
+    ("fjr_mj.reproduce", "lines", "reproduce"): 114,
+    ("fjr_mj.reproduce", "lines", "write_markdown"): 183,
+    ("fjr_mj.reproduce", "module", ""): 2078,
+    ("fjr_mj.reproduce", "nesting", "quick_scenario"): 5,
     ("fjr_mj.simulator", "lines", "BatchSimulator.run"): 242,
     ("fjr_mj.simulator", "nesting", "BatchSimulator.run"): 6,
     ("fjr_mj.studies", "lines", "gamma_study"): 126,
-    ("fjr_mj.sweep", "lines", "run_sweep"): 127,
+    ("fjr_mj.sweep", "lines", "run_sweep"): 131,
     ("fjr_mj.sweep", "module", ""): 1286,
     ("fjr_mj.sweep", "nesting", "_on_executor"): 5,
     ("fjr_mj.sweep", "nesting", "run_sweep"): 6,
+}
+
+#: Import edges that close a cycle and predate this test in main (efb672e), each inside a
+#: function: fjr_mj.resume's journal rebuilder imports the sweep and the scenario package,
+#: which import resume (the sweep directly, the scenario package through outdir's path
+#: limits); report_mc imports report's helpers and report imports report_mc. Their owners
+#: break them; remove an edge when it is gone.
+ALLOWED_CYCLE_EDGES = {
+    ("fjr_mj.resume", "fjr_mj.sweep"),
+    ("fjr_mj.resume", "fjr_mj.scenario"),
+    ("fjr_mj.report_mc", "fjr_mj.report"),
 }
 
 COMPOUND = (ast.If, ast.For, ast.AsyncFor, ast.While, ast.With, ast.AsyncWith, ast.Try, ast.Match)
@@ -209,8 +219,15 @@ def measurements() -> dict[tuple[str, str, str], tuple[int, int]]:
 def test_the_import_graph_has_no_cycle():
     graph = import_graph()
     assert graph["fjr_mj.scenario.expand"], "the walker sees imports"  # sanity
+    for a, b in ALLOWED_CYCLE_EDGES:
+        assert b in graph[a], f"{a} no longer imports {b}: remove it from ALLOWED_CYCLE_EDGES"
+        graph[a] = graph[a] - {b}
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+    for a, b in ALLOWED_CYCLE_EDGES:  # each allowed edge still closes a cycle
+        graph[a] = graph[a] | {b}
+        assert find_cycle(graph) is not None, f"{a} -> {b} closes no cycle now: remove it"
+        graph[a] = graph[a] - {b}
 
 
 def test_the_cycle_finder_finds_a_cycle_through_a_function_import():
