@@ -512,8 +512,10 @@ def _aggregate(values: list[float | None]) -> tuple[float | None, float | None]:
 def _unsettled(spec: Any, status: str, metrics: Mapping[str, Any] | None) -> bool:
     if spec.step_target_rad is None or status != "completed" or metrics is None:
         return False
-    if isinstance(metrics.get("settled"), bool):
-        return not metrics["settled"]
+    if "settled" in metrics:
+        # None: no step to settle (a task that starts at its set-point, e.g. an impact on a
+        # loop at rest); only a step that did not settle is marked
+        return metrics["settled"] is False
     return metrics.get("settling_time_s") is None
 
 

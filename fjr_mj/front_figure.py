@@ -4,6 +4,7 @@ value marked, diverged, failed and unsettled knob values marked apart (:mod:`fjr
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -100,7 +101,7 @@ def front_figure(front: Front, x: str | None = None, y: str | None = None) -> An
             f"front figure: expected an effort axis and a performance axis, got {x!r}, {y!r}"
         )
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.0, 5.0), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(8.0, 7.0), layout="constrained")
     lines = []
     for c in front.curves:
         pts = [(p.values.get(x), p.values.get(y)) for p in c.points if p.usable]
@@ -118,6 +119,7 @@ def front_figure(front: Front, x: str | None = None, y: str | None = None) -> An
             if p.values.get(x) is None or p.values.get(y) is None
         ]
         label = f"{c.label} ({c.knob})" + (f"; not drawn: {', '.join(lost)}" if lost else "")
+        label = "\n    ".join(textwrap.wrap(label, 60))
         if line:
             ax.plot(*zip(*line, strict=True), "-", color=color, lw=1.2, label=label)
         else:
@@ -139,7 +141,8 @@ def front_figure(front: Front, x: str | None = None, y: str | None = None) -> An
     ax.set_ylabel(axis_label(y))
     ax.set_title(f"{front.scenario}: effort-performance fronts over {len(front.tasks)} task(s)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    # below the axes, where a long "not drawn" list cannot cover the curves or leave the page
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=7)
     return fig
 
 

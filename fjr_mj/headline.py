@@ -24,7 +24,7 @@ from fjr_mj.front import Front, FrontCurve
 from fjr_mj.front_compare import Comparison, compare_at_equal_effort
 
 __all__ = ["FRONT_SETS", "EFFORTS", "Match", "matches", "winner_shares", "headline",
-           "load_fronts", "task_front"]  # fmt: skip
+           "load_fronts", "task_front", "least_effort"]  # fmt: skip
 
 #: (folder under runs/, what its task set is, its performance axes).
 FRONT_SETS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
@@ -227,6 +227,63 @@ def _series_floor(front: Front, effort: str) -> str:
             "the truncated series' higher-degree terms, not from the method.")
 
 
+def least_effort(curve: FrontCurve, effort: str, perf: str, level: float) -> float | None:
+    """The least effort at which ``curve`` reaches a performance of ``level`` or better:
+    the lowest effort of a usable knob value at or below the level, or of a crossing of the
+    level between neighbouring usable knob values (log-log interpolation); None if it never
+    gets there."""
+    pts = [(p.values.get(effort), p.values.get(perf)) for p in curve.points if p.usable]
+    cand = [x for x, y in pts if x is not None and y is not None and y <= level]
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:], strict=False):
+        if None in (x0, y0, x1, y1) or (y0 - level) * (y1 - level) >= 0:
+            continue
+        if min(x0, x1, y0, y1, level) > 0:
+            s = math.log(level / y0) / math.log(y1 / y0)
+            cand.append(math.exp(math.log(x0) + s * math.log(x1 / x0)))
+        else:
+            cand.append(x0 + (level - y0) * (x1 - x0) / (y1 - y0))
+    return min(cand) if cand else None
+
+
+def _levels(front: Front, perf: str) -> list[float]:
+    """Performance levels to read the least efforts at: the best level that every law
+    reaches (the worst of their best values) and, if different, the median of every usable
+    knob value's performance."""
+    best = []
+    for c in front.curves:
+        ys = [p.values.get(perf) for p in c.points if p.usable]
+        ys = [y for y in ys if y is not None]
+        if ys:
+            best.append(min(ys))
+    every = [y for c in front.curves for p in c.points if p.usable
+             and (y := p.values.get(perf)) is not None]  # fmt: skip
+    out = []
+    if best:
+        out.append(max(best))
+    if every:
+        med = sorted(every)[len(every) // 2]
+        if not out or abs(med - out[0]) > 0.05 * out[0]:
+            out.append(med)
+    return out
+
+
+def _least_effort_text(front: Front, effort: str, ename: str, perf: str) -> list[str]:
+    unit = UNITS.get(perf.split(":")[0], "")
+    out = []
+    for level in _levels(front, perf):
+        need = {c.label: least_effort(c, effort, perf, level) for c in front.curves}
+        have = sorted((v, k) for k, v in need.items() if v is not None)
+        never = [k for k, v in need.items() if v is None]
+        if not have:
+            continue
+        txt = (f"  To reach a {_words(perf)} of {_g(level)} {unit}, the least {ename} each law "
+               "needs: " + ", ".join(f"`{k}` {_g(v)}" for v, k in have))  # fmt: skip
+        if never:
+            txt += "; never reached by " + ", ".join(f"`{k}`" for k in never)
+        out.append(txt + ".")
+    return out
+
+
 def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str, Any]:
     """The headline as ``{"sentences": [...], "matches": [...]}``: plain sentences first
     (least effort for a given performance, where each law wins and why, the paper's
@@ -246,8 +303,14 @@ def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str
             continue
         m = by[(folder, first_effort, perfs[0])]
         if m.overlap is None:
-            S.append(f"On {what}: the fronts do not overlap in {EFFORTS[0][1]}, so no law can "
-                     "be compared with all the others at equal effort.")  # fmt: skip
+            S.append(f"On {what}, the laws' curves do not all overlap in {EFFORTS[0][1]}: "
+                     "they are compared by the least effort each needs for a given "
+                     f"{_words(perfs[0])} instead.")  # fmt: skip
+            S.extend(_least_effort_text(fronts[folder], first_effort, EFFORTS[0][1], perfs[0]))
+            fl = _floors(fronts[folder], first_effort)
+            if fl:
+                S.append(f"  The least {EFFORTS[0][1]} each law reaches on this set (V): "
+                         + ", ".join(fl) + ".")  # fmt: skip
             continue
         lo, hi = m.overlap
         S.append(
@@ -256,6 +319,7 @@ def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str
             f"{_pct(m.shares[m.winner])} of the range where every curve exists "
             f"({_g(lo)}–{_g(hi)} V; {_shares_text(m)}){_gap(fronts[folder], m)}."
         )
+        S.extend(_least_effort_text(fronts[folder], first_effort, EFFORTS[0][1], perfs[0]))
         others = []
         for effort, ename in EFFORTS[1:]:
             o = by[(folder, effort, perfs[0])]

@@ -52,3 +52,13 @@ def test_task_front_keeps_the_set_s_effort_and_takes_the_task_s_performance():
 
 def test_headline_without_fronts_says_not_measured():
     assert headline({})["sentences"][0].startswith("NOT MEASURED")
+
+
+def test_least_effort_reads_the_crossing_of_the_level_by_hand():
+    from fjr_mj.headline import least_effort
+
+    # y = 100 / x from x = 10 to 1000 (log-log straight): y = 2 is reached at x = 50 exactly
+    c = _curve("a", [(10.0, 10.0, [10.0]), (1000.0, 0.1, [0.1])])
+    assert least_effort(c, X, Y, 2.0) == pytest.approx(50.0, rel=1e-12)
+    assert least_effort(c, X, Y, 20.0) == 10.0  # the cheapest knob value is already better
+    assert least_effort(c, X, Y, 0.01) is None  # never that good
