@@ -4,8 +4,8 @@ State s = (q, q', θ, θ') per joint, voltage V. Three linearizations live here 
 :mod:`fjr_mj.controllers.fl` wraps them through :mod:`fjr_mj.controllers.linearization`):
 :class:`SingleLinkFJR` ``flat_*``, the exact flat output y = q + a q' + b θ of one link (any
 D ≥ 0); :class:`SingleLinkFJR` ``paper_*``, the paper's 4-chain (eq. 41–46, one link); and
-:class:`ChainJet`, exact for n links, by differentiating the nominal MjModel's inverse dynamics
-along the state's jet. This module imports MuJoCo only inside :class:`ChainJet`. Derivations:
+:class:`ChainJet`, exact for n links, by differentiating the analytic chain dynamics
+(:mod:`~fjr_mj.controllers.chain_dynamics`) along the state's jet. No MuJoCo import. Derivations:
 docs/design.md, section 'Feedback linearization'.
 """
 
@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from fjr_mj.controllers.chain_dynamics import ChainDynamics
 from fjr_mj.errors import FjrError, ParameterError
 from fjr_mj.friction import feeny_moon
 from fjr_mj.params import RobotParams
@@ -381,7 +382,7 @@ def table_v_coefficients(params: RobotParams) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------------------------
-# 3. n links from the MJCF model
+# 3. n links: the analytic chain of the MJCF model
 
 
 @dataclass(frozen=True)
@@ -403,33 +404,33 @@ class ChainJetEvaluation:
     mass_matrix: np.ndarray
 
 
-# 5-point central stencils (error O(h⁴)): f'(0) and f''(0) from f(-2h..2h).
-_D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
-_D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
-_NODES = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
-
-
 def solve_stacked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x with a x = b for stacks a (m, n, n), b (m, n) (one LAPACK solve per row)."""
     return np.linalg.solve(a, b[..., None])[..., 0]
 
 
+def _apply(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """a x for stacks a (m, n, n), x (m, n): elementwise products summed along the last axis,
+    so that each row's sum runs in one order whatever m is (a BLAS product blocks by m)."""
+    return (a * x[:, None, :]).sum(axis=-1)
+
+
 class ChainJet:
-    """Jets of the link angles of an n-link FJR from its nominal MjModel.
+    """Jets of the link angles of an n-link FJR from the analytic chain dynamics.
+
+    The links' T(q, q', q'') = M q'' + c + g + fv q' and its time derivatives along the state's
+    jet come from :mod:`~fjr_mj.controllers.chain_dynamics` (exact Taylor coefficients, every
+    body of the MJCF model included, pure numpy): a whole batch of states costs a fixed number
+    of numpy operations, with no MuJoCo call.
 
     Args:
         nominal: the controller's nominal parameters (never the plant's).
-        step: the jet's time step h = step / (1 + max_k |q^(k)|^(1/k)), s.
 
     Raises:
         ParameterError: mixed D = 0 and D > 0 joints, or a cubic spring.
     """
 
-    def __init__(self, nominal: RobotParams, *, step: float = 5e-3) -> None:
-        import mujoco
-
-        from fjr_mj.model import ModelIndex, build_model
-
+    def __init__(self, nominal: RobotParams) -> None:
         _require_linear_springs(nominal)
         d = np.array([j.damping for j in nominal.joints])
         if np.any(d > 0) and not np.all(d > 0):
@@ -437,80 +438,28 @@ class ChainJet:
                 f"joint.damping: the n-link linearization needs every D = 0 or every D > 0, "
                 f"got {d.tolist()}"
             )
-        self._mj = mujoco
         self.params = nominal
         self.n = nominal.n_links
         self.order = 3 if np.all(d > 0) else 4
-        self.step = float(step)
-        model = build_model(nominal)
-        # Springs and dampers are off, and the motor speeds are held at 0 (so the friction
-        # plugin's f2(0) = 0): T is M q'' + bias only; fv, K, D and f2 are added here per joint.
-        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SPRING) | int(
-            mujoco.mjtDisableBit.mjDSBL_DAMPER
-        )
-        self.model = model
-        self.data = mujoco.MjData(model)
-        idx = ModelIndex.from_model(model)
-        self._lq, self._lv = np.asarray(idx.link_qpos), np.asarray(idx.link_dof)
-        self._mq, self._mv = np.asarray(idx.motor_qpos), np.asarray(idx.motor_dof)
-        self._full = np.zeros((model.nv, model.nv))
+        self.dynamics = ChainDynamics.from_params(nominal)
         self.k = np.array([j.stiffness for j in nominal.joints])
         self.d = d
-        self.fv = np.array([lk.viscous for lk in nominal.links])
+        self.fv = self.dynamics.viscous
         self.j = np.array([m.inertia for m in nominal.motors])
         self.bm = np.array([m.damping_total for m in nominal.motors])
         self.g = np.array([m.gain for m in nominal.motors])
         self._fr = _friction_arrays(nominal)
+        # β = M⁻¹ diag(b): b = D G / J (D > 0) or K G / J (D = 0), (n,)
+        self._beta_diag = (self.d if self.order == 3 else self.k) * self.g / self.j
 
     def link_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """T(q, q', q'') = M(q) q'' + C + g(q) + fv q' on the link joints, N m, (n,)."""
-        d = self.data
-        d.qpos[:] = 0.0
-        d.qvel[:] = 0.0
-        d.qacc[:] = 0.0
-        d.qpos[self._lq] = q
-        d.qpos[self._mq] = q
-        d.qvel[self._lv] = dq
-        d.qacc[self._lv] = ddq
-        self._mj.mj_inverse(self.model, d)
-        return d.qfrc_inverse[self._lv] + self.fv * dq
+        rows = [np.asarray(x, dtype=float).reshape(1, self.n) for x in (q, dq, ddq)]
+        return self.dynamics.torque(*rows)[0]
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) of the link joints, (n, n)."""
-        self.link_torque(q, np.zeros(self.n), np.zeros(self.n))
-        self._mj.mj_fullM(self.model, self.data, self._full)
-        return self._full[np.ix_(self._lv, self._lv)].copy()
-
-    def _torques(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
-        """:meth:`link_torque` of each row of (m, n) arrays, (m, n) (one mj_inverse per row)."""
-        out = np.empty(q.shape)
-        for i in range(q.shape[0]):
-            out[i] = self.link_torque(q[i], dq[i], ddq[i])
-        return out
-
-    def _h(self, jet: list[np.ndarray]) -> np.ndarray:
-        """Per row the jet's time step, (m,), from the row's largest derivatives."""
-        w = np.zeros(jet[0].shape[0])
-        for k, x in enumerate(jet[1:], start=1):
-            w = np.maximum(w, np.max(np.abs(x), axis=1) ** (1.0 / k))
-        return self.step / (1.0 + w)
-
-    def _along(self, jet: list[np.ndarray], h: np.ndarray) -> np.ndarray:
-        """T at the 5 nodes t = -2h..2h along q(t) = Σ q^(k) t^k / k!, shape (m, 5, n)."""
-        rows = jet[0].shape[0]
-        out = np.empty((rows, 5, self.n))
-        m = len(jet)
-        for r, node in enumerate(_NODES):
-            t = (node * h)[:, None]
-            # q^(i)(t) = Σ_{k≥i} q^(k) t^(k-i)/(k-i)!
-            derivs = []
-            for i in range(3):
-                acc = np.zeros((rows, self.n))
-                for k in range(i, m):
-                    acc = acc + jet[k] * t ** (k - i) / math.factorial(k - i)
-                derivs.append(acc)
-            out[:, r] = self._torques(*derivs)
-        return out
+        return self.dynamics.mass_matrix(np.asarray(q, dtype=float).reshape(1, self.n))[0]
 
     def evaluate(
         self, q: np.ndarray, dq: np.ndarray, theta: np.ndarray, dtheta: np.ndarray
@@ -527,38 +476,30 @@ class ChainJet:
         """:meth:`evaluate` at m states at once: (m, n) arrays in; every field of the result has
         a leading m (jet (m, r, n), alpha (m, n), beta and mass_matrix (m, n, n)).
 
-        The MuJoCo calls (mj_inverse, mj_fullM) run row by row; the arithmetic is vectorised,
-        and each row's numbers are those of :meth:`evaluate` on that row alone.
+        M q'' = Uc - T(q, q', 0) gives q''. With D > 0: M q''' = K (θ' - q') + D (θ'' - q'')
+        - T1, T1 the derivative of T along the jet with q''' = 0 (the M q''' part of dT/dt moved
+        left). With D = 0: q''' = M⁻¹ (K (θ' - q') - T1) and M q'''' = K (θ'' - q'') - T2, T2
+        the second derivative with q'''' = 0. θ'' = (G V - Bm θ' - f2(θ') - Uc) / J. A fixed
+        number of numpy operations whatever m is; each row's numbers are those of
+        :meth:`evaluate` on that row alone.
         """
-        rows, n = q.shape
-        mass = np.empty((rows, n, n))
-        bias = np.empty((rows, n))
-        zero = np.zeros(n)
-        ix = np.ix_(self._lv, self._lv)
-        for i in range(rows):
-            # M(q) from the mj_inverse call of the bias torque (qM depends on q only).
-            bias[i] = self.link_torque(q[i], dq[i], zero)
-            self._mj.mj_fullM(self.model, self.data, self._full)
-            mass[i] = self._full[ix]
+        pt = self.dynamics.at(q, dq)
+        mass = pt.mass_matrix
+        inv = np.linalg.inv(mass)  # one inverse serves every solve below
         uc = self.k * (theta - q) + self.d * (dtheta - dq)
-        q2 = solve_stacked(mass, uc - bias)
+        q2 = _apply(inv, uc - pt.bias)
         f2 = f2_friction(dtheta, *self._fr)
         th2_0 = (-self.bm * dtheta - f2 - uc) / self.j  # θ'' at V = 0
-        dth2_dv = self.g / self.j
-        jet2 = [q, dq, q2]
-        h = self._h(jet2)
-        t1 = _D1 @ self._along(jet2, h) / h[:, None]  # dT/dt with q''' = 0
+        t1 = pt.torque_rate(q2)  # dT/dt with q''' = 0
+        w = self.k * (dtheta - dq)
+        beta = inv * self._beta_diag
         if self.order == 3:
-            alpha = solve_stacked(mass, self.k * (dtheta - dq) + self.d * (th2_0 - q2) - t1)
-            beta = np.linalg.solve(mass, np.broadcast_to(np.diag(self.d * dth2_dv), mass.shape))
-            return ChainJetEvaluation(3, np.stack(jet2, axis=1), alpha, beta, mass)
-        q3 = solve_stacked(mass, self.k * (dtheta - dq) - t1)
-        jet3 = [q, dq, q2, q3]
-        h = self._h(jet3)
-        t2 = _D2 @ self._along(jet3, h) / (h * h)[:, None]  # d²T/dt² with q'''' = 0
-        alpha = solve_stacked(mass, self.k * (th2_0 - q2) - t2)
-        beta = np.linalg.solve(mass, np.broadcast_to(np.diag(self.k * dth2_dv), mass.shape))
-        return ChainJetEvaluation(4, np.stack(jet3, axis=1), alpha, beta, mass)
+            alpha = _apply(inv, w + self.d * (th2_0 - q2) - t1)
+            return ChainJetEvaluation(3, np.stack((q, dq, q2), axis=1), alpha, beta, mass)
+        q3 = _apply(inv, w - t1)
+        t2 = pt.torque_accel(q2, q3)  # d²T/dt² with q'''' = 0
+        alpha = _apply(inv, self.k * (th2_0 - q2) - t2)
+        return ChainJetEvaluation(4, np.stack((q, dq, q2, q3), axis=1), alpha, beta, mass)
 
     def static_theta(self, q: np.ndarray) -> np.ndarray:
         """θ holding the chain at rest at q: q + K⁻¹ T(q, 0, 0)."""
