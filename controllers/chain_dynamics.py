@@ -248,13 +248,14 @@ class ChainPoint:
     def __init__(self, dyn: ChainDynamics, q: np.ndarray, dq: np.ndarray) -> None:
         self.dyn = dyn
         self.dq = dq
-        sp, cp = np.sin(np.cumsum(q, axis=-1)), np.cos(np.cumsum(q, axis=-1))
+        phi = q.cumsum(-1)
+        sp, cp = np.sin(phi), np.cos(phi)
         self._sp, self._cp = sp, cp
         sa, ca, sb, cb = sp[:, :, None], cp[:, :, None], sp[:, None, :], cp[:, None, :]
         cc = dyn.inertia * (ca * cb + sa * sb)  # C ∘ cos(φ_a − φ_b)
         cs = dyn.inertia * (sa * cb - ca * sb)  # C ∘ sin(φ_a − φ_b)
         self._cc, self._cs = cc, cs
-        om = np.cumsum(dq, axis=-1)  # φ'
+        om = dq.cumsum(-1)  # φ'
         self._om = om
         self._om2 = om * om
         self.mass_matrix = _rcs(_rcs(cc, -1), -2)
@@ -268,7 +269,7 @@ class ChainPoint:
         −Δ sin and Δ cos; h' = Σ_b [Δ (−C sin φ_b'' + C cos φ_b'²) + 2 C sin φ_b' φ_b''] +
         G cos φ φ'; T' = Sᵀ h' + fv q''.
         """
-        om, al = self._om, np.cumsum(ddq, axis=-1)
+        om, al = self._om, ddq.cumsum(-1)
         self._al = al
         self._dlt = om[:, :, None] - om[:, None, :]
         inner = self._dlt * (self._cc * self._om2[:, None, :] - self._cs * al[:, None, :])
@@ -285,7 +286,7 @@ class ChainPoint:
         φ''²; of sin φ: −½ sin φ φ'² + ½ cos φ φ''.
         """
         om, al, d1 = self._om, self._al, self._dlt
-        je = np.cumsum(dddq, axis=-1)  # φ'''
+        je = dddq.cumsum(-1)  # φ'''
         cc, cs = self._cc, self._cs
         d2 = 0.5 * (al[:, :, None] - al[:, None, :])
         hd = 0.5 * d1 * d1
@@ -303,5 +304,5 @@ class ChainPoint:
 def _rcs(x: np.ndarray, axis: int) -> np.ndarray:
     """:func:`rev_cumsum` by slicing (the hot path: no axis normalisation)."""
     if axis == -1:
-        return np.cumsum(x[..., ::-1], axis=-1)[..., ::-1]
-    return np.cumsum(x[..., ::-1, :], axis=-2)[..., ::-1, :]
+        return x[..., ::-1].cumsum(-1)[..., ::-1]
+    return x[..., ::-1, :].cumsum(-2)[..., ::-1, :]

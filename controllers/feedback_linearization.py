@@ -449,6 +449,8 @@ class ChainJet:
         self.bm = np.array([m.damping_total for m in nominal.motors])
         self.g = np.array([m.gain for m in nominal.motors])
         self._fr = _friction_arrays(nominal)
+        fc, mk, fa, fb = self._fr
+        self._f2 = (fc, mk, 1.0 - mk, fa, fb)
         # β = M⁻¹ diag(b): b = D G / J (D > 0) or K G / J (D = 0), (n,)
         self._beta_diag = (self.d if self.order == 3 else self.k) * self.g / self.j
 
@@ -488,7 +490,9 @@ class ChainJet:
         inv = np.linalg.inv(mass)  # one inverse serves every solve below
         uc = self.k * (theta - q) + self.d * (dtheta - dq)
         q2 = _apply(inv, uc - pt.bias)
-        f2 = f2_friction(dtheta, *self._fr)
+        fc, mk, mk1, fa, fb = self._f2  # f2(θ') of eq. 9, the terms of feeny_moon
+        e = np.exp(-np.abs(fb * dtheta))
+        f2 = fc * (mk + mk1 * (2.0 * e / (1.0 + e * e))) * np.tanh(fa * dtheta)
         th2_0 = (-self.bm * dtheta - f2 - uc) / self.j  # θ'' at V = 0
         t1 = pt.torque_rate(q2)  # dT/dt with q''' = 0
         w = self.k * (dtheta - dq)
