@@ -205,3 +205,37 @@ def test_one_link_is_the_closed_form() -> None:
     np.testing.assert_allclose(pt.bias, mgl * np.sin(q) + lk.viscous * dq, rtol=1e-13)
     rate = mgl * np.cos(q) * dq + lk.viscous * ddq
     np.testing.assert_allclose(pt.torque_rate(ddq), rate, rtol=1e-13, atol=1e-13)
+
+
+def _nlink_monte_carlo(controller: dict, links: int) -> list:
+    from fjr_mj.scenario import expand, parse_scenario
+
+    data = {
+        "name": "nlink_mc_bits",
+        "model": {"links": links, "preset": "paper_sec6"},
+        "controllers": [controller],
+        "reference": {"type": "step", "target_deg": [[40.0, 20.0, 10.0][:links]]},
+        "duration_s": 0.15,
+        "monte_carlo": {"samples": 3, "seed": 7},
+    }
+    return expand(parse_scenario(data, source="<test>"))
+
+
+@pytest.mark.parametrize(
+    ("controller", "links"),
+    [({"type": "fl"}, 3), ({"type": "fl_hinf"}, 2)],
+    ids=["fl_3_links", "fl_hinf_2_links"],
+)
+def test_nlink_monte_carlo_rows_are_the_runs_alone_bit_for_bit(controller: dict, links: int):
+    """A batched n-link Monte Carlo (one controller over the 3 perturbed plants' rows) gives
+    each run exactly what it gives alone (run_one, a batch of one)."""
+    from fjr_mj.sweep import ARRAY_NAMES, run_batch, run_one
+
+    specs = _nlink_monte_carlo(controller, links)
+    batch = run_batch(specs, nthread=1)
+    assert len({s.plant for s in specs}) == 3  # the samples are different plants
+    for spec, got in zip(specs, batch, strict=True):
+        alone = run_one(spec)
+        assert got.status == alone.status == "completed"
+        for name in ARRAY_NAMES:
+            np.testing.assert_array_equal(getattr(got.result, name), getattr(alone.result, name))
