@@ -1,11 +1,12 @@
-"""``fjr-mj bench`` and ``fjr-mj bench sweep``: what the closed loop costs over bare MuJoCo.
+"""``fjr-mj bench`` (``sweep``, ``nlink``): what the closed loop costs over bare MuJoCo.
 
 Every figure is a ratio of two timings taken in the same process run, best of a few
 interleaved repetitions, so that a slow spell of a shared machine hits both sides alike;
 nothing here asserts a time, the targets are printed beside the figures. :func:`measure`: one
 closed loop against bare ``mj_step``; :func:`measure_sweep`: batched Monte Carlo sweeps
 against serial and batched bare stepping; :func:`measure_memory` (each size in a fresh
-process, :func:`memory_probe`) and :func:`measure_executors`. What each case runs:
+process, :func:`memory_probe`) and :func:`measure_executors`; :func:`measure_nlink`: the n-link
+``fl`` and ``fl_hinf`` laws, single runs and Monte Carlos. What each case runs:
 docs/design.md, section 'Benchmarks'.
 """
 
@@ -29,6 +30,8 @@ __all__ = [
     "measure_executors",
     "main",
     "main_sweep",
+    "measure_nlink",
+    "main_nlink",
 ]
 
 _PD = {"type": "pd", "kp": 40.0, "kd": 20.0}
@@ -366,4 +369,190 @@ def main_sweep(quick: bool = False) -> int:
     print(f"pd Monte Carlo, {n_ex} runs x {d_ex:g} s, npz and summary written, runs/s:")
     for label, rate in rates.items():
         print(f"  {label:36s}{rate:9.1f}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------
+# fjr-mj bench nlink: the n-link feedback-linearizing laws
+
+#: Targets printed beside the n-link figures (ratio to bare serial mj_step per physics step),
+#: keyed by (law, links, "single" or "monte_carlo"); the pairs without one are printed bare.
+NLINK_TARGETS = {
+    ("fl_hinf", 2, "monte_carlo"): 2.0,
+    ("fl", 7, "monte_carlo"): 3.0,
+    ("fl_hinf", 2, "single"): 10.0,
+}
+#: Step targets of the n-link cases, degrees for links 1..7 (each link half the one before).
+_NLINK_TARGET_DEG = (60.0, 30.0, 15.0, 10.0, 10.0, 5.0, 5.0)
+
+
+def _nlink_scenario(law: str, links: int, samples: int, duration_s: float) -> Any:
+    from fjr_mj.scenario import parse_scenario
+
+    data: dict[str, Any] = {
+        "name": f"bench_nlink_{law}_{links}",
+        "model": {"links": links, "preset": "paper_sec6"},
+        "controllers": [{"type": law}],
+        "reference": {"type": "step", "target_deg": [list(_NLINK_TARGET_DEG[:links])]},
+        "duration_s": duration_s,
+    }
+    if samples > 1:
+        data["monte_carlo"] = {"samples": samples, "seed": 1}
+    return parse_scenario(data, source="<bench nlink>")
+
+
+def _bare_serial_per_step(links: int, runs: int, steps: int) -> float:
+    """Seconds per physics step of bare serial mj_step over ``runs`` runs of ``steps`` steps of
+    the nominal ``links``-link model (RK4, 0.5 ms)."""
+    import mujoco
+
+    from fjr_mj.model import build_model
+    from fjr_mj.params import preset
+
+    model = build_model(preset("paper_sec6", links), timestep_s=0.0005)
+    data = mujoco.MjData(model)
+
+    def go() -> None:
+        for _ in range(runs):
+            mujoco.mj_resetData(model, data)
+            mujoco.mj_step(model, data, nstep=steps)
+
+    return _best(go, 1) / (runs * steps)
+
+
+def _nlink_single(law: str, links: int, duration_s: float, repeat: int) -> dict[str, float]:
+    """One closed loop (Simulator.run) against bare stepping of the same model, interleaved,
+    best of ``repeat`` each; the controller's design is built before the timing."""
+    import numpy as np
+
+    from fjr_mj.controllers.registry import build_controller
+    from fjr_mj.params import preset
+    from fjr_mj.reference import StepReference
+    from fjr_mj.simulator import Simulator
+
+    plant = preset("paper_sec6", links)
+    sim = Simulator(plant, timestep_s=0.0005, control_dt_s=0.001, integrator="RK4")
+    ctrl = build_controller(law, plant, 0.001, {})
+    ref = StepReference(tuple(np.radians(_NLINK_TARGET_DEG[:links])))
+    sim.run(ctrl, ref, duration_s=0.01)  # designs, caches, first calls
+    steps = round(duration_s / sim.control_dt_s) * sim.steps_per_control
+    closed = bare = float("inf")
+    for _ in range(repeat):
+        closed = min(closed, _best(lambda: sim.run(ctrl, ref, duration_s=duration_s), 1))
+        bare = min(bare, _bare_serial_per_step(links, 1, steps) * steps)
+    return {"closed_s": closed, "bare_s": bare, "steps": steps, "ratio": closed / bare}
+
+
+def _nlink_monte_carlo(law: str, links: int, samples: int, duration_s: float) -> dict[str, Any]:
+    """A ``samples``-run Monte Carlo through fjr-mj run's code path (run_scenario, outcomes
+    held in memory, the default workers), per physics step: the time of a short and of a full
+    run, their difference over the difference of their physics steps (start-up subtracted:
+    processes, imports, the controller's design; a run that diverges counts the steps it
+    took), against bare serial stepping of the same model timed just before and after (an
+    eighth of the runs each, the mean)."""
+    from fjr_mj.simulator import steps_per_control
+    from fjr_mj.sweep import run_scenario
+
+    k = steps_per_control(0.0005, 0.001)
+    short_s = min(0.05, duration_s / 4)
+    scn = _nlink_scenario(law, links, samples, duration_s)
+
+    def run(d: float) -> tuple[float, int, int]:
+        """(seconds, physics steps taken, runs not completed)."""
+        box: list[Any] = []
+        t = _best(lambda: box.append(run_scenario(scn, duration_s=d, recording=False,
+                                                  progress=False)), 1)  # fmt: skip
+        outs = box[-1]
+        steps = sum(k * len(o.result.t) for o in outs if o.result is not None)
+        return t, steps, sum(o.status != "completed" for o in outs)
+
+    run(short_s)  # warm: worker imports, caches
+    probe_runs = max(1, samples // 8)
+    full_steps = round(duration_s / 0.001) * k
+    before = _bare_serial_per_step(links, probe_runs, full_steps)
+    (t_short, n_short, _), (t_full, n_full, failed) = run(short_s), run(duration_s)
+    after = _bare_serial_per_step(links, probe_runs, full_steps)
+    per_step = (t_full - t_short) / max(n_full - n_short, 1)
+    bare = 0.5 * (before + after)
+    return {
+        "full_s": t_full,
+        "short_s": t_short,
+        "failed": failed,
+        "per_step_us": per_step * 1e6,
+        "bare_us": bare * 1e6,
+        "ratio": per_step / bare,
+    }
+
+
+def measure_nlink(
+    *,
+    samples: int = 256,
+    duration_s: float = 1.0,
+    single_duration_s: float = 2.0,
+    repeat: int = 3,
+    cases: tuple[tuple[str, int], ...] = (("fl", 2), ("fl_hinf", 2), ("fl", 7), ("fl_hinf", 7)),
+) -> dict[str, Any]:
+    """The n-link figures: per (law, links) one closed loop and one Monte Carlo against bare
+    serial mj_step of the same model, per physics step (docs/design.md, section
+    'Benchmarks')."""
+    rows = []
+    for law, links in cases:
+        single = _nlink_single(law, links, single_duration_s, repeat)
+        mc = _nlink_monte_carlo(law, links, samples, duration_s)
+        rows.append({"law": law, "links": links, "single": single, "monte_carlo": mc})
+    return {
+        "samples": samples,
+        "duration_s": duration_s,
+        "single_duration_s": single_duration_s,
+        "cpu_count": usable_cpus(),
+        "rows": rows,
+    }
+
+
+def _target_text(law: str, links: int, kind: str) -> str:
+    target = NLINK_TARGETS.get((law, links, kind))
+    return "" if target is None else f"  (target <= {target:g}x)"
+
+
+def main_nlink(quick: bool = False) -> int:
+    """Print the figures of :func:`measure_nlink` (``quick``: 16 runs of 0.2 s, single runs of
+    0.5 s, one repetition; a smoke check, not the targets')."""
+    if quick:
+        r = measure_nlink(samples=16, duration_s=0.2, single_duration_s=0.5, repeat=1)
+        print("bench nlink --quick: a smoke check of the benchmark; the figures are not targets")
+    else:
+        r = measure_nlink()
+    print(
+        f"n-link feedback linearization (paper_sec6 on every joint, step to "
+        f"{_NLINK_TARGET_DEG[0]:g}/{_NLINK_TARGET_DEG[1]:g}/... deg), {r['cpu_count']} CPUs, "
+        "per physics step (RK4, 0.5 ms; control 1 ms) against bare serial mj_step of the same "
+        "model:"
+    )
+    print(
+        f"  single run of {r['single_duration_s']:g} s (Simulator.run, best of the repeats, "
+        "bare stepping interleaved):"
+    )
+    print(f"  {'law':10s}{'links':>6s}{'closed s':>10s}{'bare s':>9s}{'vs bare':>9s}")
+    for row in r["rows"]:
+        s = row["single"]
+        print(
+            f"  {row['law']:10s}{row['links']:6d}{s['closed_s']:10.3f}{s['bare_s']:9.4f}"
+            f"{s['ratio']:8.2f}x" + _target_text(row["law"], row["links"], "single")
+        )
+    print(
+        f"  Monte Carlo of {r['samples']} runs x {r['duration_s']:g} s (run_scenario, default "
+        "workers; start-up subtracted: a short run's time taken off; bare serial timed just "
+        "before and after):"
+    )
+    print(
+        f"  {'law':10s}{'links':>6s}{'total s':>10s}{'us/step':>9s}{'bare us':>9s}{'vs bare':>9s}"
+    )
+    for row in r["rows"]:
+        m = row["monte_carlo"]
+        print(
+            f"  {row['law']:10s}{row['links']:6d}{m['full_s']:10.2f}{m['per_step_us']:9.2f}"
+            f"{m['bare_us']:9.2f}{m['ratio']:8.2f}x"
+            + _target_text(row["law"], row["links"], "monte_carlo")
+            + (f"  ({m['failed']} of {r['samples']} runs diverged)" if m["failed"] else "")
+        )
     return 0

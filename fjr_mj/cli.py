@@ -138,9 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
         "which",
         nargs="?",
         default=None,
-        choices=["hji", "sweep"],
+        choices=["hji", "sweep", "nlink"],
         help="'hji': the Taylor-series HJI solver benchmark (fjr_mj.bench_hji); 'sweep': "
-        "batched Monte Carlo sweeps against bare MuJoCo stepping (fjr_mj.bench)",
+        "batched Monte Carlo sweeps against bare MuJoCo stepping (fjr_mj.bench); 'nlink': "
+        "the n-link fl and fl_hinf laws, single runs and Monte Carlos (fjr_mj.bench)",
     )
     b.add_argument("--quick", action="store_true", help="shorter runs (rough figures)")
 
@@ -524,6 +525,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.which == "sweep":
         return bench.main_sweep(quick=args.quick)
+    if args.which == "nlink":
+        return bench.main_nlink(quick=args.quick)
     return bench.main(quick=args.quick)
 
 
