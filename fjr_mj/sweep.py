@@ -248,7 +248,9 @@ def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[R
                 results = None
         if results is not None:
             wall = (time.perf_counter() - t0) / len(live)
-            infos = {id(c): _jsonable(c.info()) for c in controllers}
+            # once per distinct controller, not per run (an fl_hinf info bisects Riccati
+            # solves: ~0.1 s, more than a short run's stepping)
+            infos = {id(c): _jsonable(c.info()) for c in {id(c): c for c in controllers}.values()}
             for i, spec, ctrl, res in zip(live, run_specs, controllers, results, strict=True):
                 out[i] = _outcome(spec, res, infos[id(ctrl)], wall)
     return out  # type: ignore[return-value]
