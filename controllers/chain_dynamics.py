@@ -251,16 +251,17 @@ class ChainPoint:
         phi = q.cumsum(-1)
         sp, cp = np.sin(phi), np.cos(phi)
         self._sp, self._cp = sp, cp
-        sa, ca, sb, cb = sp[:, :, None], cp[:, :, None], sp[:, None, :], cp[:, None, :]
-        cc = dyn.inertia * (ca * cb + sa * sb)  # C ∘ cos(φ_a − φ_b)
-        cs = dyn.inertia * (sa * cb - ca * sb)  # C ∘ sin(φ_a − φ_b)
+        diff = phi[:, :, None] - phi[:, None, :]  # φ_a − φ_b
+        cc = dyn.inertia * np.cos(diff)  # C ∘ cos(φ_a − φ_b)
+        cs = dyn.inertia * np.sin(diff)  # C ∘ sin(φ_a − φ_b)
         self._cc, self._cs = cc, cs
         om = dq.cumsum(-1)  # φ'
         self._om = om
         self._om2 = om * om
-        self.mass_matrix = _rcs(_rcs(cc, -1), -2)
-        h0 = (cs * self._om2[:, None, :]).sum(axis=-1) + dyn.gravity * sp
-        self.bias = _rcs(h0, -1) + dyn.viscous * dq
+        # Sᵀ H S: sums over a ≥ i and b ≥ k, two cumulative sums of the reversed H
+        self.mass_matrix = cc[:, ::-1, ::-1].cumsum(-1).cumsum(-2)[:, ::-1, ::-1]
+        h0 = _add(cs * self._om2[:, None, :], axis=-1) + dyn.gravity * sp
+        self.bias = h0[:, ::-1].cumsum(-1)[:, ::-1] + dyn.viscous * dq
 
     def torque_rate(self, ddq: np.ndarray) -> np.ndarray:
         """dT/dt along the jet (q, q', q'') with q''' = 0, N m/s, (m, n).
@@ -274,7 +275,7 @@ class ChainPoint:
         self._dlt = om[:, :, None] - om[:, None, :]
         inner = self._dlt * (self._cc * self._om2[:, None, :] - self._cs * al[:, None, :])
         inner += self._cs * (2.0 * om * al)[:, None, :]
-        h1 = inner.sum(axis=-1) + self.dyn.gravity * self._cp * om
+        h1 = _add(inner, axis=-1) + self.dyn.gravity * self._cp * om
         return _rcs(h1, -1) + self.dyn.viscous * ddq
 
     def torque_accel(self, ddq: np.ndarray, dddq: np.ndarray) -> np.ndarray:
@@ -297,8 +298,12 @@ class ChainPoint:
         inner += (d1 * cc) * (2.0 * om * al)[:, None, :]  # C ∘ (degree 1 of sin) (φ'²)_1
         inner += cs * (om * je + al * al)[:, None, :]
         sin2 = 0.5 * (self._cp * al - self._sp * self._om2)
-        h2 = inner.sum(axis=-1) + self.dyn.gravity * sin2
+        h2 = _add(inner, axis=-1) + self.dyn.gravity * sin2
         return 2.0 * (_rcs(h2, -1) + 0.5 * self.dyn.viscous * dddq)
+
+
+#: np.add.reduce: the sum along one axis without the ndarray.sum wrapper
+_add = np.add.reduce
 
 
 def _rcs(x: np.ndarray, axis: int) -> np.ndarray:

@@ -412,7 +412,31 @@ def solve_stacked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _apply(a: np.ndarray, x: np.ndarray) -> np.ndarray:
     """a x for stacks a (m, n, n), x (m, n): elementwise products summed along the last axis,
     so that each row's sum runs in one order whatever m is (a BLAS product blocks by m)."""
-    return (a * x[:, None, :]).sum(axis=-1)
+    return np.add.reduce(a * x[:, None, :], axis=-1)
+
+
+def _inverse(a: np.ndarray) -> np.ndarray:
+    """a⁻¹ of a stack (m, n, n): the adjugate over the determinant for n ≤ 2 (elementwise, a
+    few operations), LAPACK per matrix above (a symmetric positive M here: no pivot issue)."""
+    n = a.shape[-1]
+    if n == 1:
+        return 1.0 / a
+    if n == 2:
+        a00, a01, a10, a11 = a[:, 0, 0], a[:, 0, 1], a[:, 1, 0], a[:, 1, 1]
+        out = np.empty_like(a)
+        det = a00 * a11 - a01 * a10
+        out[:, 0, 0], out[:, 1, 1] = a11 / det, a00 / det
+        out[:, 0, 1], out[:, 1, 0] = -a01 / det, -a10 / det
+        return out
+    return np.linalg.inv(a)
+
+
+def _rows(*rows: np.ndarray) -> np.ndarray:
+    """Stack (m, n) arrays into (m, len(rows), n) (np.stack without its wrapper's cost)."""
+    out = np.empty((rows[0].shape[0], len(rows), rows[0].shape[1]))
+    for i, r in enumerate(rows):
+        out[:, i] = r
+    return out
 
 
 class ChainJet:
@@ -450,7 +474,10 @@ class ChainJet:
         self.g = np.array([m.gain for m in nominal.motors])
         self._fr = _friction_arrays(nominal)
         fc, mk, fa, fb = self._fr
-        self._f2 = (fc, mk, 1.0 - mk, fa, fb)
+        # f2(θ') = fc (mk + (1 - mk) sech(fb θ')) tanh(fa θ') (eq. 9), sech(x) = 2 e / (1 + e²)
+        # with e = exp(-|x|) (no overflow): the factors, fb ≥ 0
+        self._f2 = (fc, mk, 2.0 * (1.0 - mk), fa, -fb)
+        self._nbm_j, self._inv_j = -self.bm / self.j, 1.0 / self.j
         # β = M⁻¹ diag(b): b = D G / J (D > 0) or K G / J (D = 0), (n,)
         self._beta_diag = (self.d if self.order == 3 else self.k) * self.g / self.j
 
@@ -487,23 +514,24 @@ class ChainJet:
         """
         pt = self.dynamics.at(q, dq)
         mass = pt.mass_matrix
-        inv = np.linalg.inv(mass)  # one inverse serves every solve below
-        uc = self.k * (theta - q) + self.d * (dtheta - dq)
+        inv = _inverse(mass)  # one inverse serves every solve below
+        rel = dtheta - dq
+        uc = self.k * (theta - q) + self.d * rel
         q2 = _apply(inv, uc - pt.bias)
-        fc, mk, mk1, fa, fb = self._f2  # f2(θ') of eq. 9, the terms of feeny_moon
-        e = np.exp(-np.abs(fb * dtheta))
-        f2 = fc * (mk + mk1 * (2.0 * e / (1.0 + e * e))) * np.tanh(fa * dtheta)
-        th2_0 = (-self.bm * dtheta - f2 - uc) / self.j  # θ'' at V = 0
+        fc, mk, mk2, fa, nfb = self._f2
+        e = np.exp(np.abs(dtheta) * nfb)
+        f2 = fc * (mk + mk2 * e / (1.0 + e * e)) * np.tanh(fa * dtheta)
+        th2_0 = self._nbm_j * dtheta - (f2 + uc) * self._inv_j  # θ'' at V = 0
         t1 = pt.torque_rate(q2)  # dT/dt with q''' = 0
-        w = self.k * (dtheta - dq)
+        w = self.k * rel
         beta = inv * self._beta_diag
         if self.order == 3:
             alpha = _apply(inv, w + self.d * (th2_0 - q2) - t1)
-            return ChainJetEvaluation(3, np.stack((q, dq, q2), axis=1), alpha, beta, mass)
+            return ChainJetEvaluation(3, _rows(q, dq, q2), alpha, beta, mass)
         q3 = _apply(inv, w - t1)
         t2 = pt.torque_accel(q2, q3)  # d²T/dt² with q'''' = 0
         alpha = _apply(inv, self.k * (th2_0 - q2) - t2)
-        return ChainJetEvaluation(4, np.stack((q, dq, q2, q3), axis=1), alpha, beta, mass)
+        return ChainJetEvaluation(4, _rows(q, dq, q2, q3), alpha, beta, mass)
 
     def static_theta(self, q: np.ndarray) -> np.ndarray:
         """θ holding the chain at rest at q: q + K⁻¹ T(q, 0, 0)."""
