@@ -251,16 +251,18 @@ class ChainPoint:
         phi = q.cumsum(-1)
         sp, cp = np.sin(phi), np.cos(phi)
         self._sp, self._cp = sp, cp
-        diff = phi[:, :, None] - phi[:, None, :]  # φ_a − φ_b
-        cc = dyn.inertia * np.cos(diff)  # C ∘ cos(φ_a − φ_b)
-        cs = dyn.inertia * np.sin(diff)  # C ∘ sin(φ_a − φ_b)
+        # cos and sin of φ_a − φ_b from those of the angles (products: a few ns per entry,
+        # against ~20 ns for a sine)
+        sa, ca, sb, cb = sp[:, :, None], cp[:, :, None], sp[:, None, :], cp[:, None, :]
+        cc = dyn.inertia * (ca * cb + sa * sb)  # C ∘ cos(φ_a − φ_b)
+        cs = dyn.inertia * (sa * cb - ca * sb)  # C ∘ sin(φ_a − φ_b)
         self._cc, self._cs = cc, cs
         om = dq.cumsum(-1)  # φ'
         self._om = om
         self._om2 = om * om
-        # Sᵀ H S: sums over a ≥ i and b ≥ k, two cumulative sums of the reversed H
-        self.mass_matrix = cc[:, ::-1, ::-1].cumsum(-1).cumsum(-2)[:, ::-1, ::-1]
-        h0 = _add(cs * self._om2[:, None, :], axis=-1) + dyn.gravity * sp
+        # Sᵀ H S: sums over a ≥ i and b ≥ k
+        self.mass_matrix = _rcs_rows(_rcs_last(cc))
+        h0 = _sum_last(cs * self._om2[:, None, :]) + dyn.gravity * sp
         self.bias = h0[:, ::-1].cumsum(-1)[:, ::-1] + dyn.viscous * dq
 
     def torque_rate(self, ddq: np.ndarray) -> np.ndarray:
@@ -275,7 +277,7 @@ class ChainPoint:
         self._dlt = om[:, :, None] - om[:, None, :]
         inner = self._dlt * (self._cc * self._om2[:, None, :] - self._cs * al[:, None, :])
         inner += self._cs * (2.0 * om * al)[:, None, :]
-        h1 = _add(inner, axis=-1) + self.dyn.gravity * self._cp * om
+        h1 = _sum_last(inner) + self.dyn.gravity * self._cp * om
         return _rcs(h1, -1) + self.dyn.viscous * ddq
 
     def torque_accel(self, ddq: np.ndarray, dddq: np.ndarray) -> np.ndarray:
@@ -298,12 +300,37 @@ class ChainPoint:
         inner += (d1 * cc) * (2.0 * om * al)[:, None, :]  # C ∘ (degree 1 of sin) (φ'²)_1
         inner += cs * (om * je + al * al)[:, None, :]
         sin2 = 0.5 * (self._cp * al - self._sp * self._om2)
-        h2 = _add(inner, axis=-1) + self.dyn.gravity * sin2
+        h2 = _sum_last(inner) + self.dyn.gravity * sin2
         return 2.0 * (_rcs(h2, -1) + 0.5 * self.dyn.viscous * dddq)
 
 
-#: np.add.reduce: the sum along one axis without the ndarray.sum wrapper
-_add = np.add.reduce
+def _sum_last(x: np.ndarray) -> np.ndarray:
+    """Σ_b x[..., b]: n − 1 elementwise additions over the batch, in the order b = 0, 1, ...
+    (numpy's reduction along a short last axis costs ~40 ns per output)."""
+    acc = x[..., 0]
+    for b in range(1, x.shape[-1]):
+        acc = acc + x[..., b]
+    return acc
+
+
+def _rcs_last(x: np.ndarray) -> np.ndarray:
+    """y[..., i] = Σ_{k≥i} x[..., k] by n − 1 elementwise additions (see :func:`_sum_last`)."""
+    out = np.empty_like(x)
+    n = x.shape[-1]
+    out[..., n - 1] = x[..., n - 1]
+    for i in range(n - 2, -1, -1):
+        np.add(out[..., i + 1], x[..., i], out=out[..., i])
+    return out
+
+
+def _rcs_rows(x: np.ndarray) -> np.ndarray:
+    """y[..., i, :] = Σ_{k≥i} x[..., k, :] (:func:`_rcs_last` along the second last axis)."""
+    out = np.empty_like(x)
+    n = x.shape[-2]
+    out[..., n - 1, :] = x[..., n - 1, :]
+    for i in range(n - 2, -1, -1):
+        np.add(out[..., i + 1, :], x[..., i, :], out=out[..., i, :])
+    return out
 
 
 def _rcs(x: np.ndarray, axis: int) -> np.ndarray:

@@ -410,9 +410,13 @@ def solve_stacked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _apply(a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """a x for stacks a (m, n, n), x (m, n): elementwise products summed along the last axis,
-    so that each row's sum runs in one order whatever m is (a BLAS product blocks by m)."""
-    return np.add.reduce(a * x[:, None, :], axis=-1)
+    """a x for stacks a (m, n, n), x (m, n): per column an elementwise product over the batch,
+    added in the order k = 0, 1, ..., so that each row's sum runs in one order whatever m is
+    (a BLAS product blocks by m; numpy's reduction along a short axis is slow)."""
+    acc = a[:, :, 0] * x[:, None, 0]
+    for k in range(1, x.shape[1]):
+        acc = acc + a[:, :, k] * x[:, None, k]
+    return acc
 
 
 def _inverse(a: np.ndarray) -> np.ndarray:
