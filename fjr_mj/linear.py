@@ -134,7 +134,9 @@ def closed_loop_statespace(
             return np.concatenate([acc[n : 2 * n], acc[3 * n :]])
 
         sol = so.root(rest, np.concatenate([x0[:n], x0[2 * n : 3 * n]]), tol=1e-13)
-        if not sol.success or np.max(np.abs(rest(sol.x))) > 1e-8:
+        # the residual decides: hybr may stop on "not making good progress" at round-off
+        # (~1e-14) short of its 1e-13 step tolerance, with the rest point found
+        if not np.max(np.abs(rest(sol.x))) <= 1e-8:
             raise FjrError(
                 f"closed_loop_statespace: no rest point of the closed loop near the set-point "
                 f"{np.degrees(r0).tolist()} deg ({sol.message})"
