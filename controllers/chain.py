@@ -104,7 +104,7 @@ def inertia_constants(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
     C = Σ_j m_j r_j r_jᵀ + diag(I_j − m_j lc_j²) (I_j about the joint, as in the MJCF), and
     potential gradient ∂U/∂φ_a = G_a sin φ_a,
     G_a = g Σ_j m_j r_ja. One link: C = I, G = m g lc (paper eq. 40). The rotor bodies'
-    1e-9 kg are left out (as in :class:`~fjr_mj.controllers.feedback_linearization.ChainJet`).
+    1e-9 kg are left out (:mod:`~fjr_mj.controllers.chain_dynamics` keeps them).
     """
     n = params.n_links
     r = np.zeros((n, n))
@@ -163,7 +163,7 @@ def link_torque_poly(
 ) -> list[Any]:
     """T(q, q', q'') = M(q) q'' + c(q, q') + g(q) + fv q', N m, as an (n,) list (exact series).
 
-    The polynomial twin of :meth:`ChainJet.link_torque` (which calls ``mj_inverse``).
+    The polynomial twin of :meth:`ChainJet.link_torque` (numpy, rotors included).
     """
     n = params.n_links
     m = mass_matrix_poly(params, q)
