@@ -405,7 +405,11 @@ class ChainJetEvaluation:
 
 
 def solve_stacked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x with a x = b for stacks a (m, n, n), b (m, n) (one LAPACK solve per row)."""
+    """x with a x = b for stacks a (m, n, n), b (m, n): for n ≤ 2 the adjugate's closed form,
+    elementwise over the batch (a LAPACK call costs more than the arithmetic at this size),
+    above one LAPACK solve per row; either way each row's bits do not depend on the others."""
+    if a.shape[-1] <= 2:
+        return _apply(_inverse(a), b)
     return np.linalg.solve(a, b[..., None])[..., 0]
 
 
