@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from fjr_mj import impact_study as _impact_study
+from fjr_mj import load_study as _load_study
 from fjr_mj import studies as _studies
 from fjr_mj.front import analyse_front, front_settings, plan_front
 from fjr_mj.front_compare import compare_at_equal_effort
@@ -47,7 +48,7 @@ from fjr_mj.report import (
     poles_zeros_hz,
     time_to_fraction,
 )
-from fjr_mj.sensitivity import flip_text, flips_for, knife_edge, pulse_flips
+from fjr_mj.sensitivity import flip_text, flips_for, knife_edge, load_flips, pulse_flips
 from fjr_mj.stats import clopper_pearson
 
 __all__ = [
@@ -82,6 +83,7 @@ PAPER_SCENARIOS: tuple[str, ...] = (
     "paper/fig11_motor_inertia",
     "paper/fig12_stiffness",
     "paper/monte_carlo_tolerances",
+    "paper/load_rejection",
 )
 #: The effort-performance fronts (scenarios with a ``front:`` key) the headline is computed
 #: from: the nominal steps, the impacts, the mismatched plants.
@@ -104,6 +106,7 @@ STUDIES: tuple[tuple[str, Callable[..., Any], Callable[..., Any], str], ...] = (
     ("gamma_study", _studies.gamma_study, _studies.plot_gamma_study, "γ"),
     ("impact_size", _impact_study.impact_size_study, _impact_study.plot_impact_size_study,
      "the impact's size"),
+    ("load_size", _load_study.load_study, _load_study.plot_load_study, "the load's size"),
 )  # fmt: skip
 
 #: "settled by t = 5 s" (Fig. 5) and "compensated at less than 5 s" (Fig. 8).
@@ -115,6 +118,8 @@ RESIDUAL_WINDOW_S = 1.0
 #: An error that still changes faster than this over that window is "still moving", never
 #: a "steady error", deg/s.
 MOVING_DEG_S = 0.1
+#: A constant load is "removed" when max |e| over the run's last window is within this, deg.
+LOAD_REMOVED_DEG = 0.1
 #: Impact recovery: |q − q_ref| stays below this after the impact, deg.
 IMPACT_BAND_DEG = 1.0
 #: Fig. 8 needs a settled loop when the impact hits: |q − q_ref| over the PRE_IMPACT_S before
@@ -941,6 +946,38 @@ def _robust(rs: RunSet, name: str) -> tuple[_Measure, str, str, str]:
     return m, text, HOLDS, "every point stays bounded and settles within the run"
 
 
+def _claim_load(rs: RunSet) -> tuple[_Measure, str, str, str]:
+    """Every law with an integral removes the scenario's constant load at each set-point:
+    max |e| over the run's last window within LOAD_REMOVED_DEG and no longer moving."""
+    m = _Measure()
+    parts, removed, kept = [], [], []
+    for lab in rs.controllers():
+        for r in rs.select(controller=lab):
+            if r.status != "completed" or r.metrics is None:
+                kept.append(f"`{lab}` at {r.target_deg:g}° ({r.status})")
+                continue
+            res, rate = _residual(r)
+            if res is None or rate is None:
+                raise _Missing(f"run {r.id}: no windowed residual")
+            tg = f"{r.target_deg:g}"
+            m.put(f"residual_max_deg_{lab}@{tg}", res, r)
+            m.put(f"residual_rate_deg_s_{lab}@{tg}", rate, r)
+            ok = res <= LOAD_REMOVED_DEG and rate <= MOVING_DEG_S
+            (removed if ok else kept).append(f"`{lab}` at {tg}°")
+            parts.append(f"`{lab}` {tg}°: {fmt(res)}°")
+    load = next((float(d["torque_Nm"]) for r in rs.runs for d in (r.meta or {}).get(
+        "disturbances", ()) if d.get("type") == "load"), None)  # fmt: skip
+    if load is not None:
+        m.put("load_Nm", load)
+    text = (f"max |error| over the run's last window under a constant "
+            f"{fmt(load) if load is not None else '?'} N m load: " + ", ".join(parts))
+    if not kept:
+        return m, text, HOLDS, "every law with an integral removes it at every set-point"
+    if removed:
+        return m, text, PARTLY, "removed by " + ", ".join(removed) + "; not by " + ", ".join(kept)
+    return m, text, FAILS, "no law removes it: " + ", ".join(kept)
+
+
 def _duration(r: RunData) -> float:
     """The run's length: from its arrays, else from its analysis.json entry (0 if unknown)."""
     if r.has_data:
@@ -986,6 +1023,8 @@ CLAIMS: tuple[tuple[str, str, str, str, _Evaluator], ...] = (
      lambda rs: _robust(rs, "joint stiffness ×0.8/×1/×1.2")),
     ("mc_tolerances", "added", "(not in the paper) robust to every Tables I–II tolerance at once",
      "monte_carlo_tolerances", lambda rs: _robust(rs, "the Monte Carlo samples")),
+    ("load_removed", "added", "(not in the paper) a constant load the 24 V drive can hold "
+     "(2 N m) is removed by every law with an integral", "load_rejection", _claim_load),
 )  # fmt: skip
 
 #: The scenario folders each claim is judged on (default: its own one only).
@@ -997,6 +1036,7 @@ CLAIM_SETTINGS: dict[str, tuple[str, ...]] = {
 CLAIM_STUDIES: dict[str, tuple[str, ...]] = {
     "fig5_settling": ("integrator_tradeoff", "gamma_study"),
     "fig5_overshoot": ("integrator_tradeoff",),
+    "load_removed": ("load_size",),
     "fig10_mass": ("integrator_tradeoff", "gamma_study"),
     "fig11_motor_inertia": ("integrator_tradeoff", "gamma_study"),
     "fig12_stiffness": ("integrator_tradeoff", "gamma_study"),
@@ -1182,6 +1222,9 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
             entries.append({"scenario": folder, "setting": label, **e})
         own = entries[0]
         flips = tuple(flips_for(key, own["measured"], own["verdict"], _RULE_CONSTANTS))
+        if key == "load_removed" and "load_Nm" in own["measured"]:
+            flips += tuple(load_flips(studies.get("load_size", {}).get("rows") or [],
+                                      used_nm=own["measured"]["load_Nm"]))
         if key.startswith("fig8") and own["measured"]:
             flips += tuple(pulse_flips(
                 key, studies.get("impact_size", {}).get("rows") or [], controller=PROPOSAL,

@@ -334,3 +334,25 @@ def pulse_flips(
     f = Flip("impact pulse torque (50 ms), N m", used_nm, lo, hi, at,
              beyond if at is not None else reported, at is not None and lo <= at <= hi)
     return [f.to_json()]
+
+
+def load_flips(rows: Sequence[Mapping[str, Any]], *, used_nm: float) -> list[dict[str, Any]]:
+    """The load claim's verdict over the load's size, from the rows of
+    :func:`fjr_mj.load_study.load_study`: at a load L, each (law, set-point) counts as
+    removing it when the study removed the largest load it tried at or below L; HOLDS when all
+    do, DOES NOT HOLD when none does. Range: the study's loads."""
+    if not rows:
+        return []
+    pairs = sorted({(r["controller"], r["target_deg"]) for r in rows})
+
+    def at(load: float) -> str:
+        ok = []
+        for lab, tg in pairs:
+            sel = [r for r in rows if r["controller"] == lab and r["target_deg"] == tg
+                   and r["load_Nm"] <= load]  # fmt: skip
+            ok.append(True if not sel else bool(max(sel, key=lambda r: r["load_Nm"])["removed"]))
+        return HOLDS if all(ok) else FAILS if not any(ok) else PARTLY
+
+    loads = [float(r["load_Nm"]) for r in rows]
+    f = _threshold("constant load, N m", used_nm, (min(loads), max(loads)), at, loads)
+    return [f.to_json()]
