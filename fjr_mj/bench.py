@@ -450,7 +450,7 @@ def _nlink_monte_carlo(law: str, links: int, samples: int, duration_s: float) ->
     took), against bare serial stepping of the same model timed just before and after (an
     eighth of the runs each, the mean)."""
     from fjr_mj.simulator import steps_per_control
-    from fjr_mj.sweep import run_scenario
+    from fjr_mj.workflow import run_scenario
 
     k = steps_per_control(0.0005, 0.001)
     short_s = min(0.05, duration_s / 4)

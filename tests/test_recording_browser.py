@@ -129,7 +129,7 @@ def test_a_recording_renders_in_the_web_viewer(tmp_path):
     import matplotlib.image
 
     from fjr_mj.scenario import parse_scenario
-    from fjr_mj.sweep import run_scenario
+    from fjr_mj.workflow import run_scenario
 
     data = {
         "name": "browser_check",
