@@ -7,19 +7,37 @@ loop run alongside the plant: :class:`NominalLoop` for one link, :class:`ChainLo
 |e_I| ≤ ``integral_limit`` and conditional integration under a nominal voltage limit
 (:class:`IntegralState`). The modes and the evidence behind the default: docs/design.md,
 section 'Integral action'.
+
+The baselines (``lqr``, ``pid``, ``fl``) use the same state; ``lqr`` on n links runs its linear
+design as the nominal loop (:class:`LinearLoop`). :func:`steady_integral` and
+:func:`drive_integral_limit` size the bound from the largest load the drive can hold
+(docs/design.md, section 'The integral sized by the drive').
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+import scipy.linalg as sla
 
 from fjr_mj.controllers.base import BatchMeasurement
 from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+from fjr_mj.errors import ParameterError
 from fjr_mj.params import RobotParams
 
-__all__ = ["INTEGRAL_MODES", "IntegralState", "NominalLoop", "ChainLoop", "voltage_limits"]
+__all__ = [
+    "INTEGRAL_MODES",
+    "IntegralState",
+    "NominalLoop",
+    "ChainLoop",
+    "LinearLoop",
+    "voltage_limits",
+    "steady_integral",
+    "drive_integral_limit",
+    "parse_integral_limit",
+]
 
 INTEGRAL_MODES = ("model", "error", "band")
 
@@ -39,14 +57,17 @@ class IntegralState:
     """e_I per row and joint: the rectangle rule at the control rate, with anti-windup.
 
     Args:
-        n: joints. limit: |e_I| bound, rad s. voltage_limit: (n,) per motor (inf: none).
+        n: joints. limit: |e_I| bound, rad s (a float; or an array broadcast to (nsim, n),
+            set on the attribute ``limit``, per row and joint). voltage_limit: (n,) per motor
+            (inf: none).
         band: (mode ``band``) integrate only while |integrand| < band, rad.
     """
 
     def __init__(
         self, n: int, limit: float, voltage_limit: np.ndarray, band: float = math.inf
     ) -> None:
-        self.n, self.limit, self.band = n, float(limit), float(band)
+        self.n, self.band = n, float(band)
+        self.limit: Any = float(limit)
         self.voltage_limit = np.asarray(voltage_limit, dtype=float).reshape(n)
         self.conditional = bool(np.isfinite(self.voltage_limit).any())
         self.reset_batch(1)
@@ -190,3 +211,93 @@ class ChainLoop:
     def hold(self, u: np.ndarray) -> None:
         """The chain input (nsim, n) held until the next call."""
         self._u = np.array(u, dtype=float)
+
+
+class LinearLoop:
+    """A linear design's closed loop x' = A x + B u, u = −K x, per row, the input held over each
+    control interval (advanced exactly: x ← Φ x + Γ u with [Φ Γ] the top rows of
+    expm([[A, B], [0, 0]] h)). The nominal loop of a law designed on the plant linearised at
+    rest (``lqr`` on n links): its state is the deviation from the set-point's equilibrium.
+    """
+
+    def __init__(self) -> None:
+        self._cache: dict[tuple[Any, float], tuple[np.ndarray, np.ndarray]] = {}
+        self.reset_batch(1)
+
+    def reset_batch(self, nsim: int) -> None:
+        self.state: np.ndarray | None = None  # (nsim, N)
+        self._t: float | None = None
+        self._u: np.ndarray | None = None
+        self._model: list[tuple[Any, Any, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def set_model(self, groups: list[tuple[Any, Any, np.ndarray, np.ndarray, np.ndarray]]) -> None:
+        """Per group of rows ``(rows, key, A, B, x_eq)``: the rows' linear model about the rest
+        point x_eq (N,) (key: a design id). The state is absolute: x' = A (x − x_eq) + B u."""
+        self._model = groups
+
+    def _discrete(self, key: Any, a: np.ndarray, b: np.ndarray, h: float) -> tuple[Any, Any]:
+        hit = self._cache.get((key, h))
+        if hit is None:
+            n, m = a.shape[0], b.shape[1]
+            big = np.zeros((n + m, n + m))
+            big[:n, :n], big[:n, n:] = a, b
+            e = sla.expm(big * h)
+            hit = (e[:n, :n].T.copy(), e[:n, n:].T.copy())  # transposed: rows @ Φᵀ
+            if len(self._cache) > 512:
+                self._cache.clear()
+            self._cache[(key, h)] = hit
+        return hit
+
+    def advance(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The loop's state (nsim, N) at time t (the measured state x at the first call)."""
+        if self.state is None or self._t is None or self._u is None:
+            self.state = np.array(x, dtype=float)
+        elif t > self._t:
+            h = t - self._t
+            new = np.empty_like(self.state)
+            for rows, key, a, b, x_eq in self._model:
+                phi_t, gam_t = self._discrete(key, a, b, h)
+                new[rows] = (self.state[rows] - x_eq) @ phi_t + self._u[rows] @ gam_t + x_eq
+            self.state = new
+        self._t = t
+        return self.state
+
+    def hold(self, u: np.ndarray) -> None:
+        """The input (nsim, m) held until the next call."""
+        self._u = np.array(u, dtype=float)
+
+
+def steady_integral(a_z: np.ndarray, b_z: np.ndarray, int_rows: Any) -> np.ndarray:
+    """The integral states that balance constant inputs at steady state: S with e_I* = S w.
+
+    For a stable closed loop z' = A_z z + B_z w (z holding the integral states at ``int_rows``),
+    a constant w gives the rest point z* = −A_z⁻¹ B_z w; S = (−A_z⁻¹ B_z)[int_rows], (n_I, n_w).
+    """
+    return -np.linalg.solve(a_z, b_z)[int_rows]
+
+
+def drive_integral_limit(
+    s_load: np.ndarray, gain: np.ndarray, v_cap: np.ndarray, v_hold: np.ndarray
+) -> np.ndarray:
+    """Per joint the |e_I| bound that lets every load the drive can hold be removed, rad s.
+
+    At rest on the target the motors carry gravity and the load: G V = g(q_d) − τ_ext
+    (per joint), so a drive of capacity V_cap holds a load on joint j up to
+    |τ_j| ≤ G_j (V_cap,j + |V_hold,j|) (the favourable sign; V_hold = g/G). With e_I* = S τ
+    (:func:`steady_integral` with τ as input) the bound is the largest |e_I,i| over that box:
+    Σ_j |S_ij| G_j (V_cap,j + |V_hold,j|).
+    """
+    tau_max = np.asarray(gain) * (np.asarray(v_cap) + np.abs(np.asarray(v_hold)))
+    return np.abs(np.asarray(s_load)) @ tau_max
+
+
+def parse_integral_limit(setting: str, value: Any) -> float | None:
+    """``integral_limit``: a positive number (rad s) or ``auto`` (None: sized by the drive)."""
+    if isinstance(value, str) and value == "auto":
+        return None
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or not math.isfinite(float(value)) or not float(value) > 0:
+        raise ParameterError(
+            f"{setting}: expected a positive number (rad s) or 'auto', got {value!r}"
+        )
+    return float(value)

@@ -4,12 +4,18 @@
 x = [q − q_d, q', θ − θ_d, θ'], u = V − V_hold (:func:`link_mass_matrix`: M(q_d) from the
 nominal MjModel for n > 1); :class:`LQRController` applies V = V_hold − K_lqr x, K_lqr from the
 continuous Riccati equation, re-designed (and cached) whenever the set-point changes;
-:class:`LQRSettings` holds the weights and ``friction_slope``. The linearization:
-docs/design.md, section 'The plant linearised at rest'.
+:class:`LQRSettings` holds the weights and ``friction_slope``. With ``integral`` (``model`` or
+``error``) the design is the LQR of the plant augmented with e_I' = q − q_d (weight
+``q_integral``), V = V_hold − K_x x − K_I e_I, and e_I integrates q − q̂ (``model``: q̂ the
+nominal closed loop V = V_hold − K_x x̂, as for the H∞ laws) or q − q_d (``error``); its bound
+``integral_limit: auto`` is sized by the largest load the drive can hold
+(:func:`~fjr_mj.controllers.integral.drive_integral_limit`). The linearization and the
+integral: docs/design.md, sections 'The plant linearised at rest' and 'Baselines'.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -28,11 +34,32 @@ from fjr_mj.controllers.chain import (
     gravity_torque,
     spring_deflection_for_torque,
 )
+from fjr_mj.controllers.feedback_linearization import SingleLinkFJR
+from fjr_mj.controllers.integral import (
+    IntegralState,
+    LinearLoop,
+    NominalLoop,
+    drive_integral_limit,
+    parse_integral_limit,
+    steady_integral,
+    voltage_limits,
+)
 from fjr_mj.errors import ParameterError
 from fjr_mj.numbers import finite_tuple
 from fjr_mj.params import RobotParams
 
-__all__ = ["LQRSettings", "LQRController", "linearize_at_rest", "link_mass_matrix"]
+__all__ = [
+    "LQRSettings",
+    "LQRController",
+    "LQRDesign",
+    "LQR_INTEGRAL_MODES",
+    "linearize_at_rest",
+    "link_mass_matrix",
+    "augmented_plant",
+]
+
+#: What the integral state of ``lqr`` integrates (``none``: no integral state).
+LQR_INTEGRAL_MODES = ("none", "model", "error")
 
 
 @dataclass(frozen=True)
@@ -44,11 +71,20 @@ class LQRSettings:
             (the same per joint) or 4 n numbers (the full diagonal, blocks of n).
         r: voltage weight, 1/V²: a scalar or n numbers.
         friction_slope: include f2'(0) = fc α in the linearization.
+        integral: ``none`` (no integral state), ``model`` (e_I' = q − q̂, q̂ the link angle of
+            the nominal closed loop without integral: eq. 40 with friction for one link, the
+            linear design for n links or cubic springs) or ``error`` (e_I' = q − q_d).
+        q_integral: weight on e_I, 1/(rad s)²: a scalar or n numbers.
+        integral_limit: |e_I| bound, rad s, or ``auto``: per joint the e_I that balances the
+            largest load the drive can hold (docs/design.md, 'The integral sized by the drive').
     """
 
     q: Any = (100.0, 1.0, 1.0, 1.0)
     r: Any = 0.1
     friction_slope: bool = False
+    integral: str = "none"
+    q_integral: Any = 100.0
+    integral_limit: Any = "auto"
 
     def __post_init__(self) -> None:
         q = finite_tuple("lqr.q", self.q)
@@ -63,6 +99,16 @@ class LQRSettings:
             raise ParameterError(
                 f"lqr.friction_slope: expected true or false, got {self.friction_slope!r}"
             )
+        if self.integral not in LQR_INTEGRAL_MODES:
+            raise ParameterError(
+                f"lqr.integral: expected one of {', '.join(LQR_INTEGRAL_MODES)}, got "
+                f"{self.integral!r}"
+            )
+        qi = finite_tuple("lqr.q_integral", self.q_integral)
+        if any(not v > 0 for v in qi):
+            raise ParameterError(f"lqr.q_integral: expected positive weights, got {list(qi)}")
+        object.__setattr__(self, "q_integral", qi)
+        parse_integral_limit("lqr.integral_limit", self.integral_limit)
 
     def weights(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """(Q (4n, 4n), R (n, n)) for n joints. Raises ParameterError on a wrong length."""
@@ -85,6 +131,15 @@ class LQRSettings:
         else:
             raise ParameterError(f"lqr.r: expected 1 or {n} weights for {n} links, got {r.size}")
         return np.diag(qd), np.diag(rd)
+
+    def integral_weight(self, n: int) -> np.ndarray:
+        """The weight on e_I (n, n). Raises ParameterError on a wrong length."""
+        qi = np.asarray(self.q_integral)
+        if qi.size not in (1, n):
+            raise ParameterError(
+                f"lqr.q_integral: expected 1 or {n} weights for {n} links, got {qi.size}"
+            )
+        return np.diag(np.broadcast_to(qi, (n,)).astype(float))
 
 
 class _MassMatrix:
@@ -169,8 +224,40 @@ def linearize_at_rest(
     return a, b
 
 
+def augmented_plant(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A_a (5n, 5n), B_a (5n, n)): the plant (A, B) in x = [q − q_d, q', θ − θ_d, θ'] with
+    the integral states e_I' = q − q_d appended."""
+    n = b.shape[1]
+    a_a = np.zeros((5 * n, 5 * n))
+    a_a[: 4 * n, : 4 * n] = a
+    a_a[4 * n :, :n] = np.eye(n)
+    return a_a, np.vstack([b, np.zeros((n, n))])
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """One set-point's design.
+
+    Attributes:
+        k: K_x (n, 4n), V/rad and V s/rad. theta_d, v_hold: the rest point's motor angles (rad)
+        and voltages (V), (n,). a, b: the linearised plant. k_int: K_I (n, n), V/(rad s)
+        (None without integral). limit: the |e_I| bound per joint, rad s (None: none).
+        load_integral: S (n, n), the e_I that balances a constant link torque τ at rest:
+        e_I* = S τ (None without integral).
+    """
+
+    k: np.ndarray
+    theta_d: np.ndarray
+    v_hold: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    k_int: np.ndarray | None = None
+    limit: np.ndarray | None = None
+    load_integral: np.ndarray | None = None
+
+
 class LQRController(BatchControllerBase):
-    """LQR about the target equilibrium + holding voltage.
+    """LQR about the target equilibrium + holding voltage (+ the integral: module docstring).
 
     Batch evaluation: rows are grouped by their design (set-point), and the law is one stacked
     product on all rows (per-row gains when the set-points differ).
@@ -184,12 +271,25 @@ class LQRController(BatchControllerBase):
         self.params = nominal
         self.settings = settings
         self.control_dt = control_dt
-        self.n = nominal.n_links
-        self.Q, self.R = settings.weights(self.n)
+        self.n = n = nominal.n_links
+        self.Q, self.R = settings.weights(n)
+        self.integral = settings.integral != "none"
+        if self.integral:
+            self.Q_int = settings.integral_weight(n)
         self._gain_v = np.array([mo.gain for mo in nominal.motors])
-        self._mass = _MassMatrix(nominal) if self.n > 1 else None
-        self._cache: dict[tuple[float, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._vlim = voltage_limits(nominal)
+        self._mass = _MassMatrix(nominal) if n > 1 else None
+        self._cache: dict[tuple[float, ...], LQRDesign] = {}
         self._last: tuple[float, ...] | None = None
+        self._limit = parse_integral_limit("lqr.integral_limit", settings.integral_limit)
+        self._integ = IntegralState(n, math.inf, self._vlim)
+        self._loop: NominalLoop | LinearLoop | None = None
+        if settings.integral == "model":
+            single = n == 1 and nominal.joints[0].stiffness_cubic == 0.0
+            if single:
+                self._loop = NominalLoop(SingleLinkFJR.from_params(nominal), float(self._vlim[0]))
+            else:
+                self._loop = LinearLoop()
         self.reset()
 
     @staticmethod
@@ -198,53 +298,151 @@ class LQRController(BatchControllerBase):
         return tuple(np.round(q_d, 12).tolist())
 
     def design(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(K_lqr (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached)."""
+        """(K (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached; K = K_x with the
+        integral)."""
+        d = self.full_design(q_d)
+        return d.k, d.theta_d, d.v_hold
+
+    def full_design(self, q_d: np.ndarray) -> LQRDesign:
+        """The :class:`LQRDesign` at the set-point q_d (cached)."""
         q_d = np.asarray(q_d, dtype=float).reshape(self.n)
         key = self._key(q_d)
         hit = self._cache.get(key)
-        if hit is not None:
-            self._last = key
-            return hit
-        mass = None if self._mass is None else self._mass(q_d)
+        if hit is None:
+            hit = self._design(q_d)
+            if len(self._cache) > 256:
+                self._cache.clear()
+            self._cache[key] = hit
+        self._last = key
+        return hit
+
+    def _design(self, q_d: np.ndarray) -> LQRDesign:
+        n = self.n
+        mass = link_mass_matrix(self.params, q_d) if self._mass is None else self._mass(q_d)
         a, b = linearize_at_rest(
             self.params, q_d, friction_slope=self.settings.friction_slope, mass_matrix=mass
         )
-        p = sla.solve_continuous_are(a, b, self.Q, self.R)
-        k = np.linalg.solve(self.R, b.T @ p)
         tau = gravity_torque(self.params, q_d)
         theta_d = q_d + spring_deflection_for_torque(self.params, tau)
-        out = (k, theta_d, tau / self._gain_v)
-        if len(self._cache) > 256:
-            self._cache.clear()
-        self._cache[key] = out
-        self._last = key
-        return out
+        v_hold = tau / self._gain_v
+        if not self.integral:
+            p = sla.solve_continuous_are(a, b, self.Q, self.R)
+            return LQRDesign(np.linalg.solve(self.R, b.T @ p), theta_d, v_hold, a, b)
+        a_a, b_a = augmented_plant(a, b)
+        q_a = np.zeros((5 * n, 5 * n))
+        q_a[: 4 * n, : 4 * n], q_a[4 * n :, 4 * n :] = self.Q, self.Q_int
+        p = sla.solve_continuous_are(a_a, b_a, q_a, self.R)
+        k_a = np.linalg.solve(self.R, b_a.T @ p)
+        k_x, k_i = k_a[:, : 4 * n], k_a[:, 4 * n :]
+        # A constant link torque τ enters the q'' rows as M⁻¹ τ.
+        e_load = np.zeros((5 * n, n))
+        e_load[n : 2 * n] = np.linalg.inv(mass)
+        s_load = steady_integral(a_a - b_a @ k_a, e_load, slice(4 * n, 5 * n))
+        limit = self._limit
+        if limit is None:
+            lim = drive_integral_limit(s_load, self._gain_v, self._capacity(k_x), v_hold)
+        else:
+            lim = np.full(n, limit)
+        return LQRDesign(k_x, theta_d, v_hold, a, b, k_i, lim, s_load)
+
+    def _capacity(self, k_x: np.ndarray) -> np.ndarray:
+        """Per motor the drive's capacity V_cap: its voltage limit, or where none is set the
+        design's own peak: the voltage of a π step of that joint from rest, |K_qq + K_qθ| π."""
+        n = self.n
+        own = np.abs(np.diagonal(k_x[:, :n]) + np.diagonal(k_x[:, 2 * n : 3 * n])) * math.pi
+        return np.where(np.isfinite(self._vlim), self._vlim, own)
 
     def _reset_rows(self) -> None:
         self._groups = RowGroups(lambda q: np.round(q, 12))
-        # The rows' law, refreshed when a set-point changes: K_lqr transposed (4n, n), θ_d and
-        # V_hold (n,) of one design for all rows, or stacked per row (nsim, ...) for several.
-        self._law: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # The rows' law, refreshed when a set-point changes: K_x transposed (4n, n), θ_d and
+        # V_hold (n,) of one design for all rows, or stacked per row (nsim, ...) for several;
+        # with the integral also K_I transposed (n, n) (or per row).
+        self._law: tuple[np.ndarray, ...] | None = None
+        self._integ.reset_batch(self.nsim)
+        if self._loop is not None:
+            self._loop.reset_batch(self.nsim)
 
-    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
-        if self._groups.update(ref.q):
-            designs = [(rows, self.design(ref.q[row])) for row, rows in self._groups.groups]
-            if len(designs) == 1:
-                k, theta_d, v_hold = designs[0][1]
-                self._law = (k.T.copy(), theta_d, v_hold)
-            else:
-                n = self.n
-                kt = np.empty((self.nsim, 4 * n, n))
-                theta_d, v_hold = np.empty(self._shape), np.empty(self._shape)
-                for rows, (k, th, vh) in designs:
-                    kt[rows], theta_d[rows], v_hold[rows] = k.T, th, vh
-                self._law = (kt, theta_d, v_hold)
+    def _refresh(self, ref: BatchReference) -> None:
+        designs = [(rows, self.full_design(ref.q[row])) for row, rows in self._groups.groups]
+        n = self.n
+        if len(designs) == 1:
+            d = designs[0][1]
+            kit = d.k_int.T.copy() if d.k_int is not None else np.zeros((n, n))
+            self._law = (d.k.T.copy(), d.theta_d, d.v_hold, kit)
+        else:
+            kt = np.empty((self.nsim, 4 * n, n))
+            kit = np.zeros((self.nsim, n, n))
+            theta_d, v_hold = np.empty(self._shape), np.empty(self._shape)
+            for rows, d in designs:
+                kt[rows], theta_d[rows], v_hold[rows] = d.k.T, d.theta_d, d.v_hold
+                if d.k_int is not None:
+                    kit[rows] = d.k_int.T
+            self._law = (kt, theta_d, v_hold, kit)
+        if not self.integral:
+            return
+        lim = np.empty(self._shape)
+        dv_de = np.empty(self._shape)
+        for rows, d in designs:
+            assert d.limit is not None and d.k_int is not None
+            lim[rows], dv_de[rows] = d.limit, -np.diagonal(d.k_int)
+        self._integ.limit, self._dv_de = lim, dv_de
+        if isinstance(self._loop, LinearLoop):
+            self._loop.set_model(
+                [
+                    (
+                        rows,
+                        self._key(ref.q[row]),
+                        d.a,
+                        d.b,
+                        np.concatenate((ref.q[row], np.zeros(n), d.theta_d, np.zeros(n))),
+                    )
+                    for (rows, d), (row, _) in zip(designs, self._groups.groups, strict=True)
+                ]
+            )
+
+    def _law_volts(self, x: np.ndarray) -> np.ndarray:
+        """V_hold − K_x x per row, x (m, 4n) deviations (m = nsim)."""
         assert self._law is not None
-        kt, theta_d, v_hold = self._law
-        x = np.concatenate((meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta), axis=1)
+        kt, _, v_hold, _ = self._law
         # A stack of one-row products (per-row gains or one broadcast): each row's sums run in
         # the same order for any number of rows, unlike one (nsim, 4n) @ (4n, n) BLAS product.
         return v_hold - (x[:, None, :] @ kt)[:, 0]
+
+    def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        if self._groups.update(ref.q):
+            self._refresh(ref)
+        assert self._law is not None
+        _, theta_d, v_hold, kit = self._law
+        x = np.concatenate((meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta), axis=1)
+        volts = self._law_volts(x)
+        if not self.integral:
+            return volts
+        integrand = meas.q - ref.q
+        if self._loop is not None:
+            integrand = integrand - self._nominal_error(meas, ref)
+        e_int = self._integ.update(meas.t, integrand, self._dv_de)
+        volts = volts - (e_int[:, None, :] @ kit)[:, 0]
+        self._integ.record(volts)
+        return volts
+
+    def _nominal_error(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        """q̂ − q_d (nsim, n) of the nominal closed loop at meas.t; it then holds the law's
+        voltage without the integral at its own state."""
+        assert self._law is not None
+        _, theta_d, v_hold, _ = self._law
+        loop = self._loop
+        if isinstance(loop, NominalLoop):
+            nm = loop.advance(meas.t, meas)
+            xn = np.concatenate((nm.q - ref.q, nm.dq, nm.theta - theta_d, nm.dtheta), axis=1)
+            loop.hold(self._law_volts(xn)[:, 0])
+        else:
+            assert isinstance(loop, LinearLoop)
+            xs = np.concatenate((meas.q, meas.dq, meas.theta, meas.dtheta), axis=1)
+            xa = loop.advance(meas.t, xs)
+            z = np.zeros_like(ref.q)
+            xn = xa - np.concatenate((ref.q, z, theta_d + z, z), axis=1)
+            loop.hold(self._law_volts(xn) - v_hold)
+        return xn[:, : self.n]
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -253,7 +451,15 @@ class LQRController(BatchControllerBase):
             "q": list(s.q),
             "r": list(s.r),
             "friction_slope": s.friction_slope,
+            "integral": s.integral,
         }
+        if self.integral:
+            out["q_integral"] = list(s.q_integral)
+            out["integral_limit"] = s.integral_limit
         if self._last is not None:
-            out["gain_at_last_target"] = self._cache[self._last][0].tolist()
+            d = self._cache[self._last]
+            out["gain_at_last_target"] = d.k.tolist()
+            if d.k_int is not None and d.limit is not None:
+                out["integral_gain_at_last_target"] = d.k_int.tolist()
+                out["integral_limit_at_last_target"] = d.limit.tolist()
         return out
