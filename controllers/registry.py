@@ -74,9 +74,10 @@ def build_controller(
 
 
 def _register_fl_lqr() -> None:
-    # Imported here, after ControllerType/register exist (fl and lqr import nothing from here).
+    # Imported here, after ControllerType/register exist (fl, lqr, pid import nothing from here).
     from fjr_mj.controllers.fl import FLController, FLSettings
     from fjr_mj.controllers.lqr import LQRController, LQRSettings
+    from fjr_mj.controllers.pid import PIDController, PIDSettings
 
     register(
         ControllerType(
@@ -91,7 +92,21 @@ def _register_fl_lqr() -> None:
             name="lqr",
             settings=LQRSettings,
             build=LQRController,
-            doc="LQR on the plant linearised at the target, holding voltage as feed-forward",
+            doc=(
+                "LQR on the plant linearised at the target, holding voltage as feed-forward; "
+                "integral: model | error adds the model-referenced (or plain) integral"
+            ),
+        )
+    )
+    register(
+        ControllerType(
+            name="pid",
+            settings=PIDSettings,
+            build=PIDController,
+            doc=(
+                "PID on the link error through the voltage, gravity compensation, anti-windup; "
+                "default gains: rigid-joint triple pole at a fifth of the joint resonance"
+            ),
         )
     )
 
