@@ -7,10 +7,17 @@ v = y_d^(r) − Σ_{i<r} k_i (y^(i) − y_d^(i)), with the gains k of the outer 
 output for one link, the MjModel jets for n) or ``paper`` (the paper's 4-chain, one link);
 with ``feedforward: true`` (default) the reference's derivatives enter y_d^(i). The model is
 always the nominal one. Derivations: docs/design.md, section 'Feedback linearization'.
+
+Integral action (``integral``): the outer loop is designed on the chain augmented with ∫e
+(order r + 1) and e_I integrates ``error`` (q − q_d, the former ``outer.integral: true``) or
+``model`` (q − q̂, q̂ the link angle of the nominal closed loop without integral, as for the
+H∞ laws: eq. 40 for one link, the exact output chain for n links; bound ``integral_limit``,
+``auto`` sized by the largest load the drive can hold; docs/design.md, section 'Baselines').
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,8 +30,19 @@ from fjr_mj.controllers.base import (
     BatchReference,
     Measurement,
     ReferenceSample,
+    RowGroups,
 )
+from fjr_mj.controllers.chain import gravity_torque, spring_deflection_for_torque
 from fjr_mj.controllers.feedback_linearization import ChainJet, SingleLinkFJR, solve_stacked
+from fjr_mj.controllers.integral import (
+    ChainLoop,
+    IntegralState,
+    NominalLoop,
+    drive_integral_limit,
+    parse_integral_limit,
+    steady_integral,
+    voltage_limits,
+)
 from fjr_mj.controllers.linearization import (
     EXACT_FORMS,
     LINEARIZATION_KINDS,
@@ -32,12 +50,15 @@ from fjr_mj.controllers.linearization import (
     Linearization,
     make_linearization,
 )
-from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain
+from fjr_mj.controllers.outer import OuterLoopSettings, chain_gains, closed_chain, plain_outer
 from fjr_mj.errors import ParameterError
 from fjr_mj.numbers import finite
 from fjr_mj.params import RobotParams
 
-__all__ = ["FLSettings", "FLController"]
+__all__ = ["FLSettings", "FLController", "FL_INTEGRAL_MODES"]
+
+#: What the ``fl`` integral state integrates (``none``: no integral state).
+FL_INTEGRAL_MODES = ("none", "error", "model")
 
 _LINEARIZATIONS = LINEARIZATION_KINDS
 _FORMS = EXACT_FORMS
@@ -61,6 +82,10 @@ class FLSettings:
             term, as eq. 43 treats it) or ``held`` (with θ'' from the last, held voltage: the
             algebraic loop across samples of gain (a1N - k3) D / K; it diverges for the
             paper's numbers and exists to show that).
+        integral: ``none``, ``error`` (e_I' = q − q_d; the same as ``outer.integral: true``)
+            or ``model`` (e_I' = q − q̂ of the nominal closed loop); either designs the outer
+            loop on the chain augmented with ∫e.
+        integral_limit: (``model``) |e_I| bound, rad s, or ``auto`` (sized by the drive).
     """
 
     linearization: str = "exact"
@@ -69,8 +94,16 @@ class FLSettings:
     feedforward: bool = True
     singular_margin: float = 0.05
     paper_jerk: str = "dropped"
+    integral: str = "none"
+    integral_limit: Any = "auto"
 
     def __post_init__(self) -> None:
+        if self.integral not in FL_INTEGRAL_MODES:
+            raise ParameterError(
+                f"fl.integral: expected one of {', '.join(FL_INTEGRAL_MODES)}, got "
+                f"{self.integral!r}"
+            )
+        parse_integral_limit("fl.integral_limit", self.integral_limit)
         if self.paper_jerk not in ("dropped", "held"):
             raise ParameterError(
                 f"fl.paper_jerk: expected one of dropped, held, got {self.paper_jerk!r}"
@@ -94,6 +127,13 @@ class FLSettings:
         except ParameterError as e:
             raise ParameterError(f"fl.{e}") from None
         object.__setattr__(self, "outer", outer)
+        if self.integral == "none" and outer.integral:
+            object.__setattr__(self, "integral", "error")
+        if self.integral == "model" and self.paper_jerk == "held":
+            raise ParameterError(
+                "fl.integral: 'model' needs paper_jerk 'dropped' (the held jerk's loop across "
+                "samples has no nominal closed loop to refer to)"
+            )
 
 
 class FLController(BatchControllerBase):
@@ -136,9 +176,28 @@ class FLController(BatchControllerBase):
         self.order = self.lin.order
         self._single: SingleLinkFJR | None = self.lin.single
         self._jet: ChainJet | None = self.lin.chain_jet
-        self._integral = s.outer.integral
+        self._integral = s.integral != "none"
         self._held = self.form == "paper" and s.paper_jerk == "held"
         self.gains = chain_gains(s.outer, self.order + (1 if self._integral else 0))
+        self._model = s.integral == "model"
+        # The nominal loop's law (model): the design without the integral entry.
+        self.gains_plain = chain_gains(plain_outer(s.outer), self.order) if self._model else None
+        self._vlim = voltage_limits(nominal)
+        self._limit = parse_integral_limit("fl.integral_limit", s.integral_limit)
+        self._integ = IntegralState(n, math.inf, self._vlim)
+        self._loop: NominalLoop | ChainLoop | None = None
+        if self._model:
+            if self._single is not None:
+                self._loop = NominalLoop(self._single, float(self._vlim[0]))
+            else:
+                self._loop = ChainLoop(self.order)
+        self._limits: dict[tuple[float, ...], np.ndarray] = {}
+        self._mass = None
+        if self._model and n > 1 and self._limit is None:
+            from fjr_mj.controllers.lqr import _MassMatrix
+
+            # M(q_d) for sizing the bound: its own MjModel, built here, never in the loop.
+            self._mass = _MassMatrix(nominal)
         self.reset()
 
     # -- protocol ---------------------------------------------------------------------------
@@ -150,6 +209,10 @@ class FLController(BatchControllerBase):
         self._int_t: float | None = None
         self._int_last_e: np.ndarray | None = None
         self._v_held = np.zeros(shape)
+        self._integ.reset_batch(self.nsim)
+        if self._loop is not None:
+            self._loop.reset_batch(self.nsim)
+        self._groups = RowGroups(lambda q: np.round(q, 12))
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -209,6 +272,8 @@ class FLController(BatchControllerBase):
         return self._desired(ref, t)
 
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        if self._model:
+            return self._batch_model(meas, ref)
         jet, alpha, beta = self._evaluate(meas)
         yd = self._desired(ref, meas.t)
         r = self.order
@@ -235,6 +300,136 @@ class FLController(BatchControllerBase):
 
     def _evaluate(self, meas: BatchMeasurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.lin.evaluate(meas, self._v_held if self._held else None)
+
+    def _voltage(self, v: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """V = β⁻¹ (v − α) per row, (m, n)."""
+        if self.n == 1:
+            return (v - alpha) / beta[:, 0]
+        return solve_stacked(beta, v - alpha)
+
+    def _integral_scale(self, q_d: np.ndarray) -> tuple[Any, Any]:
+        """(c0/K, D/K) of the flat output's link error map at q_d (module :meth:`_integral_term`);
+        (1, 0) for the outputs y = q."""
+        if isinstance(self.lin, FlatOutput):
+            return self.lin.link_error_map(q_d)
+        return 1.0, 0.0
+
+    def _batch_model(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        """The law with the model-referenced integral: e_I' = q − q̂ (see the module docstring).
+
+        v = y_d^(r) − k⁰·ê − k·δ − k_I Z: the nominal loop (error jet ê) runs the plain design
+        k⁰ (:func:`~fjr_mj.controllers.outer.plain_outer`), so the nominal response is the
+        plain law's, and the deviation δ = e − ê obeys the augmented chain
+        δ^(r) = −Σ k_i δ^(i) − k_I Z, Z' = δ_0 (for the flat output Z = (c0/K) e_I − (D/K) δ_0,
+        the link error map of :meth:`_integral_term`)."""
+        m, r = meas.q.shape[0], self.order
+        yd = self._desired(ref, meas.t)
+        if self._groups.update(ref.q):
+            self._refresh_limits(ref)
+        loop = self._loop
+        if isinstance(loop, NominalLoop):
+            nominal = loop.advance(meas.t, meas)
+            both = BatchMeasurement(
+                meas.t,
+                *(np.concatenate((a, b)) for a, b in zip(
+                    (meas.q, meas.dq, meas.theta, meas.dtheta),
+                    (nominal.q, nominal.dq, nominal.theta, nominal.dtheta),
+                    strict=True,
+                )),
+            )  # fmt: skip
+            jet, alpha, beta = self._evaluate(both)
+            err2 = jet - np.concatenate((yd, yd))[:, :r]
+            e, e_m = err2[:m], err2[m:]
+            integrand = meas.q - nominal.q
+        else:
+            assert isinstance(loop, ChainLoop)
+            jet, alpha, beta = self._evaluate(meas)
+            e = jet - yd[:, :r]
+            e_m = loop.advance(meas.t, e)
+            integrand = meas.q - ref.q - e_m[:, 0]
+        k_i, k = self.gains[0], self.gains[1:]
+        k0 = self.gains_plain
+        assert k0 is not None
+        scale, d_over_k = self._integral_scale(ref.q)
+        dv_de = -k_i * scale / np.diagonal(beta[:m], axis1=1, axis2=2)
+        e_int = self._integ.update(meas.t, integrand, dv_de)
+        delta = e - e_m
+        u_m = -_gain_row(k0, e_m)  # the plain law on the nominal loop's error jet
+        u = u_m - _gain_row(k, delta) - k_i * scale * e_int + k_i * d_over_k * delta[:, 0]
+        if isinstance(loop, NominalLoop):
+            v2 = np.concatenate((u, u_m)) + np.concatenate((yd, yd))[:, r]
+            volts2 = self._voltage(v2, alpha, beta)
+            volts = volts2[:m]
+            loop.hold(volts2[m:, 0])
+        else:
+            volts = self._voltage(u + yd[:, r], alpha, beta)
+            loop.hold(u_m)
+        self._integ.record(volts)
+        return volts
+
+    def _refresh_limits(self, ref: BatchReference) -> None:
+        lim = np.empty(self._shape)
+        for row, rows in self._groups.groups:
+            lim[rows] = self.integral_limit_at(ref.q[row])
+        self._integ.limit = lim
+
+    def rest_gains(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The law linearised at rest at q_d (n,): (K_eq (n, 4n), K_I,eq (n, n), V_hold (n,),
+        x_eq (4n,)) with V ≈ V_hold − K_eq (s − x_eq) − K_I,eq e_I, s = [q, q', θ, θ'].
+
+        K_eq by central differences of the law without integral (its jets are smooth; step
+        1e-6 rad: error ~1e-10 relative); K_I,eq = β⁻¹ k_I (c0/K) at rest."""
+        n = self.n
+        q_d = np.asarray(q_d, dtype=float).reshape(n)
+        tau = gravity_torque(self.params, q_d)
+        x_eq = np.concatenate((q_d, np.zeros(n), q_d + spring_deflection_for_torque(
+            self.params, tau), np.zeros(n)))  # fmt: skip
+        h = 1e-6
+        pts = np.concatenate((x_eq[None], x_eq + h * np.eye(4 * n), x_eq - h * np.eye(4 * n)))
+        q, dq, th, dth = (pts[:, i * n : (i + 1) * n] for i in range(4))
+        jet, alpha, beta = self.lin.evaluate(BatchMeasurement(0.0, q, dq, th, dth))
+        k_i, k = self.gains[0], self.gains[1:].copy()
+        scale, d_over_k = self._integral_scale(q_d[None])
+        k[0] -= k_i * float(np.asarray(d_over_k).ravel()[0]) if self._integral else 0.0
+        v = -_gain_row(k, jet - jet[:1])
+        volts = self._voltage(v, alpha, beta)
+        v_hold = volts[0]
+        k_eq = -((volts[1 : 1 + 4 * n] - volts[1 + 4 * n :]) / (2 * h)).T
+        beta0 = beta[0].reshape(n, n)
+        k_int = np.linalg.solve(beta0, np.eye(n)) * k_i * float(np.asarray(scale).ravel()[0])
+        return k_eq, k_int, v_hold, x_eq
+
+    def integral_limit_at(self, q_d: np.ndarray) -> np.ndarray:
+        """The |e_I| bound (n,) at set-point q_d: ``integral_limit``, or (``auto``) the e_I that
+        balances the largest load the drive can hold (:func:`drive_integral_limit`) on the law
+        linearised at rest (:meth:`rest_gains`) and the plant's (A, B)."""
+        key = tuple(np.round(np.asarray(q_d, dtype=float), 12).tolist())
+        hit = self._limits.get(key)
+        if hit is not None:
+            return hit
+        n = self.n
+        if self._limit is not None:
+            out = np.full(n, self._limit)
+        else:
+            from fjr_mj.controllers.lqr import augmented_plant, linearize_at_rest, link_mass_matrix
+
+            q_d = np.asarray(q_d, dtype=float).reshape(n)
+            mass = link_mass_matrix(self.params, q_d) if self._mass is None else self._mass(q_d)
+            a, b = linearize_at_rest(self.params, q_d, mass_matrix=mass)
+            k_eq, k_int, v_hold, _ = self.rest_gains(q_d)
+            a_a, b_a = augmented_plant(a, b)
+            a_z = a_a - b_a @ np.hstack((k_eq, k_int))
+            e_load = np.zeros((5 * n, n))
+            e_load[n : 2 * n] = np.linalg.inv(mass)
+            s_load = steady_integral(a_z, e_load, slice(4 * n, 5 * n))
+            own = np.abs(np.diagonal(k_eq[:, :n]) + np.diagonal(k_eq[:, 2 * n : 3 * n])) * math.pi
+            v_cap = np.where(np.isfinite(self._vlim), self._vlim, own)
+            gain = np.array([mo.gain for mo in self.params.motors])
+            out = drive_integral_limit(s_load, gain, v_cap, v_hold)
+        if len(self._limits) > 256:
+            self._limits.clear()
+        self._limits[key] = out
+        return out
 
     def _integral_term(self, meas: BatchMeasurement, ref: BatchReference, e: np.ndarray) -> Any:
         """Σ k_i e^(i) + k_I ∫e with the integral taken of the link error q - q_d, (m, n).

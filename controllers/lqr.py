@@ -5,9 +5,11 @@ x = [q − q_d, q', θ − θ_d, θ'], u = V − V_hold (:func:`link_mass_matrix
 nominal MjModel for n > 1); :class:`LQRController` applies V = V_hold − K_lqr x, K_lqr from the
 continuous Riccati equation, re-designed (and cached) whenever the set-point changes;
 :class:`LQRSettings` holds the weights and ``friction_slope``. With ``integral`` (``model`` or
-``error``) the design is the LQR of the plant augmented with e_I' = q − q_d (weight
-``q_integral``), V = V_hold − K_x x − K_I e_I, and e_I integrates q − q̂ (``model``: q̂ the
-nominal closed loop V = V_hold − K_x x̂, as for the H∞ laws) or q − q_d (``error``); its bound
+``error``) V = V_hold − K x̂ − K_x (x − x̂) − K_I e_I: K the plain LQR, [K_x, K_I] the LQR of
+the plant augmented with e_I' = q − q_d (weight ``q_integral``), x̂ the nominal closed loop
+under the plain law (``model``, as for the H∞ laws; e_I' = q − q̂) or the rest point
+(``error``: x̂ = 0, e_I' = q − q_d). The nominal response is the plain LQR's; the deviation
+x − x̂ and e_I have the augmented design's closed-loop poles. The bound
 ``integral_limit: auto`` is sized by the largest load the drive can hold
 (:func:`~fjr_mj.controllers.integral.drive_integral_limit`). The linearization and the
 integral: docs/design.md, sections 'The plant linearised at rest' and 'Baselines'.
@@ -239,9 +241,10 @@ class LQRDesign:
     """One set-point's design.
 
     Attributes:
-        k: K_x (n, 4n), V/rad and V s/rad. theta_d, v_hold: the rest point's motor angles (rad)
-        and voltages (V), (n,). a, b: the linearised plant. k_int: K_I (n, n), V/(rad s)
-        (None without integral). limit: the |e_I| bound per joint, rad s (None: none).
+        k: K (n, 4n) of the plain LQR (no integral), V/rad and V s/rad. theta_d, v_hold: the
+        rest point's motor angles (rad) and voltages (V), (n,). a, b: the linearised plant.
+        k_dev, k_int: [K_x, K_I] (n, 5n) of the LQR of the plant augmented with e_I (None
+        without integral). limit: the |e_I| bound per joint, rad s (None: none).
         load_integral: S (n, n), the e_I that balances a constant link torque τ at rest:
         e_I* = S τ (None without integral).
     """
@@ -251,6 +254,7 @@ class LQRDesign:
     v_hold: np.ndarray
     a: np.ndarray
     b: np.ndarray
+    k_dev: np.ndarray | None = None
     k_int: np.ndarray | None = None
     limit: np.ndarray | None = None
     load_integral: np.ndarray | None = None
@@ -298,8 +302,7 @@ class LQRController(BatchControllerBase):
         return tuple(np.round(q_d, 12).tolist())
 
     def design(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(K (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached; K = K_x with the
-        integral)."""
+        """(K (n, 4n), θ_d (n,), V_hold (n,)) at the set-point q_d (cached; K of the plain LQR)."""
         d = self.full_design(q_d)
         return d.k, d.theta_d, d.v_hold
 
@@ -325,9 +328,10 @@ class LQRController(BatchControllerBase):
         tau = gravity_torque(self.params, q_d)
         theta_d = q_d + spring_deflection_for_torque(self.params, tau)
         v_hold = tau / self._gain_v
+        p = sla.solve_continuous_are(a, b, self.Q, self.R)
+        k = np.linalg.solve(self.R, b.T @ p)
         if not self.integral:
-            p = sla.solve_continuous_are(a, b, self.Q, self.R)
-            return LQRDesign(np.linalg.solve(self.R, b.T @ p), theta_d, v_hold, a, b)
+            return LQRDesign(k, theta_d, v_hold, a, b)
         a_a, b_a = augmented_plant(a, b)
         q_a = np.zeros((5 * n, 5 * n))
         q_a[: 4 * n, : 4 * n], q_a[4 * n :, 4 * n :] = self.Q, self.Q_int
@@ -343,7 +347,7 @@ class LQRController(BatchControllerBase):
             lim = drive_integral_limit(s_load, self._gain_v, self._capacity(k_x), v_hold)
         else:
             lim = np.full(n, limit)
-        return LQRDesign(k_x, theta_d, v_hold, a, b, k_i, lim, s_load)
+        return LQRDesign(k, theta_d, v_hold, a, b, k_x, k_i, lim, s_load)
 
     def _capacity(self, k_x: np.ndarray) -> np.ndarray:
         """Per motor the drive's capacity V_cap: its voltage limit, or where none is set the
@@ -368,16 +372,19 @@ class LQRController(BatchControllerBase):
         if len(designs) == 1:
             d = designs[0][1]
             kit = d.k_int.T.copy() if d.k_int is not None else np.zeros((n, n))
-            self._law = (d.k.T.copy(), d.theta_d, d.v_hold, kit)
+            kxt = d.k_dev.T.copy() if d.k_dev is not None else d.k.T.copy()
+            self._law = (d.k.T.copy(), d.theta_d, d.v_hold, kit, kxt)
         else:
             kt = np.empty((self.nsim, 4 * n, n))
+            kxt = np.empty((self.nsim, 4 * n, n))
             kit = np.zeros((self.nsim, n, n))
             theta_d, v_hold = np.empty(self._shape), np.empty(self._shape)
             for rows, d in designs:
                 kt[rows], theta_d[rows], v_hold[rows] = d.k.T, d.theta_d, d.v_hold
+                kxt[rows] = (d.k if d.k_dev is None else d.k_dev).T
                 if d.k_int is not None:
                     kit[rows] = d.k_int.T
-            self._law = (kt, theta_d, v_hold, kit)
+            self._law = (kt, theta_d, v_hold, kit, kxt)
         if not self.integral:
             return
         lim = np.empty(self._shape)
@@ -400,36 +407,38 @@ class LQRController(BatchControllerBase):
                 ]
             )
 
-    def _law_volts(self, x: np.ndarray) -> np.ndarray:
-        """V_hold − K_x x per row, x (m, 4n) deviations (m = nsim)."""
+    def _law_volts(self, x: np.ndarray, which: int = 0) -> np.ndarray:
+        """V_hold − K x per row (``which`` 4: −K_x x, without V_hold), x (m, 4n) deviations."""
         assert self._law is not None
-        kt, _, v_hold, _ = self._law
+        kt, v_hold = self._law[which], self._law[2]
         # A stack of one-row products (per-row gains or one broadcast): each row's sums run in
         # the same order for any number of rows, unlike one (nsim, 4n) @ (4n, n) BLAS product.
-        return v_hold - (x[:, None, :] @ kt)[:, 0]
+        out = (x[:, None, :] @ kt)[:, 0]
+        return v_hold - out if which == 0 else -out
 
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        """V = V_hold − K x̂ − K_x (x − x̂) − K_I e_I (x̂ the nominal loop's deviation; 0 for
+        ``error``; no integral: V_hold − K x): the nominal response is the plain LQR's, and the
+        deviation x − x̂ with e_I has the augmented design's closed loop."""
         if self._groups.update(ref.q):
             self._refresh(ref)
         assert self._law is not None
-        _, theta_d, v_hold, kit = self._law
+        theta_d, kit = self._law[1], self._law[3]
         x = np.concatenate((meas.q - ref.q, meas.dq, meas.theta - theta_d, meas.dtheta), axis=1)
-        volts = self._law_volts(x)
         if not self.integral:
-            return volts
-        integrand = meas.q - ref.q
-        if self._loop is not None:
-            integrand = integrand - self._nominal_error(meas, ref)
+            return self._law_volts(x)
+        xn = np.zeros_like(x) if self._loop is None else self._nominal_state(meas, ref)
+        integrand = meas.q - ref.q - xn[:, : self.n]
         e_int = self._integ.update(meas.t, integrand, self._dv_de)
-        volts = volts - (e_int[:, None, :] @ kit)[:, 0]
+        volts = self._law_volts(xn) + self._law_volts(x - xn, 4) - (e_int[:, None, :] @ kit)[:, 0]
         self._integ.record(volts)
         return volts
 
-    def _nominal_error(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
-        """q̂ − q_d (nsim, n) of the nominal closed loop at meas.t; it then holds the law's
-        voltage without the integral at its own state."""
+    def _nominal_state(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
+        """x̂ (nsim, 4n), the nominal closed loop's deviation at meas.t; it then holds the plain
+        law's voltage V_hold − K x̂ at its own state."""
         assert self._law is not None
-        _, theta_d, v_hold, _ = self._law
+        theta_d, v_hold = self._law[1], self._law[2]
         loop = self._loop
         if isinstance(loop, NominalLoop):
             nm = loop.advance(meas.t, meas)
@@ -442,7 +451,7 @@ class LQRController(BatchControllerBase):
             z = np.zeros_like(ref.q)
             xn = xa - np.concatenate((ref.q, z, theta_d + z, z), axis=1)
             loop.hold(self._law_volts(xn) - v_hold)
-        return xn[:, : self.n]
+        return xn
 
     def info(self) -> dict[str, Any]:
         s = self.settings
@@ -459,7 +468,8 @@ class LQRController(BatchControllerBase):
         if self._last is not None:
             d = self._cache[self._last]
             out["gain_at_last_target"] = d.k.tolist()
-            if d.k_int is not None and d.limit is not None:
+            if d.k_dev is not None and d.k_int is not None and d.limit is not None:
+                out["deviation_gain_at_last_target"] = d.k_dev.tolist()
                 out["integral_gain_at_last_target"] = d.k_int.tolist()
                 out["integral_limit_at_last_target"] = d.limit.tolist()
         return out

@@ -25,6 +25,7 @@ __all__ = [
     "chain_matrices",
     "chain_gains",
     "closed_chain",
+    "plain_outer",
     "DEFAULT_POLE",
 ]
 
@@ -225,3 +226,18 @@ def closed_chain(gains: np.ndarray) -> np.ndarray:
     k = np.asarray(gains, dtype=float)
     a, b = chain_matrices(k.size)
     return a - b @ k[None, :]
+
+
+def plain_outer(settings: OuterLoopSettings) -> OuterLoopSettings:
+    """The design without the integral entry: the loop a model-referenced integral refers to.
+
+    With integral action the lists (``poles``, ``q``, ``bw``) carry r + 1 entries, the first
+    for ∫e (as the gain row does); the plain design takes the other r (a scalar ``q`` and the
+    default poles stay as they are)."""
+    s = settings
+    poles = None if s.poles is None else s.poles[1:]
+    q = s.q if len(s.q) == 1 else s.q[1:]
+    bw = None if s.bw is None else s.bw[1:]
+    return OuterLoopSettings(
+        type=s.type, poles=poles, q=q, r=s.r, gamma=s.gamma, bw=bw, integral=False
+    )
