@@ -8,7 +8,8 @@ compensation; G = Km/R). r is the reference seen by the loop: with ``reference_f
 (default) the set-point through the prefilter F(s) = ki / (kd s² + kp s + ki), started at the
 measured angle (a two-degree-of-freedom PID: F cancels the PID's zeros, so from q_d to q the
 rigid model below is the pure (s + ω)³, without the zeros' overshoot and without the step's
-kick); with ``false``, r = q_d (and r' its derivative).
+kick); with ``false``, r = q_d (and r' its derivative). On a joint where F is not stable
+(kp ≤ 0: gravity stiffer than the design, e.g. the base of a hanging chain) r = q_d there.
 
 Default tuning (no explicit gains): pole placement on the *rigid-joint* model of joint i at the
 set-point, (M_ii + J_i) q'' + (fv_i + Bm_i) q' + (∂g_i/∂q_i) q = G_i V, closed with the PID:
@@ -19,8 +20,8 @@ set-point, (M_ii + J_i) q'' + (fv_i + Bm_i) q' + (∂g_i/∂q_i) q = G_i V, clos
 
 J_t = M_ii(q_d) + J_i, B_t = fv_i + Bm_i, with ω = ``bandwidth_fraction`` × ω_j and
 ω_j = sqrt(K_i (1/M_ii + 1/J_i)) the joint's resonance (link against rotor on the spring): the
-rigid model holds well below it; a fifth of it (default) keeps the flexible loop's poles
-damped (ζ ≥ 0.27 on the paper's arms over 0–180°; docs/design.md, section 'Baselines'). The
+rigid model holds well below it; 0.3 of it (default) keeps the flexible loop's poles
+damped (ζ ≥ 0.26 on the paper's arms over 0–180°; docs/design.md, section 'Baselines'). The
 flexible loop's own poles (the rule places the rigid model's, not these) are in
 :meth:`PIDController.info`. Anti-windup: |e_I| ≤ ``integral_limit`` (``auto``: the e_I that
 balances the largest load the drive can hold, (V_cap + |V_hold|)/|ki|) and conditional
@@ -74,7 +75,7 @@ class PIDSettings:
     kp: float | None = None
     ki: float | None = None
     kd: float | None = None
-    bandwidth_fraction: float = 0.2
+    bandwidth_fraction: float = 0.3
     gravity_compensation: bool = True
     reference_filter: bool = True
     integral_limit: Any = "auto"
@@ -224,6 +225,7 @@ class PIDController(BatchControllerBase):
         self._filter: np.ndarray | None = None  # (nsim, n, 2): r, r'
         self._t: float | None = None
         self._disc: tuple[float, np.ndarray, np.ndarray] | None = None  # h, Φ, Γ per row
+        self._filtered = np.zeros(self._shape, dtype=bool)
 
     def _refresh(self, ref: BatchReference) -> None:
         out = [np.empty(self._shape) for _ in range(5)]
@@ -234,14 +236,8 @@ class PIDController(BatchControllerBase):
         self._rows = tuple(out[:4])
         self._integ.limit = out[4]
         self._disc = None
-        if self.settings.reference_filter:
-            kp, ki, kd = out[0], out[1], out[2]
-            if not (np.all(kp > 0) and np.all(ki > 0) and np.all(kd > 0)):
-                raise ParameterError(
-                    f"pid.reference_filter: the prefilter ki/(kd s² + kp s + ki) needs kp, ki, "
-                    f"kd > 0, got kp={kp[0].tolist()}, ki={ki[0].tolist()}, kd={kd[0].tolist()} "
-                    f"(raise pid.bandwidth_fraction or set reference_filter: false)"
-                )
+        # The prefilter where it is stable (kp, ki, kd > 0: Hurwitz); elsewhere r = q_d.
+        self._filtered = (out[0] > 0) & (out[1] > 0) & (out[2] > 0)
 
     def _filter_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """Φ (nsim, n, 2, 2) and Γ (nsim, n, 2) of the prefilter held over h (exact; h to
@@ -256,6 +252,8 @@ class PIDController(BatchControllerBase):
         for i in range(self.nsim):
             for j in range(self.n):
                 key = (float(kp[i, j]), float(ki[i, j]), float(kd[i, j]))
+                if not self._filtered[i, j]:
+                    key = (1.0, 1.0, 1.0)  # unused (r = q_d there): any stable filter
                 if key not in seen:
                     big = np.zeros((3, 3))
                     big[0, 1] = 1.0
@@ -279,7 +277,11 @@ class PIDController(BatchControllerBase):
             self._filter = (phi @ x[..., None])[..., 0] + gam * self._q_held[..., None]
         self._t = meas.t
         self._q_held = np.array(ref.q, dtype=float)
-        return self._filter[..., 0], self._filter[..., 1]
+        f = self._filtered
+        return (
+            np.where(f, self._filter[..., 0], ref.q),
+            np.where(f, self._filter[..., 1], ref.derivative(1)),
+        )
 
     def _batch(self, meas: BatchMeasurement, ref: BatchReference) -> np.ndarray:
         if self._groups.update(ref.q):

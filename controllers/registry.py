@@ -105,7 +105,7 @@ def _register_fl_lqr() -> None:
             build=PIDController,
             doc=(
                 "PID on the link error through the voltage, gravity compensation, anti-windup; "
-                "default gains: rigid-joint triple pole at a fifth of the joint resonance"
+                "default gains: rigid-joint triple pole at 0.3 of the joint resonance"
             ),
         )
     )
