@@ -388,9 +388,12 @@ class FLController(BatchControllerBase):
         pts = np.concatenate((x_eq[None], x_eq + h * np.eye(4 * n), x_eq - h * np.eye(4 * n)))
         q, dq, th, dth = (pts[:, i * n : (i + 1) * n] for i in range(4))
         jet, alpha, beta = self.lin.evaluate(BatchMeasurement(0.0, q, dq, th, dth))
-        k_i, k = self.gains[0], self.gains[1:].copy()
         scale, d_over_k = self._integral_scale(q_d[None])
-        k[0] -= k_i * float(np.asarray(d_over_k).ravel()[0]) if self._integral else 0.0
+        if self._integral:
+            k_i, k = self.gains[0], self.gains[1:].copy()
+            k[0] -= k_i * float(np.asarray(d_over_k).ravel()[0])
+        else:
+            k_i, k = 0.0, self.gains
         v = -_gain_row(k, jet - jet[:1])
         volts = self._voltage(v, alpha, beta)
         v_hold = volts[0]
@@ -415,7 +418,8 @@ class FLController(BatchControllerBase):
 
             q_d = np.asarray(q_d, dtype=float).reshape(n)
             mass = link_mass_matrix(self.params, q_d) if self._mass is None else self._mass(q_d)
-            a, b = linearize_at_rest(self.params, q_d, mass_matrix=mass)
+            # with the friction's slope at rest: the law cancels the model's friction
+            a, b = linearize_at_rest(self.params, q_d, friction_slope=True, mass_matrix=mass)
             k_eq, k_int, v_hold, _ = self.rest_gains(q_d)
             a_a, b_a = augmented_plant(a, b)
             a_z = a_a - b_a @ np.hstack((k_eq, k_int))

@@ -446,3 +446,90 @@ def test_info_is_json_ready() -> None:
     info = ctrl.info()
     json.dumps(info)
     assert info["relative_degree"] == 4 and info["form"] == "flat"
+
+
+# -- the model-referenced integral (issue 17 item 2, issue 18 item 4) ----------------------------
+
+
+@pytest.mark.parametrize("q_deg", [40.0, 170.0])
+def test_model_integral_law_at_rest_has_the_designed_poles(q_deg: float) -> None:
+    """The law linearised at rest (``rest_gains``: differences of the exact flat-output law)
+    closes the plant's (A, B) with the designed poles: the plain law's four for the nominal
+    loop, all five of the augmented chain for the deviation with e_I (the flat output has full
+    relative degree 4, so no zero dynamics add poles)."""
+    from fjr_mj.controllers.lqr import augmented_plant, linearize_at_rest
+
+    p = preset("paper_sec6")
+    poles = [-2.0, -3.0, -4.0, -5.0, -6.0]
+    ctrl = FLController(p, {"outer": {"type": "poles", "poles": poles}, "integral": "model"}, 1e-3)
+    q_d = np.array([math.radians(q_deg)])
+    # the plant with its friction's slope at rest, fc α (the law cancels the model's friction)
+    a, b = linearize_at_rest(p, q_d, friction_slope=True)
+    k_eq, k_int, v_hold, _ = ctrl.rest_gains(q_d)
+    a_a, b_a = augmented_plant(a, b)
+    got = np.sort(np.linalg.eigvals(a_a - b_a @ np.hstack((k_eq, k_int))).real)
+    # Central differences (step 1e-6) of a smooth law: ~1e-8 relative in K_eq; eigenvalues
+    # of a 5 x 5 companion-like loop: ~1e-6.
+    np.testing.assert_allclose(got, sorted(poles), rtol=1e-5)
+    np.testing.assert_allclose(v_hold, p.links[0].mass * 9.8 * p.links[0].com
+                               * np.sin(q_d) / p.motors[0].gain, rtol=1e-9)  # fmt: skip
+    assert ctrl.gains_plain is not None
+    plain = np.sort(np.roots(np.concatenate(([1.0], ctrl.gains_plain[::-1]))).real)
+    np.testing.assert_allclose(plain, [-6.0, -5.0, -4.0, -3.0], rtol=1e-6)
+
+
+def test_model_integral_leaves_the_nominal_response_and_removes_offsets() -> None:
+    """One batch: on the nominal plant the model-referenced integral changes nothing (q − q̂ is
+    the nominal loop's round-off: 1e-6 rad against the plain law); link.mass ×1.5 on a 90°
+    step, which the plain exact FL leaves off by degrees, and a constant 0.6 N m load at 180°
+    on the 24 V drive from rest on target are removed (< 0.2° over the last second)."""
+    from fjr_mj.simulator import BatchSimulator, Impact
+
+    sec6 = preset("paper_sec6")
+    drive = sec6.with_values({"motor.voltage_limit": 24.0})
+    heavy = sec6.scaled({"link.mass": 1.5})
+    up = math.radians(180.0)
+    plain = build_controller("fl", sec6, 1e-3, {})
+    integ = build_controller("fl", sec6, 1e-3, {"integral": "model"})
+    loaded = build_controller("fl", drive, 1e-3, {"integral": "model"})
+    step, hold = StepReference((math.radians(90.0),)), StepReference((up,))
+    load = (Impact(link=1, at_s=0.0, torque_Nm=0.6, duration_s=100.0),)
+    res = BatchSimulator([sec6, sec6, heavy, heavy, drive]).run(
+        [plain, integ, plain, integ, loaded],
+        [step, step, step, step, hold],
+        duration_s=6.0,
+        initial_q=[None, None, None, None, [up]],
+        disturbances=[(), (), (), (), load],
+    )
+    assert all(r.status.value == "completed" for r in res)
+    assert np.max(np.abs(res[0].q_link - res[1].q_link)) < 1e-6
+    err = [np.degrees(np.abs(r.q_link[-1000:, 0] - r.q_ref[-1000:, 0])).max() for r in res]
+    assert err[2] > 2.0 and err[3] < 0.2 and err[4] < 0.2, err
+
+
+@pytest.mark.slow
+def test_n_link_model_integral_removes_mismatch() -> None:
+    """2 links, link.mass ×1.1 (issue 18: exact fl leaves 11–17°): the model-referenced
+    integral with the exact output chain as nominal loop removes the offset."""
+    from fjr_mj.simulator import BatchSimulator
+
+    p = preset("paper_sec6", 2)
+    plant = p.scaled({"link.mass": 1.1})
+    ref = StepReference((math.radians(60.0), math.radians(30.0)))
+    laws = [
+        build_controller("fl", p, 1e-3, {}),
+        build_controller("fl", p, 1e-3, {"integral": "model"}),
+    ]
+    res = BatchSimulator([plant, plant]).run(laws, [ref, ref], duration_s=5.0)
+    err = [np.degrees(np.abs(r.q_link[-1] - r.q_ref[-1])).max() for r in res]
+    assert err[0] > 2.0 and err[1] < 0.2, err
+
+
+def test_integral_settings() -> None:
+    assert FLSettings(outer={"type": "poles", "integral": True}).integral == "error"
+    with pytest.raises(ParameterError, match="fl.integral: expected one of none, error, model"):
+        FLSettings(integral="band")
+    with pytest.raises(ParameterError, match="fl.integral: 'model' needs paper_jerk"):
+        FLSettings(linearization="paper", paper_jerk="held", integral="model")
+    with pytest.raises(ParameterError, match="fl.integral_limit"):
+        FLSettings(integral="model", integral_limit=-1)
