@@ -155,6 +155,36 @@ _PD = Knob(
     value=lambda s: {"kp": float(s.kp), "kd": float(s.kd)},
 )
 
+
+def _pid_knob(settings: Any) -> Knob:
+    """``pid``: the rule's bandwidth (ω ∝ bandwidth_fraction; kp ∝ ω², ki ∝ ω³), or a common
+    scale of explicit gains."""
+    if settings.kp is None:
+        return Knob(
+            name="bandwidth_fraction",
+            text="the tuning rule's bandwidth ω (a fraction of the joint resonance): effort "
+            "rises with it",
+            effort_rises=True,
+            factor_range=(1e-2, 1e2),
+            exponent=2.0,
+            base=lambda s, nominal, dt: float(s.bandwidth_fraction),
+            apply=lambda s, base, c: dataclasses.replace(s, bandwidth_fraction=base * c),
+            value=lambda s: float(s.bandwidth_fraction),
+        )
+    return Knob(
+        name="kp, ki, kd",
+        text="gain scale s: kp, ki, kd become s kp, s ki, s kd; effort rises with s",
+        effort_rises=True,
+        factor_range=(1e-3, 1e3),
+        exponent=1.0,
+        base=lambda s, nominal, dt: (float(s.kp), float(s.ki), float(s.kd)),
+        apply=lambda s, base, c: dataclasses.replace(
+            s, kp=base[0] * c, ki=base[1] * c, kd=base[2] * c
+        ),
+        value=lambda s: {"kp": float(s.kp), "ki": float(s.ki), "kd": float(s.kd)},
+    )
+
+
 #: The knob of each controller type: a Knob, or a function of the settings giving one.
 KNOBS: dict[str, Knob | Callable[[Any], Knob]] = {
     "fl_hinf": _r_knob("the chain input u (rad/s⁴ for the 4-chain)"),
@@ -162,6 +192,7 @@ KNOBS: dict[str, Knob | Callable[[Any], Knob]] = {
     "lqr": _r_knob("the voltage (every entry), 1/V²"),
     "fl": _fl_knob,
     "pd": _PD,
+    "pid": _pid_knob,
 }
 
 
