@@ -200,3 +200,20 @@ def test_n_link_model_integral_removes_mismatch() -> None:
 def test_integral_settings_validation(settings, match) -> None:
     with pytest.raises(ParameterError, match=match):
         build_controller("lqr", preset("paper_sec6"), 1e-3, settings)
+
+
+def test_info_and_knob() -> None:
+    """info() is JSON-ready with the integral's gains and bound; the ``r`` knob still applies."""
+    import json
+
+    from fjr_mj.calibration import knob_for
+    from fjr_mj.controllers.lqr import LQRSettings
+
+    ctrl = LQRController(preset("paper_sec6"), {"integral": "model"}, 1e-3)
+    ctrl.full_design(np.array([1.0]))
+    info = json.loads(json.dumps(ctrl.info()))
+    assert info["integral"] == "model" and len(info["integral_limit_at_last_target"]) == 1
+    s = LQRSettings(integral="model")
+    knob = knob_for("lqr", s)
+    assert knob is not None
+    assert knob.apply(s, knob.base(s, None, 1e-3), 10.0).r == (1.0,)

@@ -169,3 +169,29 @@ def test_settings_validation(settings, match) -> None:
 
 def test_listed() -> None:
     assert "pid" in CONTROLLERS and "rigid-joint triple pole" in CONTROLLERS["pid"].doc
+
+
+def test_effort_knob_is_the_rule_bandwidth() -> None:
+    """calibration's knob for ``pid``: the bandwidth fraction; doubling it doubles ω, so ki
+    (∝ ω³) grows 8× exactly; explicit gains scale together."""
+    import json
+
+    from fjr_mj.calibration import knob_for
+    from fjr_mj.controllers.pid import PIDSettings
+
+    p = preset("paper_sec6")
+    s = PIDSettings()
+    knob = knob_for("pid", s)
+    assert knob is not None and knob.effort_rises and knob.name == "bandwidth_fraction"
+    s2 = knob.apply(s, knob.base(s, p, 1e-3), 2.0)
+    q = np.array([1.0])
+    d1, d2 = PIDController(p, s, 1e-3).design(q), PIDController(p, s2, 1e-3).design(q)
+    np.testing.assert_allclose(d2.ki, 8.0 * d1.ki, rtol=1e-12)
+    ex = PIDSettings(kp=10.0, ki=2.0, kd=3.0)
+    k2 = knob_for("pid", ex)
+    assert k2 is not None
+    s3 = k2.apply(ex, k2.base(ex, p, 1e-3), 0.5)
+    assert (s3.kp, s3.ki, s3.kd) == (5.0, 1.0, 1.5)
+    ctrl = PIDController(p, s, 1e-3)
+    ctrl.design(q)
+    json.dumps(ctrl.info())
