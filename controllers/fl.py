@@ -194,10 +194,10 @@ class FLController(BatchControllerBase):
         self._limits: dict[tuple[float, ...], np.ndarray] = {}
         self._mass = None
         if self._model and n > 1 and self._limit is None:
-            from fjr_mj.controllers.lqr import _MassMatrix
+            from fjr_mj.controllers.lqr import MassMatrix
 
             # M(q_d) for sizing the bound: its own MjModel, built here, never in the loop.
-            self._mass = _MassMatrix(nominal)
+            self._mass = MassMatrix(nominal)
         self.reset()
 
     # -- protocol ---------------------------------------------------------------------------

@@ -58,6 +58,7 @@ __all__ = [
     "linearize_at_rest",
     "link_mass_matrix",
     "augmented_plant",
+    "MassMatrix",
 ]
 
 #: What the integral state of ``lqr`` integrates (``none``: no integral state).
@@ -144,7 +145,7 @@ class LQRSettings:
         return np.diag(np.broadcast_to(qi, (n,)).astype(float))
 
 
-class _MassMatrix:
+class MassMatrix:
     """M(q) of the links from the nominal MjModel (built once: compiling a model while the
     simulator's friction hook is installed fails, so never build inside the control loop)."""
 
@@ -180,7 +181,7 @@ def link_mass_matrix(params: RobotParams, q: np.ndarray) -> np.ndarray:
     """M(q) of the links, (n, n): I for one link, the nominal MjModel's for n > 1."""
     if params.n_links == 1:
         return np.array([[params.links[0].inertia]])
-    return _MassMatrix(params)(np.asarray(q, dtype=float))
+    return MassMatrix(params)(np.asarray(q, dtype=float))
 
 
 def linearize_at_rest(
@@ -282,7 +283,7 @@ class LQRController(BatchControllerBase):
             self.Q_int = settings.integral_weight(n)
         self._gain_v = np.array([mo.gain for mo in nominal.motors])
         self._vlim = voltage_limits(nominal)
-        self._mass = _MassMatrix(nominal) if n > 1 else None
+        self._mass = MassMatrix(nominal) if n > 1 else None
         self._cache: dict[tuple[float, ...], LQRDesign] = {}
         self._last: tuple[float, ...] | None = None
         self._limit = parse_integral_limit("lqr.integral_limit", settings.integral_limit)

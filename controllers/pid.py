@@ -51,7 +51,7 @@ from fjr_mj.controllers.integral import (
     parse_integral_limit,
     voltage_limits,
 )
-from fjr_mj.controllers.lqr import _MassMatrix, linearize_at_rest
+from fjr_mj.controllers.lqr import MassMatrix, linearize_at_rest
 from fjr_mj.errors import ParameterError
 from fjr_mj.numbers import finite
 from fjr_mj.params import RobotParams
@@ -149,7 +149,7 @@ class PIDController(BatchControllerBase):
         self.n = nominal.n_links
         self._gain = np.array([m.gain for m in nominal.motors])
         self._vlim = voltage_limits(nominal)
-        self._mass = _MassMatrix(nominal)
+        self._mass = MassMatrix(nominal)
         self._limit = parse_integral_limit("pid.integral_limit", settings.integral_limit)
         self._integ = IntegralState(self.n, math.inf, self._vlim)
         self._cache: dict[tuple[float, ...], PIDDesign] = {}

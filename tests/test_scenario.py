@@ -65,8 +65,8 @@ BAD = [
     ),
     (
         "unknown controller type",
-        BASE.replace("type: pd", "type: pid"),
-        "3:6: controllers[0].type: unknown controller type 'pid'; valid types: pd",
+        BASE.replace("type: pd", "type: mpc"),
+        "3:6: controllers[0].type: unknown controller type 'mpc'; valid types: pd",
     ),
     (
         "unknown controller setting",
