@@ -15,8 +15,10 @@ from typing import Annotated, Any, Literal
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     PrivateAttr,
+    Tag,
     ValidationError,
     WrapValidator,
     create_model,
@@ -43,10 +45,13 @@ __all__ = [
     "MultisineSpec",
     "InitialSpec",
     "ImpactSpec",
+    "LoadSpec",
     "SweepSpec",
     "MonteCarloSpec",
     "CalibrateSpec",
     "CalibrateOnSpec",
+    "FrontSpec",
+    "MetricsSpec",
     "settings_model",
     "add_validation_errors",
 ]
@@ -197,6 +202,58 @@ class ImpactSpec(_Base):
     duration_s: float = Field(0.05, gt=0)
 
 
+class MetricsSpec(_Base):
+    """``metrics``: how the windowed metrics are measured
+    (:class:`fjr_mj.metrics.MetricSettings`)."""
+
+    residual_window_s: float = Field(1.0, gt=0)
+    impact_band_deg: float = Field(1.0, gt=0)
+
+
+class LoadSpec(_Base):
+    """``disturbances[i]: {type: load, ...}``: a constant link torque over [from_s, until_s)
+    (``until_s`` null or left out: to the end of the run)."""
+
+    type: Literal["load"]
+    link: int = Field(1, ge=1)
+    torque_Nm: float
+    from_s: float = Field(0.0, ge=0)
+    until_s: float | None = None
+
+    @model_validator(mode="after")
+    def _interval(self) -> LoadSpec:
+        if self.until_s is not None and not self.until_s > self.from_s:
+            raise PydanticCustomError(
+                "start",
+                "start",
+                {
+                    "problems": [
+                        (
+                            "until_s",
+                            f"expected a time after from_s = {self.from_s:g} s (or null: to "
+                            f"the end of the run), got {self.until_s:g}",
+                        )
+                    ]
+                },
+            )
+        return self
+
+
+def _disturbance_tag(value: Any) -> str:
+    """The disturbance model of a ``disturbances`` item: its ``type`` (``impact`` when left
+    out, as before loads existed)."""
+    if isinstance(value, Mapping):
+        return value.get("type", "impact")  # type: ignore[no-any-return]
+    return getattr(value, "type", "impact")  # type: ignore[no-any-return]
+
+
+DisturbanceSpec = Annotated[
+    Annotated[ImpactSpec, Tag("impact")] | Annotated[LoadSpec, Tag("load")],
+    Discriminator(_disturbance_tag),
+]
+DISTURBANCE_MODELS: dict[str, type[BaseModel]] = {"impact": ImpactSpec, "load": LoadSpec}
+
+
 class SweepSpec(_Base):
     """``sweep``: ``scale`` multiplies, ``set`` assigns; their keys span a grid."""
 
@@ -240,6 +297,55 @@ class CalibrateSpec(_Base):
         return _one_of(v, CALIBRATION_METRICS)
 
 
+#: Axes of an effort-performance front (``front.x``/``front.y``, as ``metric:worst`` or
+#: ``metric:mean`` over the task set; :mod:`fjr_mj.front`).
+FRONT_EFFORT_METRICS = CALIBRATION_METRICS
+FRONT_PERFORMANCE_METRICS = (
+    "iae_rad_s",
+    "settling_time_s",
+    "overshoot_pct",
+    "residual_max_deg",
+    "impact_recovery_s",
+)
+FRONT_AGGREGATES = ("worst", "mean")
+
+
+def _front_axis(v: str, metrics: Sequence[str]) -> str:
+    return _one_of(v, [f"{m}:{a}" for m in metrics for a in FRONT_AGGREGATES])
+
+
+FactorRange = Annotated[
+    list[Annotated[float, Field(gt=0)]],
+    Field(min_length=2, max_length=2),
+    _expect("expected [low, high]: two positive factors"),
+]
+
+
+class FrontSpec(_Base):
+    """``front``: sweep each listed controller's effort knob (the knobs of ``calibrate``) over
+    ``points`` log-spaced factors in ``factor`` (``factors``: a range per label), every factor
+    on the whole task set; ``variants``: per label, settings to replace (γ, degree), one curve
+    each; ``x``/``y``: the axes of the figure (:mod:`fjr_mj.front`)."""
+
+    points: int = Field(5, ge=2, le=64)
+    factor: FactorRange = Field(default_factory=lambda: [0.1, 10.0])
+    factors: dict[Label, FactorRange] = Field(default_factory=dict)
+    controllers: list[Label] | None = Field(None, min_length=1)
+    variants: dict[Label, list[dict[str, Any]]] = Field(default_factory=dict)
+    x: str = "peak_voltage_V:worst"
+    y: str = "iae_rad_s:mean"
+
+    @field_validator("x")
+    @classmethod
+    def _effort_axis(cls, v: str) -> str:
+        return _front_axis(v, FRONT_EFFORT_METRICS)
+
+    @field_validator("y")
+    @classmethod
+    def _performance_axis(cls, v: str) -> str:
+        return _front_axis(v, FRONT_PERFORMANCE_METRICS)
+
+
 class Scenario(_Base):
     """A validated scenario file (see :mod:`fjr_mj.scenario`). Build with ``load_scenario``."""
 
@@ -250,7 +356,7 @@ class Scenario(_Base):
     controllers: list[dict[str, Any]] = Field(min_length=1)
     reference: ReferenceSpec
     initial: InitialSpec = InitialSpec()
-    disturbances: list[ImpactSpec] = Field(default_factory=list)
+    disturbances: list[DisturbanceSpec] = Field(default_factory=list)
     duration_s: float = Field(10.0, gt=0)
     timestep_s: float = Field(0.0005, gt=0)
     control_dt_s: float = Field(0.001, gt=0)
@@ -258,6 +364,8 @@ class Scenario(_Base):
     sweep: SweepSpec | None = None
     monte_carlo: MonteCarloSpec | None = None
     calibrate: CalibrateSpec | None = None
+    front: FrontSpec | None = None
+    metrics: MetricsSpec = MetricsSpec()
     seed: int = Field(0, ge=0)
 
     _source: str = PrivateAttr(default="<scenario>")
@@ -364,6 +472,8 @@ _SECTION_MODELS: dict[str, type[BaseModel]] = {
     "monte_carlo": MonteCarloSpec,
     "calibrate": CalibrateSpec,
     "calibrate.on": CalibrateOnSpec,
+    "front": FrontSpec,
+    "metrics": MetricsSpec,
 }
 
 
@@ -404,6 +514,11 @@ def _model_at(loc: KeyPath, data: Any) -> type[BaseModel] | None:
         ref = data.get("reference") if isinstance(data, Mapping) else None
         tag = ref.get("type") if isinstance(ref, Mapping) else None
         return REFERENCE_MODELS.get(tag) if isinstance(tag, str) else None
+    if keys == ["disturbances"] and len(loc) >= 2 and isinstance(loc[1], int):
+        items = data.get("disturbances") if isinstance(data, Mapping) else None
+        item = items[loc[1]] if isinstance(items, list) and loc[1] < len(items) else None
+        tag = _disturbance_tag(item) if isinstance(item, Mapping) else "impact"
+        return DISTURBANCE_MODELS.get(tag) if isinstance(tag, str) else None
     return _SECTION_MODELS.get(".".join(keys))
 
 
@@ -432,6 +547,8 @@ def add_validation_errors(
         # Drop the discriminator tag pydantic inserts: ('reference', 'step', 'target_deg').
         if len(loc) >= 2 and loc[0] == "reference" and loc[1] in REFERENCE_MODELS:
             loc = (loc[0],) + loc[2:]
+        if len(loc) >= 3 and loc[0] == "disturbances" and loc[2] in DISTURBANCE_MODELS:
+            loc = loc[:2] + loc[3:]
         path = prefix + loc
         kind, got, ctx = err["type"], err.get("input"), err.get("ctx") or {}
         if kind in ("finite_number", "expected") and any(s[: len(path)] == path for s in skip):
