@@ -483,7 +483,7 @@ def test_model_integral_leaves_the_nominal_response_and_removes_offsets() -> Non
     the nominal loop's round-off: 1e-6 rad against the plain law); link.mass ×1.5 on a 90°
     step, which the plain exact FL leaves off by degrees, and a constant 0.6 N m load at 180°
     on the 24 V drive from rest on target are removed (< 0.2° over the last second)."""
-    from fjr_mj.simulator import BatchSimulator, Impact
+    from fjr_mj.simulator import BatchSimulator, Load
 
     sec6 = preset("paper_sec6")
     drive = sec6.with_values({"motor.voltage_limit": 24.0})
@@ -493,7 +493,7 @@ def test_model_integral_leaves_the_nominal_response_and_removes_offsets() -> Non
     integ = build_controller("fl", sec6, 1e-3, {"integral": "model"})
     loaded = build_controller("fl", drive, 1e-3, {"integral": "model"})
     step, hold = StepReference((math.radians(90.0),)), StepReference((up,))
-    load = (Impact(link=1, at_s=0.0, torque_Nm=0.6, duration_s=100.0),)
+    load = (Load(link=1, torque_Nm=0.6),)
     res = BatchSimulator([sec6, sec6, heavy, heavy, drive]).run(
         [plain, integ, plain, integ, loaded],
         [step, step, step, step, hold],

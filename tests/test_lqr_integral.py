@@ -16,7 +16,7 @@ from fjr_mj.controllers.registry import build_controller
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import preset
 from fjr_mj.reference import StepReference
-from fjr_mj.simulator import BatchSimulator, Impact, RunStatus, static_equilibrium
+from fjr_mj.simulator import BatchSimulator, Load, RunStatus, static_equilibrium
 
 
 def _hamiltonian_stable_eigs(a, b, q, r) -> np.ndarray:
@@ -148,7 +148,7 @@ def test_integral_removes_mismatch_and_a_holdable_load() -> None:
     pinned = build_controller("lqr", drive, 1e-3, {"integral": "model", "integral_limit": half})
     heavy = sec6.scaled({"link.mass": 1.5})
     step, hold = StepReference((math.radians(90.0),)), StepReference((up,))
-    load = (Impact(link=1, at_s=0.0, torque_Nm=tau, duration_s=100.0),)
+    load = (Load(link=1, torque_Nm=tau),)
     res = BatchSimulator([heavy, heavy, drive, drive]).run(
         [plain, integ, loaded, pinned],
         [step, step, hold, hold],

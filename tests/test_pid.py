@@ -16,7 +16,7 @@ from fjr_mj.controllers.registry import CONTROLLERS, build_controller
 from fjr_mj.errors import ParameterError
 from fjr_mj.params import preset
 from fjr_mj.reference import StepReference
-from fjr_mj.simulator import BatchSimulator, Impact, RunStatus
+from fjr_mj.simulator import BatchSimulator, Load, RunStatus
 
 
 def _closed_form_poles(p, q_d: float, kp: float, ki: float, kd: float) -> np.ndarray:
@@ -124,7 +124,7 @@ def test_removes_mismatch_and_load_without_overshoot_kick() -> None:
         build_controller("pid", sec6, 1e-3, {"reference_filter": False}),
     ]
     step, hold = StepReference((math.radians(90.0),)), StepReference((up,))
-    load = (Impact(link=1, at_s=0.0, torque_Nm=0.6, duration_s=100.0),)
+    load = (Load(link=1, torque_Nm=0.6),)
     res = BatchSimulator([heavy, sec6, drive, sec6]).run(
         [laws[0], laws[0], laws[1], laws[2]],
         [step, step, hold, step],
