@@ -478,11 +478,30 @@ def test_model_integral_law_at_rest_has_the_designed_poles(q_deg: float) -> None
     np.testing.assert_allclose(plain, [-6.0, -5.0, -4.0, -3.0], rtol=1e-6)
 
 
-def test_model_integral_leaves_the_nominal_response_and_removes_offsets() -> None:
+def test_model_integral_leaves_the_nominal_response_and_removes_mismatch() -> None:
     """One batch: on the nominal plant the model-referenced integral changes nothing (q − q̂ is
     the nominal loop's round-off: 1e-6 rad against the plain law); link.mass ×1.5 on a 90°
-    step, which the plain exact FL leaves off by degrees, and a constant 0.6 N m load at 180°
-    on the 24 V drive from rest on target are removed (< 0.2° over the last second)."""
+    step, which the plain exact FL leaves off by degrees (test below: > 2°), is removed by 3 s
+    (< 0.2° over the last second)."""
+    from fjr_mj.simulator import BatchSimulator
+
+    sec6 = preset("paper_sec6")
+    heavy = sec6.scaled({"link.mass": 1.5})
+    plain = build_controller("fl", sec6, 1e-3, {})
+    integ = build_controller("fl", sec6, 1e-3, {"integral": "model"})
+    step = StepReference((math.radians(90.0),))
+    res = BatchSimulator([sec6, sec6, heavy]).run([plain, integ, integ], [step] * 3, duration_s=3.0)
+    assert all(r.status.value == "completed" for r in res)
+    assert np.max(np.abs(res[0].q_link - res[1].q_link)) < 1e-6
+    err = np.degrees(np.abs(res[2].q_link[-1000:, 0] - res[2].q_ref[-1000:, 0])).max()
+    assert err < 0.2, err
+
+
+@pytest.mark.slow
+def test_model_integral_removes_a_holdable_load() -> None:
+    """The plain exact FL under link.mass ×1.5 stays degrees off; a constant 0.6 N m load at
+    180° on the 24 V drive from rest on target is removed by the model integral within the
+    drive-sized bound (< 0.2° over the last second of 6 s)."""
     from fjr_mj.simulator import BatchSimulator, Load
 
     sec6 = preset("paper_sec6")
@@ -490,21 +509,17 @@ def test_model_integral_leaves_the_nominal_response_and_removes_offsets() -> Non
     heavy = sec6.scaled({"link.mass": 1.5})
     up = math.radians(180.0)
     plain = build_controller("fl", sec6, 1e-3, {})
-    integ = build_controller("fl", sec6, 1e-3, {"integral": "model"})
     loaded = build_controller("fl", drive, 1e-3, {"integral": "model"})
-    step, hold = StepReference((math.radians(90.0),)), StepReference((up,))
-    load = (Load(link=1, torque_Nm=0.6),)
-    res = BatchSimulator([sec6, sec6, heavy, heavy, drive]).run(
-        [plain, integ, plain, integ, loaded],
-        [step, step, step, step, hold],
+    res = BatchSimulator([heavy, drive]).run(
+        [plain, loaded],
+        [StepReference((math.radians(90.0),)), StepReference((up,))],
         duration_s=6.0,
-        initial_q=[None, None, None, None, [up]],
-        disturbances=[(), (), (), (), load],
+        initial_q=[None, [up]],
+        disturbances=[(), (Load(link=1, torque_Nm=0.6),)],
     )
     assert all(r.status.value == "completed" for r in res)
-    assert np.max(np.abs(res[0].q_link - res[1].q_link)) < 1e-6
     err = [np.degrees(np.abs(r.q_link[-1000:, 0] - r.q_ref[-1000:, 0])).max() for r in res]
-    assert err[2] > 2.0 and err[3] < 0.2 and err[4] < 0.2, err
+    assert err[0] > 2.0 and err[1] < 0.2, err
 
 
 @pytest.mark.slow

@@ -126,6 +126,23 @@ def test_linear_loop_is_the_exact_zero_order_hold() -> None:
         np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-11)
 
 
+def test_integral_removes_mismatch() -> None:
+    """link.mass ×1.5 on a 90° step: the plain LQR rests > 5° short (issue 17: 13°), the
+    model-referenced integral removes it (< 0.2° over the last second of 8 s; measured
+    0.015°; at 5 s it is still 0.9°, the integral pole being slow at these weights)."""
+    sec6 = preset("paper_sec6")
+    heavy = sec6.scaled({"link.mass": 1.5})
+    laws = [
+        build_controller("lqr", sec6, 1e-3, {}),
+        build_controller("lqr", sec6, 1e-3, {"integral": "model"}),
+    ]
+    step = StepReference((math.radians(90.0),))
+    res = BatchSimulator([heavy, heavy]).run(laws, [step, step], duration_s=8.0)
+    err = [np.degrees(np.abs(r.q_link[-1000:, 0] - r.q_ref[-1000:, 0])).max() for r in res]
+    assert err[0] > 5.0 and err[1] < 0.2, err
+
+
+@pytest.mark.slow
 def test_integral_removes_mismatch_and_a_holdable_load() -> None:
     """Short runs, one batch: link.mass ×1.5 on a 90° step (the plain LQR rests 13° short,
     issue 17), and a constant 0.6 N m link torque at 180° on the 24 V drive, started at rest
