@@ -234,3 +234,23 @@ def test_info_and_knob() -> None:
     knob = knob_for("lqr", s)
     assert knob is not None
     assert knob.apply(s, knob.base(s, None, 1e-3), 10.0).r == (1.0,)
+
+
+@pytest.mark.parametrize("n", [1, 2])
+@pytest.mark.parametrize(
+    ("kind", "settings"),
+    [("lqr", {"integral": "model"}), ("pid", {}), ("fl", {"integral": "model"})],
+)
+def test_batch_rows_equal_single_runs_bit_for_bit(n: int, kind: str, settings) -> None:
+    """Two rows with different set-points (two designs, two nominal loops, two bounds) in one
+    batch give each row's single run exactly (0.5 s: the integral, the nominal loop and, for
+    pid, the prefilter all act)."""
+    p = preset("paper_sec6", n)
+    refs = [StepReference((math.radians(40.0),) * n), StepReference((math.radians(80.0),) * n)]
+    law = build_controller(kind, p, 1e-3, settings)
+    both = BatchSimulator([p, p]).run([law, law], refs, duration_s=0.5)
+    for row, ref in zip(both, refs, strict=True):
+        (alone,) = BatchSimulator([p]).run(
+            [build_controller(kind, p, 1e-3, settings)], [ref], duration_s=0.5
+        )
+        np.testing.assert_array_equal(row.voltage, alone.voltage)
