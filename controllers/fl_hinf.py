@@ -77,11 +77,18 @@ class FLHinfSettings(GameSettings):
             A is always the chain.
         coupled: (n > 1) one game on all links' stacked states instead of one per link.
         design_targets_deg: per link for n > 1 (a list of lists), one list for n = 1.
+        integral_limit: |e_I| bound, rad s. The default, 20, is sized by the largest load a
+            24 V drive can hold: on paper_sec6 at rest the law needs e_I = 2.21 rad s per N m
+            of constant link load (the law differenced at rest at 180°), and the drive holds
+            up to G (V_lim + |V_hold|) = 8.8 N m there, so 19.4 rad s; the former 1 rad s
+            (sized to the integrator study's own mismatch cases, which need at most 0.67)
+            left a 0.6 N m load at 180° as a permanent 5.7° offset.
     """
 
     linearization: str = "auto"
     drift: str = "f_L"
     coupled: bool = False
+    integral_limit: float = 20.0
 
     law: ClassVar[str] = "fl_hinf"
 

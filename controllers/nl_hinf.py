@@ -54,10 +54,14 @@ class NLHinfSettings(GameSettings):
 
     Attributes:
         cancel_friction: add f2(θ')/G (measured θ') as feed-forward.
+        integral_limit: |e_I| bound, rad s. The default, 6, is sized by the largest load a
+            24 V drive can hold: the law needs e_I = 0.61 rad s per N m of constant link load
+            at rest at 180° on paper_sec6, and the drive holds up to 8.8 N m there (5.3 rad s).
     """
 
     r: float = 0.1
     cancel_friction: bool = True
+    integral_limit: float = 6.0
 
     law: ClassVar[str] = "nl_hinf"
 

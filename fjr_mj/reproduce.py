@@ -963,7 +963,8 @@ def _claim_load(rs: RunSet) -> tuple[_Measure, str, str, str]:
             m.put(f"residual_max_deg_{lab}@{tg}", res, r)
             m.put(f"residual_rate_deg_s_{lab}@{tg}", rate, r)
             ok = res <= LOAD_REMOVED_DEG and rate <= MOVING_DEG_S
-            (removed if ok else kept).append(f"`{lab}` at {tg}°")
+            how = f" (still moving, {fmt(rate)} °/s)" if rate > MOVING_DEG_S else ""
+            (removed if ok else kept).append(f"`{lab}` at {tg}°" + ("" if ok else how))
             parts.append(f"`{lab}` {tg}°: {fmt(res)}°")
     load = next((float(d["torque_Nm"]) for r in rs.runs for d in (r.meta or {}).get(
         "disturbances", ()) if d.get("type") == "load"), None)  # fmt: skip

@@ -7,9 +7,9 @@ model: {links: 1, preset: paper_sec6}
 controllers:
   - {type: fl_hinf}
   - {type: nl_hinf}
-  - {type: fl, linearization: exact}
-  - {type: lqr}
-  - {type: pd, kp: 80, kd: 15}
+  - {type: lqr, label: lqr_i, integral: model}
+  - {type: pid}
+  - {type: fl, label: fl_lqr_i, outer: {type: lqr}, integral: model}
 reference: {type: step, target_deg: [60, 90, 180]}
 initial: {at_reference: true}
 disturbances:
@@ -18,7 +18,7 @@ duration_s: 6
 front:
   points: 8
   factor: [0.3, 3]
-  factors: {fl_hinf: [0.3, 100], nl_hinf: [0.01, 3], fl: [0.3, 1.0], lqr: [0.03, 10], pd: [0.2, 3]}
+  factors: {fl_hinf: [0.3, 100], nl_hinf: [0.01, 3], lqr_i: [0.03, 10], pid: [0.3, 3], fl_lqr_i: [0.01, 100]}
   variants: {fl_hinf: [{}, {degree: 2}]}
   x: peak_voltage_V:worst
   y: impact_recovery_s:mean

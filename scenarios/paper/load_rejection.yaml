@@ -11,6 +11,9 @@ overrides:
 controllers:
   - {type: fl_hinf}
   - {type: nl_hinf}
+  - {type: lqr, label: lqr_i, integral: model}
+  - {type: pid}
+  - {type: fl, label: fl_lqr_i, outer: {type: lqr}, integral: model}
 reference: {type: step, target_deg: [90, 180]}
 initial: {at_reference: true}
 disturbances:
