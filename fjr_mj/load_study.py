@@ -32,6 +32,9 @@ __all__ = ["CONTROLLERS", "FRACTIONS", "TARGETS_DEG", "VOLTAGE_LIMIT_V", "holdin
 CONTROLLERS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("fl_hinf", "fl_hinf", {}),
     ("nl_hinf", "nl_hinf", {}),
+    ("lqr_i", "lqr", {"integral": "model"}),
+    ("pid", "pid", {}),
+    ("fl_lqr_i", "fl", {"outer": {"type": "lqr"}, "integral": "model"}),
 )
 #: Loads tried, as fractions of the drive's holding capacity at the set-point.
 FRACTIONS: tuple[float, ...] = (0.1, 0.25, 0.5, 0.75, 0.9)
