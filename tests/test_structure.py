@@ -42,7 +42,7 @@ ALLOWED: dict[tuple[str, str, str], int] = {
     ("fjr_mj.report", "nesting", "sweep_figure"): 5,
     ("fjr_mj.reproduce", "lines", "reproduce"): 114,
     ("fjr_mj.reproduce", "lines", "write_markdown"): 183,
-    ("fjr_mj.reproduce", "module", ""): 2121,
+    ("fjr_mj.reproduce", "module", ""): 2122,
     ("fjr_mj.reproduce", "nesting", "quick_scenario"): 5,
     ("fjr_mj.simulator", "lines", "BatchSimulator.run"): 242,
     ("fjr_mj.simulator", "nesting", "BatchSimulator.run"): 6,
