@@ -93,16 +93,14 @@ def run_front(
         ScenarioError: bad input (before anything runs).
         OutputError: the folder cannot be used (before anything runs).
     """
-    from fjr_mj.calibration import records
-    from fjr_mj.scenario import Scenario, expand, load_scenario, with_duration
-    from fjr_mj.sweep import NOT_RUN, run_sweep
+    from fjr_mj import workflow
+    from fjr_mj.sweep import NOT_RUN
 
-    scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if duration_s is not None:
-        scn = with_duration(scn, duration_s)
-    specs = expand(scn)
-    plan = plan_front(front_settings(scn, specs), specs)
-    res = run_sweep(scn.resolved().name, plan.specs, out_dir, calibrations=records(scn), **sweep)
+    scn = workflow.load(scenario, duration_s=duration_s)
+    context = workflow.Context(workflow.calibration_store(out_dir if sweep.get("resume") else None))
+    specs = workflow.prepare(scn, context)  # expanded, then calibrated if it says so
+    plan = plan_front(front_settings(scn, specs), specs)  # the front: a specs -> specs stage
+    res = workflow.run(scn, plan.specs, out_dir, context, **sweep)
     if res.state != "done" or any(r.status == NOT_RUN for r in res.records):
         for name in FRONT_FILES:  # a front of earlier runs would pass for this one's
             (Path(res.out_dir) / name).unlink(missing_ok=True)

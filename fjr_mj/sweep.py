@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from fjr_mj.calibration import CALIBRATION_FILE
 from fjr_mj.metrics import compute_metrics
 from fjr_mj.outdir import (
     OutputFolder,
@@ -86,8 +87,6 @@ __all__ = [
     "write_outputs",
     "estimate_bytes",
     "run_sweep",
-    "run_scenario",
-    "known_calibrations",
     "CALIBRATION_FILE",
 ]
 
@@ -171,31 +170,13 @@ def _failed(spec: RunSpec, e: BaseException, info: Any = None, wall: float = 0.0
     )
 
 
-def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[RunOutcome]:
-    """Simulate runs that share :func:`batch_key` as one batch, and compute their metrics.
-
-    Never raises for a problem inside a run: a plant or controller that cannot be built fails
-    the runs that need it, and a batch whose stepping raises (a controller's exception) is run
-    again one run at a time, so that only the run that raised is ``failed``.
-
-    Args:
-        specs: runs with one :func:`batch_key`.
-        nthread: the batch's threads (default: one per CPU, at most one per run).
-
-    Returns:
-        One RunOutcome per spec, in order.
-    """
+def _build_batch(
+    specs: list[RunSpec], out: list[RunOutcome | None], designs: Any
+) -> tuple[dict[Any, Any], list[Any], list[int]]:
+    """The controllers (one per :func:`_controller_key`), the plants and the indices of the
+    runs that can start; a run that cannot gets its ``failed`` outcome in ``out``."""
     from fjr_mj.controllers.registry import CONTROLLERS
-    from fjr_mj.simulator import BatchSimulator
 
-    specs = list(specs)
-    if not specs:
-        return []
-    keys = {batch_key(s) for s in specs}
-    if len(keys) != 1:
-        raise ValueError(f"run_batch: runs of different structures {sorted(map(str, keys))}")
-    t0 = time.perf_counter()
-    out: list[RunOutcome | None] = [None] * len(specs)
     ctrls: dict[Any, Any] = {}
     build_errors: dict[Any, BaseException] = {}
     plants: list[Any] = []
@@ -210,8 +191,9 @@ def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[R
                 if spec.controller_type not in CONTROLLERS:
                     raise KeyError(f"controller type {spec.controller_type!r} is not registered")
                 try:
-                    ctrls[key] = CONTROLLERS[spec.controller_type].build(
-                        spec.nominal_params(), spec.controller_settings, spec.control_dt_s
+                    ctrls[key] = CONTROLLERS[spec.controller_type].build_shared(
+                        spec.nominal_params(), spec.controller_settings, spec.control_dt_s,
+                        designs,
                     )
                 except Exception as e:
                     build_errors[key] = e
@@ -221,6 +203,38 @@ def run_batch(specs: Sequence[RunSpec], *, nthread: int | None = None) -> list[R
             continue
         plants.append(plant)
         live.append(i)
+    return ctrls, plants, live
+
+
+def run_batch(
+    specs: Sequence[RunSpec], *, nthread: int | None = None, designs: Any = None
+) -> list[RunOutcome]:
+    """Simulate runs that share :func:`batch_key` as one batch, and compute their metrics.
+
+    Never raises for a problem inside a run: a plant or controller that cannot be built fails
+    the runs that need it, and a batch whose stepping raises (a controller's exception) is run
+    again one run at a time, so that only the run that raised is ``failed``.
+
+    Args:
+        specs: runs with one :func:`batch_key`.
+        nthread: the batch's threads (default: one per CPU, at most one per run).
+        designs: solved set-point designs to use and extend
+            (:class:`~fjr_mj.controllers.designs.DesignCache`; None: the batch's own).
+
+    Returns:
+        One RunOutcome per spec, in order.
+    """
+    from fjr_mj.simulator import BatchSimulator
+
+    specs = list(specs)
+    if not specs:
+        return []
+    keys = {batch_key(s) for s in specs}
+    if len(keys) != 1:
+        raise ValueError(f"run_batch: runs of different structures {sorted(map(str, keys))}")
+    t0 = time.perf_counter()
+    out: list[RunOutcome | None] = [None] * len(specs)
+    ctrls, plants, live = _build_batch(specs, out, designs)
     if live:
         run_specs = [specs[i] for i in live]
         controllers = [ctrls[_controller_key(s)] for s in run_specs]
@@ -434,6 +448,7 @@ def iter_chunks(
     batch_size: int | None = None,
     nthread: int | None = None,
     stage: tuple[str | Path, Mapping[str, str]] | None = None,
+    designs: Any = None,
 ) -> Iterator[list[RunOutcome]]:
     """Run every spec as batches; yield each batch's outcomes as it finishes (any order).
 
@@ -458,6 +473,8 @@ def iter_chunks(
         stage: ``(out_dir, {run id: hash})``: in a local pool, the workers write
             their runs' npz files into ``out_dir`` under temporary names
             (:func:`run_batch_staged`); elsewhere ignored.
+        designs: for the batches run in this process, as :func:`run_batch` (other processes
+            solve their own).
     """
     specs = list(specs)
     if workers is not None:
@@ -475,7 +492,7 @@ def iter_chunks(
         yield from _on_executor(executor, chunks, nthread)
     elif n == 1:
         for chunk in chunks:
-            yield run_batch(chunk, nthread=nthread)
+            yield run_batch(chunk, nthread=nthread, designs=designs)
     else:
         threads = nthread if nthread is not None else max(1, usable_cpus() // n)
         yield from _on_pool(min(n, len(chunks)), chunks, threads, stage)
@@ -573,6 +590,7 @@ def run_all(
     progress: bool = True,
     batch_size: int | None = None,
     nthread: int | None = None,
+    designs: Any = None,
 ) -> list[RunOutcome]:
     """Run every spec as batches and keep every outcome (arrays included) in memory.
 
@@ -580,7 +598,7 @@ def run_all(
     batch as it finishes and keeps only the summary.
 
     Args:
-        specs, executor, workers, batch_size, nthread: as :func:`iter_chunks`.
+        specs, executor, workers, batch_size, nthread, designs: as :func:`iter_chunks`.
         progress: a tqdm bar on stderr (only on a TTY and for 4 or more runs).
 
     Returns:
@@ -592,8 +610,9 @@ def run_all(
     bar = _progress(len(specs), progress)
     try:
         gen = iter_chunks(
-            specs, executor=executor, workers=workers, batch_size=batch_size, nthread=nthread
-        )
+            specs, executor=executor, workers=workers, batch_size=batch_size, nthread=nthread,
+            designs=designs,
+        )  # fmt: skip
         with contextlib.closing(gen):
             for outcomes in gen:
                 for o in outcomes:
@@ -1102,23 +1121,6 @@ def _npz_runs(records: Sequence[RunRecord], out: Path) -> list[tuple[str, Any]]:
     ]
 
 
-#: The calibrations of a folder's scenario, in its state folder (``.fjr_mj/``):
-#: ``{key hash: record}`` (:func:`fjr_mj.calibration.records`).
-CALIBRATION_FILE = "calibration.json"
-
-
-def known_calibrations(out_dir: str | Path) -> dict[str, Any]:
-    """The calibrations a folder keeps (:data:`CALIBRATION_FILE`); {} when it has none or the
-    file does not read (the controllers are then calibrated again)."""
-    from fjr_mj.outdir import STATE_DIR
-
-    try:
-        data = json.loads((Path(out_dir) / STATE_DIR / CALIBRATION_FILE).read_text("utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def run_sweep(
     name: str,
     specs: Sequence[RunSpec],
@@ -1135,6 +1137,7 @@ def run_sweep(
     progress: bool = True,
     signals: bool = True,
     calibrations: dict[str, Any] | None = None,
+    designs: Any = None,
 ) -> SweepResult:
     """Run a scenario's specs into ``out_dir``, writing every batch as it finishes.
 
@@ -1152,15 +1155,14 @@ def run_sweep(
         resume: simulate only the runs missing, failed or not run, whose hash changed, or
             whose npz does not verify (:mod:`fjr_mj.resume`; a notice on stderr each).
         overwrite: replace another scenario's outputs there.
-        executor, workers, batch_size, nthread: as :func:`iter_chunks`.
+        executor, workers, batch_size, nthread, designs: as :func:`iter_chunks`.
         recording: write ``recording.rrd`` (only when every run was reached).
         max_series_runs: runs whose full time series the recording keeps (None: 30).
         progress: a tqdm bar on a TTY.
         signals: in the main thread, turn SIGINT and SIGTERM into a clean stop (finished
             runs kept, the summary written) followed by ``state == "interrupted"``.
-        calibrations: the scenario's calibrations (:func:`fjr_mj.calibration.records`),
-            kept in the folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse
-            (:func:`known_calibrations`).
+        calibrations: the scenario's calibrations (``CalibrationStore.used()``), kept in the
+            folder (:data:`CALIBRATION_FILE`) for a later ``resume`` to reuse.
 
     Returns:
         A :class:`SweepResult` (interrupts and write failures are reported there, not raised).
@@ -1197,7 +1199,7 @@ def run_sweep(
             try:
                 gen = iter_chunks(
                     todo, executor=executor, workers=workers, batch_size=batch_size,
-                    nthread=nthread, stage=(folder.path, dict(runs)),
+                    nthread=nthread, stage=(folder.path, dict(runs)), designs=designs,
                 )  # fmt: skip
                 with contextlib.closing(gen):
                     for outcomes in gen:
@@ -1250,61 +1252,3 @@ def run_sweep(
         result.failures = writer.failures
     result.wall_s = time.perf_counter() - t0
     return result
-
-
-def run_scenario(
-    scenario: Any,
-    *,
-    out_dir: str | Path | None = None,
-    workers: int | None = None,
-    executor: cf.Executor | None = None,
-    duration_s: float | None = None,
-    recording: bool = True,
-    progress: bool = True,
-    resume: bool = False,
-    overwrite: bool = False,
-) -> list[Any]:
-    """Load (a path or built-in name, or a parsed Scenario), expand, run, and optionally write.
-
-    The Python face of ``fjr-mj run``: ``run_scenario("examples/step_pd", out_dir="out")``.
-
-    Args:
-        scenario: a file path, a built-in name, or a :class:`~fjr_mj.scenario.Scenario`.
-        out_dir: where to write the outputs, as :func:`run_sweep` does (None: write nothing,
-            return every outcome with its arrays).
-        workers, executor, progress: as :func:`run_all`.
-        duration_s: override the scenario's duration (later impacts are dropped).
-        recording: write ``recording.rrd`` with the other outputs.
-        resume, overwrite: as :func:`run_sweep`.
-
-    Returns:
-        Without ``out_dir``: one RunOutcome per run. With it: one :class:`RunRecord` per run
-        (status, reason, metrics; the arrays are in the npz files).
-
-    Raises:
-        ScenarioError: bad input (before anything runs).
-        OutputError: the folder cannot be used (before anything runs).
-        Interrupted: SIGINT or SIGTERM stopped it (the finished runs are written).
-        OutputWriteError: writing failed part way (what was written is kept).
-    """
-    from fjr_mj.calibration import records, remember
-    from fjr_mj.scenario import Scenario, expand, load_scenario, with_duration
-
-    scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if duration_s is not None:
-        scn = with_duration(scn, duration_s)
-    if resume and out_dir is not None:
-        remember(known_calibrations(out_dir))
-    specs = expand(scn)
-    if out_dir is None:
-        return run_all(specs, executor=executor, workers=workers, progress=progress)
-    res = run_sweep(
-        scn.resolved().name, specs, out_dir, resume=resume, overwrite=overwrite,
-        executor=executor, workers=workers, recording=recording, progress=progress,
-        calibrations=records(scn),
-    )  # fmt: skip
-    if res.state == "interrupted":
-        raise Interrupted(res.signum or signal.SIGINT)
-    if res.state == "write_failed":
-        raise OutputWriteError(Path(out_dir), OSError(res.error))
-    return res.records
