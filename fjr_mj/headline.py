@@ -364,4 +364,37 @@ def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str
                         for w, e, p in pair_lines) + "."
         )  # fmt: skip
     S.extend(notes)
+    S.insert(0, _in_short(fronts, by, pair_lines))
     return {"sentences": S, "matches": [m.to_json() for m in ms]}
+
+
+def _cheapest(front: Front, effort: str, perf: str) -> str | None:
+    """The law that needs the least effort for the tightest performance level of
+    :func:`_levels` that at least two laws reach."""
+    best = None
+    for level in sorted(_levels(front, perf)):
+        need = {c.label: least_effort(c, effort, perf, level) for c in front.curves}
+        have = sorted((v, k) for k, v in need.items() if v is not None)
+        if len(have) >= 2:
+            best = have[0][1]
+            break
+    return best
+
+
+def _in_short(fronts: Mapping[str, Front], by: Mapping[tuple[str, str, str], Match],
+              pair_lines: Sequence[tuple[str, str, float]]) -> str:
+    """One sentence: who wins each task set at equal effort, and how the proposal fares."""
+    effort = EFFORTS[0][0]
+    parts = []
+    for folder, what, perfs in FRONT_SETS:
+        if folder not in fronts:
+            continue
+        m = by[(folder, effort, perfs[0])]
+        w = m.winner if m.overlap is not None else _cheapest(fronts[folder], effort, perfs[0])
+        if w is not None:
+            parts.append(f"`{w}` on {what.split(' (')[0].removeprefix('the ')}")
+    wins = sum(p > 0.5 for _, _, p in pair_lines)
+    tail = (f"; the paper's proposal `{PROPOSAL}` beats its comparator `{COMPARATOR}` in "
+            f"{wins} of {len(pair_lines)} equal-effort comparisons") if pair_lines else ""
+    return ("**In short**: at equal effort (matched over every task of a set) the best law is "
+            + "; ".join(parts) + tail + ".")  # fmt: skip

@@ -394,6 +394,9 @@ def analyse_run(run: RunData) -> dict[str, Any]:
             except ReportError as e:
                 imps.append({"error": str(e)})
         out["impacts"] = imps
+    loads = [d for d in (run.meta or {}).get("disturbances", []) if d.get("type") == "load"]
+    if loads:
+        out["loads"] = loads
     if run.reference.get("type") in ("multisine", "sine"):
         out["frf"] = _frf_analysis(run)
     return out
@@ -966,8 +969,8 @@ def _claim_load(rs: RunSet) -> tuple[_Measure, str, str, str]:
             how = f" (still moving, {fmt(rate)} °/s)" if rate > MOVING_DEG_S else ""
             (removed if ok else kept).append(f"`{lab}` at {tg}°" + ("" if ok else how))
             parts.append(f"`{lab}` {tg}°: {fmt(res)}°")
-    load = next((float(d["torque_Nm"]) for r in rs.runs for d in (r.meta or {}).get(
-        "disturbances", ()) if d.get("type") == "load"), None)  # fmt: skip
+    load = next((float(d["torque_Nm"]) for r in rs.runs if r.analysis is not None or r.has_data
+                 for d in _an(r).get("loads", ())), None)  # fmt: skip
     if load is not None:
         m.put("load_Nm", load)
     text = (f"max |error| over the run's last window under a constant "
