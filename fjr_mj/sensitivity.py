@@ -252,17 +252,13 @@ def _robust(m: Mapping[str, float], c: Mapping[str, Any], reported: str) -> list
     out: list[Flip] = []
     runs = _get(m, "runs")
     settled = _get(m, "settled")
-    res = _get(m, "worst_residual_max_deg")
-    if math.isfinite(res):
-        band = float(c.get("RESIDUAL_DEG", 1.0))
-
-        def at(b: float) -> str:
-            return HOLDS if res <= b else PARTLY
-
-        out.append(_threshold("windowed residual bound, deg", band, (0.5, 2.0), at, [res]))
     if math.isfinite(runs) and math.isfinite(settled) and settled < runs:
         out.append(_alt("a rule that asks only boundedness (the paper's 'stability')",
                         HOLDS, reported))  # fmt: skip
+        moving, steady = _get(m, "still_moving"), _get(m, "steady_error")
+        if moving > 0 and steady == 0 and _get(m, "bounded") == runs:
+            out.append(_alt("a rule that accepts a run still converging at its end",
+                            HOLDS, reported))  # fmt: skip
     return out
 
 
