@@ -284,76 +284,75 @@ def _least_effort_text(front: Front, effort: str, ename: str, perf: str) -> list
     return out
 
 
+def _set_lines(folder: str, what: str, perfs: tuple[str, ...], front: Front,
+               by: Mapping[tuple[str, str, str], Match]) -> list[str]:
+    """The sentences of one task set: its winner and margin, the least efforts, the set
+    judged otherwise, task by task, the effort floors and what flips the winner."""
+    first, ename = EFFORTS[0]
+    m = by[(folder, first, perfs[0])]
+    least = _least_effort_text(front, first, ename, perfs[0])
+    fl = _floors(front, first)
+    floors = [f"  The least {ename} each law reaches on this set (V): " + ", ".join(fl) + "."
+              + _series_floor(front, first)] if fl else []  # fmt: skip
+    if m.overlap is None:
+        return [f"On {what}, the laws' curves do not all overlap in {ename}: they are "
+                f"compared by the least effort each needs for a given {_words(perfs[0])} "
+                "instead.", *least, *floors]  # fmt: skip
+    lo, hi = m.overlap
+    S = [f"On {what}, **`{m.winner}`** reaches a given {_words(perfs[0])} at the least "
+         f"{ename}: at equal effort it is the lowest over {_pct(m.shares[m.winner])} of the "
+         f"range where every curve exists ({_g(lo)}–{_g(hi)} V; {_shares_text(m)})"
+         f"{_gap(front, m)}.", *least]  # fmt: skip
+    others = [f"`{o.winner}` at equal {en}" for e, en in EFFORTS[1:]
+              if (o := by[(folder, e, perfs[0])]).winner is not None]  # fmt: skip
+    second = by[(folder, first, perfs[1])]
+    if second.winner is not None:
+        others.append(f"`{second.winner}` on {_words(perfs[1])} at equal {ename}")
+    if others:
+        S.append("  The same set judged otherwise: " + "; ".join(others) + ".")
+    tasks = _per_task(front, first, perfs[0].split(":")[0])
+    if len(tasks) > 1:
+        S.append("  Task by task (effort still matched over the whole set): " + "; ".join(
+            f"{name}: `{w}`" if w else f"{name}: no overlap" for name, w in tasks) + ".")
+    flips = [f for e, _ in EFFORTS for pf in perfs for f in by[(folder, e, pf)].flips]
+    S += [*floors, "  What would flip it: " + (
+        "; ".join(f"at {_g(e)} the lowest changes from `{b}` to `{a}`" for e, b, a in m.flips)
+        or f"no effort inside the overlap changes the winner on {_words(perfs[0])}")
+        + (f"; over all {len(EFFORTS)} effort matchings and both performance axes the winner "
+           f"changes {len(flips)} time(s)") + "."]  # fmt: skip
+    return S
+
+
+def _pairs(by: Mapping[tuple[str, str, str], Match]) -> list[tuple[str, str, float]]:
+    """(task set, effort matching, the proposal's share against the comparator alone)."""
+    out = []
+    for folder, what, perfs in FRONT_SETS:
+        for effort, ename in EFFORTS:
+            m = by.get((folder, effort, perfs[0]))
+            if m is not None and m.pair is not None:
+                out.append((what, ename, m.pair))
+    return out
+
+
 def headline(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> dict[str, Any]:
     """The headline as ``{"sentences": [...], "matches": [...]}``: plain sentences first
-    (least effort for a given performance, where each law wins and why, the paper's
-    conclusion at equal effort, what would flip it), then every comparison's numbers.
-    ``notes``: measured mechanisms to add to the 'why' (e.g. Fig. 8 at 180°)."""
+    (who is best at equal effort on each set, the least effort for a given performance,
+    where each law wins and why, the paper's conclusion at equal effort, what would flip
+    it), then every comparison's numbers. ``notes``: measured mechanisms to add to the
+    'why' (e.g. Fig. 8 at 180°)."""
     ms = matches(fronts)
-    S: list[str] = []
     if not ms:
         return {"sentences": ["NOT MEASURED: no effort-performance front was run into this "
                               "folder (scenarios/paper/fronts_*.yaml)."],
                 "matches": []}  # fmt: skip
     by = {(m.folder, m.effort, m.perf): m for m in ms}
-    first_effort = EFFORTS[0][0]
+    S: list[str] = []
     for folder, what, perfs in FRONT_SETS:
         if folder not in fronts:
             S.append(f"On {what}: NOT MEASURED (no front).")
-            continue
-        m = by[(folder, first_effort, perfs[0])]
-        if m.overlap is None:
-            S.append(f"On {what}, the laws' curves do not all overlap in {EFFORTS[0][1]}: "
-                     "they are compared by the least effort each needs for a given "
-                     f"{_words(perfs[0])} instead.")  # fmt: skip
-            S.extend(_least_effort_text(fronts[folder], first_effort, EFFORTS[0][1], perfs[0]))
-            fl = _floors(fronts[folder], first_effort)
-            if fl:
-                S.append(f"  The least {EFFORTS[0][1]} each law reaches on this set (V): "
-                         + ", ".join(fl) + ".")  # fmt: skip
-            continue
-        lo, hi = m.overlap
-        S.append(
-            f"On {what}, **`{m.winner}`** reaches a given {_words(perfs[0])} at the least "
-            f"{EFFORTS[0][1]}: at equal effort it is the lowest over "
-            f"{_pct(m.shares[m.winner])} of the range where every curve exists "
-            f"({_g(lo)}–{_g(hi)} V; {_shares_text(m)}){_gap(fronts[folder], m)}."
-        )
-        S.extend(_least_effort_text(fronts[folder], first_effort, EFFORTS[0][1], perfs[0]))
-        others = []
-        for effort, ename in EFFORTS[1:]:
-            o = by[(folder, effort, perfs[0])]
-            if o.winner is not None:
-                others.append(f"`{o.winner}` at equal {ename}")
-        second = by[(folder, first_effort, perfs[1])]
-        if second.winner is not None:
-            others.append(f"`{second.winner}` on {_words(perfs[1])} at equal "
-                          f"{EFFORTS[0][1]}")  # fmt: skip
-        if others:
-            S.append("  The same set judged otherwise: " + "; ".join(others) + ".")
-        tasks = _per_task(fronts[folder], first_effort, perfs[0].split(":")[0])
-        if len(tasks) > 1:
-            S.append("  Task by task (effort still matched over the whole set): " + "; ".join(
-                f"{name}: `{w}`" if w else f"{name}: no overlap" for name, w in tasks) + ".")
-        fl = _floors(fronts[folder], first_effort)
-        if fl:
-            S.append(f"  The least {EFFORTS[0][1]} each law reaches on this set (V): "
-                     + ", ".join(fl) + "." + _series_floor(fronts[folder], first_effort))
-
-        flips = [f for e, _ in EFFORTS for pf in perfs for f in by[(folder, e, pf)].flips]
-        S.append("  What would flip it: " + (
-            "; ".join(f"at {_g(e)} the lowest changes from `{b}` to `{a}`"
-                      for e, b, a in by[(folder, first_effort, perfs[0])].flips)
-            or f"no effort inside the overlap changes the winner on {_words(perfs[0])}")
-            + (f"; over all {len(EFFORTS)} effort matchings and both performance axes "
-               f"the winner changes {len(flips)} time(s)") + ".")  # fmt: skip
-    pair_lines = []
-    for folder, what, perfs in FRONT_SETS:
-        for effort, ename in EFFORTS:
-            m = by.get((folder, effort, perfs[0]))
-            if m is None or m.pair is None:
-                continue
-            pair_lines.append((what, ename, m.pair))
+        else:
+            S += _set_lines(folder, what, perfs, fronts[folder], by)
+    pair_lines = _pairs(by)
     if pair_lines:
         wins = [x for x in pair_lines if x[2] > 0.5]
         S.append(
@@ -398,3 +397,40 @@ def _in_short(fronts: Mapping[str, Front], by: Mapping[tuple[str, str, str], Mat
             f"{wins} of {len(pair_lines)} equal-effort comparisons") if pair_lines else ""
     return ("**In short**: at equal effort (matched over every task of a set) the best law is "
             + "; ".join(parts) + tail + ".")  # fmt: skip
+
+
+def fig8_note(measured: Mapping[str, float], proposal: str = PROPOSAL) -> list[str]:
+    """Why the upright impact lasts (Fig. 8 at 180°), from claim 7's measured values
+    (``pulse_voltage_change_V@180``, ``pulse_end_deviation_deg@180``,
+    ``impact_peak_deviation_deg@180``); empty without them."""
+    v = measured
+    if "pulse_voltage_change_V@180" not in v or "pulse_end_deviation_deg@180" not in v:
+        return []
+    how = ("pushes with the impact" if v["pulse_voltage_change_V@180"]
+           * v["pulse_end_deviation_deg@180"] > 0 else "pushes against the impact")  # fmt: skip
+    return [
+        f"Why the upright impact lasts (Fig. 8 at 180°): during the pulse `{proposal}`'s "
+        f"voltage moves {_g(v['pulse_voltage_change_V@180'])} V and {how}: its chain "
+        "states are computed from the nominal model, which does not know the impact "
+        "torque, so the link's jerk looks like the law's own doing; the deviation grows "
+        f"from {_g(abs(v['pulse_end_deviation_deg@180']))}° at the pulse's end to "
+        f"{_g(v['impact_peak_deviation_deg@180'])}°. That is a controller-made effect, "
+        "not the upright's physics: the other laws recover from the same impact faster "
+        "(claim 7)."
+    ]  # fmt: skip
+
+
+def headline_markdown(fronts: Mapping[str, Front], notes: Sequence[str] = ()) -> list[str]:
+    """REPRODUCTION.md's opening section: :func:`headline` as a Markdown list."""
+    head = headline(fronts, notes)
+    L = ["## The answer at equal effort", "",
+         "Computed from the effort-performance fronts (`runs/fronts_*/front.json`, figures "
+         "`runs/fronts_*/front.png`): every law's effort knob swept over a log range, every "
+         "knob value run on the whole task set, and the laws compared where their curves "
+         "overlap in effort (log-log interpolation between knob values). \"Lowest over X %\" "
+         "is the share of that effort range, in log effort, where the law's performance is "
+         "the best.", ""]  # fmt: skip
+    cell = lambda x: x.strip().replace("|", "\\|").replace("\n", " ")  # noqa: E731
+    L += [f"- {cell(x)}" if not x.startswith("  ") else f"  - {cell(x)}"
+          for x in head["sentences"]]  # fmt: skip
+    return [*L, ""]

@@ -28,7 +28,7 @@ from fjr_mj import load_study as _load_study
 from fjr_mj import studies as _studies
 from fjr_mj.front import analyse_front, front_settings, plan_front
 from fjr_mj.front_compare import compare_at_equal_effort
-from fjr_mj.headline import headline, load_fronts
+from fjr_mj.headline import fig8_note, headline_markdown, load_fronts
 from fjr_mj.report import (
     ANALYSIS_FILE,
     ReportError,
@@ -1985,34 +1985,10 @@ def write_markdown(out_dir: str | Path) -> Path:
 
 
 def _headline_section(out: Path, rows: Sequence[Claim]) -> list[str]:
-    """The answer first: the headline computed from the fronts under ``out/runs``."""
-    notes = []
-    slow = next((c for c in rows if c.key == "fig8_slow"), None)
-    if slow is not None and "pulse_voltage_change_V@180" in slow.measured:
-        v = slow.measured
-        how = ("pushes with the impact" if v["pulse_voltage_change_V@180"]
-               * v["pulse_end_deviation_deg@180"] > 0 else "pushes against the impact")
-        notes.append(
-            f"Why the upright impact lasts (Fig. 8 at 180°): during the pulse `{PROPOSAL}`'s "
-            f"voltage moves {fmt(v['pulse_voltage_change_V@180'])} V and {how}: its chain "
-            "states are computed from the nominal model, which does not know the impact "
-            "torque, so the link's jerk looks like the law's own doing; the deviation grows "
-            f"from {fmt(abs(v['pulse_end_deviation_deg@180']))}° at the pulse's end to "
-            f"{fmt(v['impact_peak_deviation_deg@180'])}°. That is a controller-made effect, "
-            "not the upright's physics: the other laws recover from the same impact faster "
-            "(claim 7)."
-        )  # fmt: skip
-    head = headline(load_fronts(out / "runs"), notes)
-    L = ["## The answer at equal effort", "",
-         "Computed from the effort-performance fronts (`runs/fronts_*/front.json`, figures "
-         "`runs/fronts_*/front.png`): every law's effort knob swept over a log range, every "
-         "knob value run on the whole task set, and the laws compared where their curves "
-         "overlap in effort (log-log interpolation between knob values). \"Lowest over X %\" "
-         "is the share of that effort range, in log effort, where the law's performance is "
-         "the best.", ""]  # fmt: skip
-    L += [f"- {_md(x.strip())}" if not x.startswith("  ") else f"  - {_md(x.strip())}"
-          for x in head["sentences"]]
-    return [*L, ""]
+    """The answer first: the headline computed from the fronts under ``out/runs``, with the
+    Fig. 8 mechanism measured by claim 7."""
+    slow = next((c.measured for c in rows if c.key == "fig8_slow"), {})
+    return headline_markdown(load_fronts(out / "runs"), fig8_note(slow, PROPOSAL))
 
 
 def _settings_section(

@@ -8,12 +8,23 @@ from pathlib import Path
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def _python_example() -> str:
+def _python_examples() -> list[str]:
     text = README.read_text(encoding="utf-8")
     section = text[text.index("## From Python") :]
     section = section[: section.index("\n## ", 3)]
-    (code,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
-    return code
+    return re.findall(r"```python\n(.*?)```", section, flags=re.S)
+
+
+def _python_example() -> str:
+    return _python_examples()[0]
+
+
+def test_every_python_block_of_from_python_runs(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    blocks = _python_examples()
+    assert len(blocks) >= 2
+    for code in blocks[1:]:  # the first is the test below
+        exec(compile(code, "README.md", "exec"), {})
 
 
 def test_the_python_example_runs_as_written(tmp_path, monkeypatch) -> None:

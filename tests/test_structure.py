@@ -34,7 +34,6 @@ ALLOWED: dict[tuple[str, str, str], int] = {
     ("fjr_mj.controllers.fl_hinf", "lines", "FLHinfController._design"): 86,
     ("fjr_mj.controllers.riccati", "lines", "hinf_care"): 113,
     ("fjr_mj.controllers.uncertainty", "lines", "parse_uncertain"): 108,
-    ("fjr_mj.headline", "lines", "headline"): 81,
     ("fjr_mj.linear", "lines", "closed_loop_statespace"): 83,
     ("fjr_mj.linear", "lines", "measure_frequency_response"): 103,
     ("fjr_mj.recording", "lines", "log_run"): 120,
