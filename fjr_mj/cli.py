@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
         "are kept)",
     )
     r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+    r.add_argument(
+        "--json",
+        action="store_true",
+        help="print summary.json's content on stdout and nothing else there (the table and "
+        "messages go to stderr), for scripts",
+    )
 
     from fjr_mj.front_run import add_arguments as _front_arguments
 
@@ -440,10 +446,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
             res = workflow.run(
                 scn, specs, out, context, executor=executor, workers=n, nthread=threads, **common
             )
-    if not args.quiet:
-        print(format_table(res.records))
+    if not args.quiet:  # with --json, stdout holds the summary only
+        print(format_table(res.records), file=sys.stderr if args.json else sys.stdout)
     _say_outcome(args, res, out, len(specs))
+    if args.json:
+        _print_summary(out)
     return res.exit_status
+
+
+def _print_summary(out: Path) -> None:
+    """``--json``: summary.json's text on stdout, as written (nothing when the sweep stopped
+    before writing one)."""
+    try:
+        text = (out / "summary.json").read_text(encoding="utf-8")
+    except OSError as e:
+        print(f"--json: no summary to print ({e.strerror or e})", file=sys.stderr)
+        return
+    sys.stdout.write(text)
+    sys.stdout.flush()
 
 
 def _say_where(scn: Any, specs: Sequence[Any], dask: Any, workers: int) -> None:
