@@ -124,6 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
     r.add_argument(
+        "--table",
+        default="auto",
+        choices=("auto", "full", "rows", "aggregate"),
+        help="the table printed: one row per run ('full' or 'rows'), or the status counts and "
+        "each metric's median / 5 %% / 95 %% / worst ('aggregate'); default 'auto': rows up to "
+        "20 runs, the aggregate above",
+    )
+    r.add_argument(
         "--json",
         action="store_true",
         help="print summary.json's content on stdout and nothing else there (the table and "
@@ -414,7 +422,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from fjr_mj import workflow
     from fjr_mj.executors import open_executor, parse_executor
     from fjr_mj.scenario import validate_out_path
-    from fjr_mj.sweep import default_workers, format_table
+    from fjr_mj.sweep import default_workers
+    from fjr_mj.table import format_runs
 
     problem = _run_args_problem(args)
     if problem is not None:
@@ -447,7 +456,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 scn, specs, out, context, executor=executor, workers=n, nthread=threads, **common
             )
     if not args.quiet:  # with --json, stdout holds the summary only
-        print(format_table(res.records), file=sys.stderr if args.json else sys.stdout)
+        print(format_runs(res.records, args.table), file=sys.stderr if args.json else sys.stdout)
     _say_outcome(args, res, out, len(specs))
     if args.json:
         _print_summary(out)

@@ -41,3 +41,55 @@ def test_run_json_with_bad_input_prints_nothing_on_stdout(tmp_path, capsys):
     assert rc == 2
     captured = capsys.readouterr()
     assert captured.out == "" and "kp" in captured.err
+
+
+class _Rec:
+    """A stand-in for a RunRecord: what the tables read."""
+
+    def __init__(self, i: int, status: str, metrics: dict | None) -> None:
+        self.id, self.status, self.metrics, self.reason = f"{i:03d}", status, metrics, None
+
+
+def test_aggregate_counts_and_percentiles_by_hand():
+    from fjr_mj.table import format_aggregate
+
+    # 25 completed runs with iae = 1, 2, ..., 25 (shuffled), settled for the odd ones, plus a
+    # diverged run whose huge voltage must not enter the statistics, and a failed one.
+    order = [(7 * k) % 25 + 1 for k in range(25)]  # a permutation of 1..25
+    recs = [
+        _Rec(i, "completed", {"iae_rad_s": float(v), "settled": v % 2 == 1, "peak_voltage_V": 2.0})
+        for i, v in enumerate(order)
+    ]
+    recs += [_Rec(25, "diverged", {"peak_voltage_V": 2.1e12}), _Rec(26, "failed", None)]
+    text = format_aggregate(recs)
+    assert text.splitlines()[0].startswith(
+        "27 runs: 25 completed, 1 diverged, 1 failed, 0 not run; 13 settled"
+    )
+    row = {line.split()[0]: line.split()[1:] for line in text.splitlines()[3:]}
+    # order statistics x_(1..25) = 1..25; linear interpolation at p: x at rank 1 + p (n - 1):
+    # median rank 13 -> 13; 5 %: 1 + 0.05 * 24 = 2.2; 95 %: 1 + 0.95 * 24 = 23.8; worst 25
+    assert row["iae"] == ["25", "13.000", "2.200", "23.800", "25.000"]
+    assert row["peak_V"] == ["25", "2.00", "2.00", "2.00", "2.00"]  # the diverged run left out
+    assert row["rise_s"] == ["0", "-", "-", "-", "-"]  # no run defines it
+    assert "settled" not in row  # counted in the title instead
+
+
+MANY = TINY.replace(
+    "target_deg: [30, 20]", "target_deg: [" + ", ".join(str(5 + k) for k in range(21)) + "]"
+)
+
+
+def test_more_than_20_runs_print_the_aggregate_and_table_full_every_row(tmp_path, capsys):
+    rc, _ = _run(tmp_path, MANY)
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert out.startswith("21 runs: 21 completed, 0 diverged, 0 failed, 0 not run;")
+    assert "median" in out and "020-pd-25deg" not in out
+    rc, _ = _run(tmp_path, MANY, "--table", "full", "--resume")
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "median" not in out
+    assert all(f"{k:03d}-pd-{5 + k}deg" in out for k in range(21))  # one row per run
+    # and a small sweep can ask for the aggregate
+    rc, _ = _run(tmp_path, TINY, "--table", "aggregate", out_name="small")
+    assert rc == 0 and capsys.readouterr().out.startswith("2 runs: 2 completed")
