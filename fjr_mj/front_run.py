@@ -65,6 +65,9 @@ def write_front(
         atomic_write_text(out / "front.csv", front_csv(front)),
         write_front_figure(front, out / "front.png", x, y),
     )
+    from fjr_mj.outdir import record_outputs
+
+    record_outputs(out, paths)  # in the folder's manifest: --overwrite removes them too
     return paths
 
 

@@ -36,6 +36,7 @@ __all__ = [
     "stage_write",
     "commit_staged",
     "check_path_limits",
+    "record_outputs",
 ]
 
 STATE_DIR = ".fjr_mj"
@@ -338,7 +339,16 @@ class OutputFolder:
 
     def _listed(self, m: dict[str, Any]) -> list[str]:
         names = [str(f) for f in m.get("files", [])]
-        return [n for n in names if _plain_name(n)]
+        return [n for n in names if _inside_name(n) and self._stays_inside(n)]
+
+    def _stays_inside(self, n: str) -> bool:
+        """Whether DIR/n is inside DIR once links are followed (a linked sub-folder is left)."""
+        if "/" not in n:
+            return True
+        try:
+            return (self.path / n).resolve().parent.is_relative_to(self.path.resolve())
+        except (OSError, RuntimeError):
+            return False
 
     def _unrecorded_outputs(self) -> list[str]:
         found = [n for n in FIXED_OUTPUTS if (self.path / n).exists()]
@@ -417,6 +427,7 @@ class OutputFolder:
         """
         for n in plan.remove:
             _unlink(self.path / n)
+            _remove_empty_parents(self.path, n)
         from fjr_mj import __version__
 
         manifest = {
@@ -430,6 +441,24 @@ class OutputFolder:
         atomic_write_text(self.state / "manifest.json", json.dumps(manifest, indent=1) + "\n")
         lines = "".join(json.dumps(e, allow_nan=False) + "\n" for e in plan.kept.values())
         atomic_write_text(self.state / "journal.jsonl", lines)
+
+    def record(self, names: Iterable[str]) -> None:
+        """Add files written into DIR by other tools (``fjr-mj report``'s figures, ``fjr-mj
+        front``'s files; paths relative to DIR, sub-folders allowed) to the manifest, so that
+        ``--overwrite`` and a later run remove them too. No manifest: nothing to do.
+
+        Raises:
+            OutputError: the manifest is unreadable.
+            OutputWriteError: the write failed.
+        """
+        m = self.manifest()
+        if m is None:
+            return
+        new = {n for n in names if _inside_name(n)}
+        if new <= set(m.get("files", [])):
+            return
+        m["files"] = sorted(set(m.get("files", [])) | new)
+        atomic_write_text(self.state / "manifest.json", json.dumps(m, indent=1) + "\n")
 
     # -- journal ---------------------------------------------------------------------------
 
@@ -512,6 +541,46 @@ class OutputFolder:
             self._journal.flush()
         except OSError as e:
             raise OutputWriteError(p, e) from None
+
+
+def record_outputs(out_dir: str | Path, paths: Iterable[str | Path]) -> None:
+    """Record in ``out_dir``'s manifest (if it has one) the files among ``paths`` that lie
+    inside it (:meth:`OutputFolder.record`), holding its lock; files outside are not listed.
+
+    Raises:
+        OutputError: the folder is locked by another process, or its manifest unreadable.
+        OutputWriteError: the write failed.
+    """
+    base = Path(out_dir)
+    if not (base / STATE_DIR / "manifest.json").is_file():
+        return
+    root = base.resolve()
+    names = []
+    for p in paths:
+        try:
+            rel = Path(p).resolve().relative_to(root)
+        except (ValueError, OSError):
+            continue  # written elsewhere: not this folder's to remove
+        names.append(rel.as_posix())
+    with OutputFolder(base) as folder:
+        folder.record(names)
+
+
+def _inside_name(n: str) -> bool:
+    """A relative path inside DIR made of plain names (no ``..``): what a manifest may list."""
+    return bool(n) and "\\" not in n and all(_plain_name(part) for part in n.split("/"))
+
+
+def _remove_empty_parents(base: Path, n: str) -> None:
+    """Remove the sub-folders of DIR that held ``n`` once they are empty (user files keep
+    theirs)."""
+    parent = Path(n).parent
+    while parent != Path("."):
+        try:
+            (base / parent).rmdir()
+        except OSError:
+            return
+        parent = parent.parent
 
 
 def _plain_name(n: str) -> bool:

@@ -1180,7 +1180,11 @@ def write_report(
     rs = run_dir if isinstance(run_dir, RunSet) else load_runs(run_dir)
     out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
     name = prefix or _safe(rs.scenario)
-    return [save_figure(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
+    paths = [save_figure(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
+    from fjr_mj.outdir import record_outputs
+
+    record_outputs(rs.path, paths)  # inside the run folder: --overwrite removes them too
+    return paths
 
 
 def figure(rs: RunSet, kind: str) -> Any:

@@ -93,3 +93,82 @@ def test_more_than_20_runs_print_the_aggregate_and_table_full_every_row(tmp_path
     # and a small sweep can ask for the aggregate
     rc, _ = _run(tmp_path, TINY, "--table", "aggregate", out_name="small")
     assert rc == 0 and capsys.readouterr().out.startswith("2 runs: 2 completed")
+
+
+OTHER = TINY.replace("name: tiny", "name: other")
+
+
+def test_overwrite_removes_the_report_figures_and_keeps_user_files(tmp_path, capsys):
+    rc, out = _run(tmp_path, TINY)
+    assert rc == 0
+    assert main(["report", str(out)]) == 0
+    figures = sorted((out / "figures").glob("*.png"))
+    assert figures  # fjr-mj report wrote into DIR/figures
+    manifest = json.loads((out / ".fjr_mj" / "manifest.json").read_text())
+    assert {f"figures/{p.name}" for p in figures} <= set(manifest["files"])
+    (out / "notes.txt").write_text("mine")
+    (out / "figures" / "mine.png").write_bytes(b"not fjr-mj's")
+    rc, _ = _run(tmp_path, OTHER, "--overwrite")
+    assert rc == 0
+    assert not any((out / "figures" / p.name).exists() for p in figures)
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "figures" / "mine.png").read_bytes() == b"not fjr-mj's"
+    # without a user file there, the emptied figures/ folder goes too
+    assert main(["report", str(out)]) == 0
+    (out / "figures" / "mine.png").unlink()
+    rc, _ = _run(tmp_path, TINY, "--overwrite")
+    assert rc == 0 and not (out / "figures").exists()
+
+
+def test_report_elsewhere_is_not_recorded(tmp_path, capsys):
+    rc, out = _run(tmp_path, TINY)
+    assert rc == 0
+    assert main(["report", str(out), "--out", str(tmp_path / "figs")]) == 0
+    assert list((tmp_path / "figs").glob("*.png"))
+    manifest = json.loads((out / ".fjr_mj" / "manifest.json").read_text())
+    assert not any(f.startswith("figures/") or f.endswith(".png") for f in manifest["files"])
+
+
+def test_a_manifest_entry_leaving_the_folder_is_never_removed(tmp_path, capsys):
+    # a hand-edited manifest listing ../outside.txt or a path through a linked folder
+    rc, out = _run(tmp_path, TINY)
+    assert rc == 0
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "keep.txt").write_text("x")
+    (tmp_path / "up.txt").write_text("x")
+    (out / "link").symlink_to(outside, target_is_directory=True)
+    mpath = out / ".fjr_mj" / "manifest.json"
+    manifest = json.loads(mpath.read_text())
+    manifest["files"] += ["../up.txt", "link/keep.txt"]
+    mpath.write_text(json.dumps(manifest))
+    rc, _ = _run(tmp_path, OTHER, "--overwrite")
+    assert rc == 0
+    assert (tmp_path / "up.txt").exists() and (outside / "keep.txt").exists()
+
+
+FRONT = json.dumps(
+    {
+        "name": "tiny_front",
+        "model": {"links": 1, "preset": "paper_sec6"},
+        "controllers": [{"type": "pd", "kp": 80.0, "kd": 15.0}],
+        "reference": {"type": "step", "target_deg": [30.0]},
+        "duration_s": 0.2,
+        "front": {"points": 3, "factor": [0.5, 2.0]},
+    }
+)
+
+
+def test_overwrite_removes_the_front_files(tmp_path, capsys):
+    scn = tmp_path / "front.yaml"
+    scn.write_text(FRONT)
+    out = tmp_path / "out"
+    assert main(["front", str(scn), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    from fjr_mj.front_run import FRONT_FILES
+
+    assert all((out / n).is_file() for n in FRONT_FILES)
+    manifest = json.loads((out / ".fjr_mj" / "manifest.json").read_text())
+    assert set(FRONT_FILES) <= set(manifest["files"])
+    rc, _ = _run(tmp_path, OTHER, "--overwrite")
+    assert rc == 0
+    assert not any((out / n).exists() for n in FRONT_FILES)
