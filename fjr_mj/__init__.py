@@ -9,19 +9,17 @@ through ``ctypes``, so that ``import fjr_mj.controllers.hji`` (pure maths) does 
 Python"; the design in docs/design.md, section 'Architecture'.
 """
 
-from __future__ import annotations
-
-import importlib
-import os
-from typing import Any
+import importlib as _importlib
+import os as _os
+import typing as _typing
 
 # pyproject maps fjr_mj.controllers, fjr_mj.models and fjr_mj.scenarios from the top-level
 # controllers/, models/ and scenarios/ folders. When Python finds this package in a source
 # checkout rather than through the install (the checkout's root first on sys.path, as with
 # `python -m pytest` run there), look for those subpackages at the root too.
-_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if not os.path.isdir(os.path.join(os.path.dirname(__file__), "controllers")) and os.path.isfile(
-    os.path.join(_ROOT, "controllers", "__init__.py")
+_ROOT = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "controllers")) and _os.path.isfile(
+    _os.path.join(_ROOT, "controllers", "__init__.py")
 ):
     __path__.append(_ROOT)  # type: ignore[name-defined]  # noqa: F821 (the package's own path)
 
@@ -79,11 +77,13 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> _typing.Any:
+    """A public name of :data:`__all__`, imported from its module on first use."""
     if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
+        return getattr(_importlib.import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'fjr_mj' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    """The public API only: :data:`__all__` and ``__version__`` (no helper imports)."""
+    return sorted([*__all__, "__version__"])

@@ -122,21 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="runs whose full time series recording.rrd keeps (default 30; every run's metrics "
         "are kept)",
     )
-    r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
-    r.add_argument(
-        "--table",
-        default="auto",
-        choices=("auto", "full", "rows", "aggregate"),
-        help="the table printed: one row per run ('full' or 'rows'), or the status counts and "
-        "each metric's median / 5 %% / 95 %% / worst ('aggregate'); default 'auto': rows up to "
-        "20 runs, the aggregate above",
-    )
-    r.add_argument(
-        "--json",
-        action="store_true",
-        help="print summary.json's content on stdout and nothing else there (the table and "
-        "messages go to stderr), for scripts",
-    )
+    _add_output_arguments(r)
 
     from fjr_mj.front_run import add_arguments as _front_arguments
 
@@ -225,6 +211,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rr.add_argument("--quiet", action="store_true", help="no progress, no claim summary")
     return p
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    """``fjr-mj run``'s options for what it prints: --quiet, --table, --json."""
+    p.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+    p.add_argument(
+        "--table",
+        default="auto",
+        choices=("auto", "full", "rows", "aggregate"),
+        help="the table printed: one row per run ('full' or 'rows'), or the status counts and "
+        "each metric's median / 5 %% / 95 %% / worst ('aggregate'); default 'auto': rows up to "
+        "20 runs, the aggregate above",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print summary.json's content on stdout and nothing else there (the table and "
+        "messages go to stderr), for scripts",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

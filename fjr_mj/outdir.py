@@ -19,7 +19,7 @@ import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TypeVar
 
 from fjr_mj.errors import FjrError
 
@@ -58,6 +58,7 @@ UNFINISHED = ("failed", "not run")
 #: The keys of a journal entry (one line of ``journal.jsonl``).
 ENTRY_KEYS = ("id", "hash", "status", "reason", "metrics")
 #: ``(run id, hash, npz path, verified meta) -> journal entry or None``: see OutputFolder.plan.
+_Paths = TypeVar("_Paths", bound="Sequence[str | Path]")
 Rebuild = Callable[[str, str, Path, dict[str, Any]], "dict[str, Any] | None"]
 
 
@@ -543,9 +544,10 @@ class OutputFolder:
             raise OutputWriteError(p, e) from None
 
 
-def record_outputs(out_dir: str | Path, paths: Iterable[str | Path]) -> None:
+def record_outputs(out_dir: str | Path, paths: _Paths) -> _Paths:
     """Record in ``out_dir``'s manifest (if it has one) the files among ``paths`` that lie
     inside it (:meth:`OutputFolder.record`), holding its lock; files outside are not listed.
+    Returns ``paths``.
 
     Raises:
         OutputError: the folder is locked by another process, or its manifest unreadable.
@@ -553,7 +555,7 @@ def record_outputs(out_dir: str | Path, paths: Iterable[str | Path]) -> None:
     """
     base = Path(out_dir)
     if not (base / STATE_DIR / "manifest.json").is_file():
-        return
+        return paths
     root = base.resolve()
     names = []
     for p in paths:
@@ -564,6 +566,7 @@ def record_outputs(out_dir: str | Path, paths: Iterable[str | Path]) -> None:
         names.append(rel.as_posix())
     with OutputFolder(base) as folder:
         folder.record(names)
+    return paths
 
 
 def _inside_name(n: str) -> bool:

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from fjr_mj.errors import FjrError
+from fjr_mj.outdir import record_outputs
 
 __all__ = [
     "ReportError",
@@ -1164,15 +1165,13 @@ def figure_kinds(rs: RunSet) -> list[str]:
 def write_report(
     run_dir: str | Path | RunSet, fig_dir: str | Path | None = None, *, prefix: str | None = None
 ) -> list[Path]:
-    """Write the PNG figures of one run folder.
+    """Write and return the PNG figures of one run folder, ``<prefix>_<kind>.png`` for each of
+    :func:`figure_kinds`; recorded in its manifest if inside (``--overwrite`` removes them).
 
     Args:
         run_dir: the ``--out`` folder of ``fjr-mj run``, or its :func:`load_runs` already read.
         fig_dir: where to write (default ``run_dir/figures``).
         prefix: file name prefix (default: the scenario name).
-
-    Returns:
-        The paths written, ``<prefix>_<kind>.png`` for each of :func:`figure_kinds`.
 
     Raises:
         ReportError: no summary.json, unreadable outputs.
@@ -1181,10 +1180,7 @@ def write_report(
     out = Path(fig_dir) if fig_dir is not None else rs.path / "figures"
     name = prefix or _safe(rs.scenario)
     paths = [save_figure(figure(rs, kind), out / f"{name}_{kind}.png") for kind in figure_kinds(rs)]
-    from fjr_mj.outdir import record_outputs
-
-    record_outputs(rs.path, paths)  # inside the run folder: --overwrite removes them too
-    return paths
+    return record_outputs(rs.path, paths)
 
 
 def figure(rs: RunSet, kind: str) -> Any:

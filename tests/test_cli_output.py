@@ -172,3 +172,14 @@ def test_overwrite_removes_the_front_files(tmp_path, capsys):
     rc, _ = _run(tmp_path, OTHER, "--overwrite")
     assert rc == 0
     assert not any((out / n).exists() for n in FRONT_FILES)
+
+
+def test_dir_of_the_package_is_its_public_api():
+    import fjr_mj
+
+    names = dir(fjr_mj)
+    assert names == sorted([*fjr_mj.__all__, "__version__"])
+    for helper in ("os", "importlib", "Any", "typing", "annotations"):
+        assert helper not in names and not hasattr(fjr_mj, helper), helper
+    for name in fjr_mj.__all__:  # each listed name resolves
+        assert getattr(fjr_mj, name) is not None, name
