@@ -43,20 +43,10 @@ EFFORTS: tuple[tuple[str, str], ...] = (
 )
 PROPOSAL, COMPARATOR = "fl_hinf", "nl_hinf"
 #: Performance metrics in words.
-WORDS = {
-    "iae_rad_s": "IAE",
-    "settling_time_s": "settling time",
-    "overshoot_pct": "overshoot",
-    "residual_max_deg": "windowed residual",
-    "impact_recovery_s": "impact recovery time",
-}
-UNITS = {
-    "iae_rad_s": "rad s",
-    "settling_time_s": "s",
-    "overshoot_pct": "%",
-    "residual_max_deg": "°",
-    "impact_recovery_s": "s",
-}
+WORDS = {"iae_rad_s": "IAE", "settling_time_s": "settling time", "overshoot_pct": "overshoot",
+         "residual_max_deg": "windowed residual", "impact_recovery_s": "impact recovery time"}
+UNITS = {"iae_rad_s": "rad s", "settling_time_s": "s", "overshoot_pct": "%",
+         "residual_max_deg": "°", "impact_recovery_s": "s"}
 
 
 def _words(axis: str) -> str:
@@ -213,10 +203,8 @@ def _gap(front: Front, m: Match) -> str:
     order = sorted(vals, key=vals.__getitem__)
     a, b = order[0], order[1]
     unit = UNITS.get(m.perf.split(":")[0], "")
-    return (
-        f"; e.g. at {_g(mid)} V: `{a}` {_g(vals[a])} {unit} against the next best, `{b}`, "
-        f"{_g(vals[b])} (+{100 * (vals[b] / vals[a] - 1):.0f} %)"
-    )
+    return (f"; e.g. at {_g(mid)} V: `{a}` {_g(vals[a])} {unit} against the next best, `{b}`, "
+            f"{_g(vals[b])} (+{100 * (vals[b] / vals[a] - 1):.0f} %)")
 
 
 def _series_floor(front: Front, effort: str) -> str:
@@ -234,11 +222,9 @@ def _series_floor(front: Front, effort: str) -> str:
     f4, f2 = floor(labels[PROPOSAL]), floor(labels[two])
     if f4 is None or f2 is None or f4 <= 1.5 * f2:
         return ""
-    return (
-        f" `{PROPOSAL}` cannot go below {_g(f4)} V however its knob is set, while the same "
-        f"design at degree 2 (the linear H∞ law) reaches {_g(f2)} V: the floor comes from "
-        "the truncated series' higher-degree terms, not from the method."
-    )
+    return (f" `{PROPOSAL}` cannot go below {_g(f4)} V however its knob is set, while the same "
+            f"design at degree 2 (the linear H∞ law) reaches {_g(f2)} V: the floor comes from "
+            "the truncated series' higher-degree terms, not from the method.")
 
 
 def least_effort(curve: FrontCurve, effort: str, perf: str, level: float) -> float | None:
@@ -298,13 +284,8 @@ def _least_effort_text(front: Front, effort: str, ename: str, perf: str) -> list
     return out
 
 
-def _set_lines(
-    folder: str,
-    what: str,
-    perfs: tuple[str, ...],
-    front: Front,
-    by: Mapping[tuple[str, str, str], Match],
-) -> list[str]:
+def _set_lines(folder: str, what: str, perfs: tuple[str, ...], front: Front,
+               by: Mapping[tuple[str, str, str], Match]) -> list[str]:
     """The sentences of one task set: its winner and margin, the least efforts, the set
     judged otherwise, task by task, the effort floors and what flips the winner."""
     first, ename = EFFORTS[0]
@@ -331,11 +312,8 @@ def _set_lines(
         S.append("  The same set judged otherwise: " + "; ".join(others) + ".")
     tasks = _per_task(front, first, perfs[0].split(":")[0])
     if len(tasks) > 1:
-        S.append(
-            "  Task by task (effort still matched over the whole set): "
-            + "; ".join(f"{name}: `{w}`" if w else f"{name}: no overlap" for name, w in tasks)
-            + "."
-        )
+        S.append("  Task by task (effort still matched over the whole set): " + "; ".join(
+            f"{name}: `{w}`" if w else f"{name}: no overlap" for name, w in tasks) + ".")
     flips = [f for e, _ in EFFORTS for pf in perfs for f in by[(folder, e, pf)].flips]
     S += [*floors, "  What would flip it: " + (
         "; ".join(f"at {_g(e)} the lowest changes from `{b}` to `{a}`" for e, b, a in m.flips)
@@ -402,11 +380,8 @@ def _cheapest(front: Front, effort: str, perf: str) -> str | None:
     return best
 
 
-def _in_short(
-    fronts: Mapping[str, Front],
-    by: Mapping[tuple[str, str, str], Match],
-    pair_lines: Sequence[tuple[str, str, float]],
-) -> str:
+def _in_short(fronts: Mapping[str, Front], by: Mapping[tuple[str, str, str], Match],
+              pair_lines: Sequence[tuple[str, str, float]]) -> str:
     """One sentence: who wins each task set at equal effort, and how the proposal fares."""
     effort = EFFORTS[0][0]
     parts = []
@@ -418,14 +393,8 @@ def _in_short(
         if w is not None:
             parts.append(f"`{w}` on {what.split(' (')[0].removeprefix('the ')}")
     wins = sum(p > 0.5 for _, _, p in pair_lines)
-    tail = (
-        (
-            f"; the paper's proposal `{PROPOSAL}` beats its comparator `{COMPARATOR}` in "
-            f"{wins} of {len(pair_lines)} equal-effort comparisons"
-        )
-        if pair_lines
-        else ""
-    )
+    tail = (f"; the paper's proposal `{PROPOSAL}` beats its comparator `{COMPARATOR}` in "
+            f"{wins} of {len(pair_lines)} equal-effort comparisons") if pair_lines else ""
     return ("**In short**: at equal effort (matched over every task of a set) the best law is "
             + "; ".join(parts) + tail + ".")  # fmt: skip
 

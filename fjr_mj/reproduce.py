@@ -973,10 +973,8 @@ def _claim_load(rs: RunSet) -> tuple[_Measure, str, str, str]:
                  for d in _an(r).get("loads", ())), None)  # fmt: skip
     if load is not None:
         m.put("load_Nm", load)
-    text = (
-        f"max |error| over the run's last window under a constant "
-        f"{fmt(load) if load is not None else '?'} N m load: " + ", ".join(parts)
-    )
+    text = (f"max |error| over the run's last window under a constant "
+            f"{fmt(load) if load is not None else '?'} N m load: " + ", ".join(parts))
     if not kept:
         return m, text, HOLDS, "every law with an integral removes it at every set-point"
     if removed:
@@ -1229,12 +1227,8 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
         own = entries[0]
         flips = tuple(flips_for(key, own["measured"], own["verdict"], _RULE_CONSTANTS))
         if key == "load_removed" and "load_Nm" in own["measured"]:
-            flips += tuple(
-                load_flips(
-                    studies.get("load_size", {}).get("rows") or [],
-                    used_nm=own["measured"]["load_Nm"],
-                )
-            )
+            flips += tuple(load_flips(studies.get("load_size", {}).get("rows") or [],
+                                      used_nm=own["measured"]["load_Nm"]))
         if key.startswith("fig8") and own["measured"]:
             flips += tuple(pulse_flips(
                 key, studies.get("impact_size", {}).get("rows") or [], controller=PROPOSAL,

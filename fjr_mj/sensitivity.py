@@ -327,15 +327,8 @@ def pulse_flips(
         beyond = PARTLY if reported == HOLDS else HOLDS
     at = crossing(torques, ys, deadline_s)
     lo, hi = torques[0], torques[-1]
-    f = Flip(
-        "impact pulse torque (50 ms), N m",
-        used_nm,
-        lo,
-        hi,
-        at,
-        beyond if at is not None else reported,
-        at is not None and lo <= at <= hi,
-    )
+    f = Flip("impact pulse torque (50 ms), N m", used_nm, lo, hi, at,
+             beyond if at is not None else reported, at is not None and lo <= at <= hi)
     return [f.to_json()]
 
 

@@ -35,16 +35,13 @@ class Proportion:
     def text(self) -> str:
         """``"8/8 (95 % CI 63–100 %)"``: the count and the interval in whole per cent."""
         pct = round(100 * self.confidence)
-        return f"{self.k}/{self.n} ({pct} % CI {100 * self.low:.0f}–{100 * self.high:.0f} %)"
+        return (
+            f"{self.k}/{self.n} ({pct} % CI {100 * self.low:.0f}–{100 * self.high:.0f} %)"
+        )
 
     def to_json(self) -> dict[str, float | int]:
-        return {
-            "k": self.k,
-            "n": self.n,
-            "low": self.low,
-            "high": self.high,
-            "confidence": self.confidence,
-        }
+        return {"k": self.k, "n": self.n, "low": self.low, "high": self.high,
+                "confidence": self.confidence}
 
 
 def clopper_pearson(k: int, n: int, *, confidence: float = 0.95) -> Proportion:

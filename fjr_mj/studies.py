@@ -184,7 +184,8 @@ def _summary(law: str, settings: Mapping[str, Any], cases: dict[str, dict[str, A
         "worst_overshoot_pct": worst_over_all,
         "residual_deg": {k: c["residual_deg"] for k, c in robust.items()},
         "worst_residual_deg": worst_res,
-        "worst_residual_rate_deg_s": _none_max([c["residual_rate_deg_s"] for c in robust.values()]),
+        "worst_residual_rate_deg_s": _none_max([c["residual_rate_deg_s"]
+                                                for c in robust.values()]),
         "worst_residual_end_deg": _none_max([c["residual_end_deg"] for c in robust.values()]),
         "robust_overshoot_pct": {k: c["overshoot_pct"] for k, c in robust.items()},
         "status": {k: c["status"] for k, c in cases.items()},
@@ -539,12 +540,8 @@ def plot_gamma_study(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Pat
     panels = (
         ("worst_settling_s", "nominal settling (2 %), s", False, TARGETS["settling_s"]),
         ("peak_voltage_V", "peak |V| (nominal), V", True, None),
-        (
-            "worst_residual_deg",
-            f"worst max |error| over the last {RESIDUAL_WINDOW_S:g} s, deg",
-            True,
-            TARGETS["residual_deg"],
-        ),
+        ("worst_residual_deg", f"worst max |error| over the last {RESIDUAL_WINDOW_S:g} s, deg",
+         True, TARGETS["residual_deg"]),
         ("region_deg", "region of validity e0, deg", False, None),
         ("max_trajectory_difference_deg", "max |q_deg − q_2|, deg", True, None),
     )
@@ -554,10 +551,8 @@ def plot_gamma_study(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Pat
             if key == "max_trajectory_difference_deg":
                 # nominal plant (the linearisations coincide at rest) against the perturbed
                 # plants (the higher terms act through the model mismatch)
-                variants = [
-                    (key, ", nominal plant", "-"),
-                    ("max_trajectory_difference_robust_deg", ", perturbed plants", "--"),
-                ]
+                variants = [(key, ", nominal plant", "-"),
+                            ("max_trajectory_difference_robust_deg", ", perturbed plants", "--")]
             for k, what, ls in variants:
                 sel = [r for r in rows if int(r["degree"]) == d and k in r]
                 if not sel:

@@ -192,9 +192,7 @@ def _build_batch(
                     raise KeyError(f"controller type {spec.controller_type!r} is not registered")
                 try:
                     ctrls[key] = CONTROLLERS[spec.controller_type].build_shared(
-                        spec.nominal_params(),
-                        spec.controller_settings,
-                        spec.control_dt_s,
+                        spec.nominal_params(), spec.controller_settings, spec.control_dt_s,
                         designs,
                     )
                 except Exception as e:
