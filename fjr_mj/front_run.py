@@ -165,6 +165,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--recording", action="store_true", help="also write recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no comparison")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print front.json's content on stdout and nothing else there (the comparison "
+        "goes to stderr), for scripts",
+    )
 
 
 def main_cli(args: argparse.Namespace) -> int:
@@ -211,6 +217,7 @@ def main_cli(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace, out: FrontResult) -> int:
     res = out.sweep
+    as_json = getattr(args, "json", False)  # a Namespace built by hand may lack it
     again = f"fjr-mj front {args.scenario} --out {args.out} --resume"
     if res.state == "interrupted":
         print(f"interrupted; continue with: {again}", file=sys.stderr)
@@ -224,8 +231,10 @@ def _report(args: argparse.Namespace, out: FrontResult) -> int:
             bad = [f"×{p.factor:.3g}: {', '.join(p.marks)}" for p in c.points if p.marks]
             if bad:
                 print(f"{c.label}: marked knob values: {'; '.join(bad)}", file=sys.stderr)
-        print("\n".join(out.comparison.text()))
+        print("\n".join(out.comparison.text()), file=sys.stderr if as_json else sys.stdout)
         print(
             f"wrote {', '.join(str(p) for p in out.files)} in {res.wall_s:.1f} s", file=sys.stderr
         )
+    if as_json:  # the front as written, whatever --quiet says
+        sys.stdout.write((Path(res.out_dir) / "front.json").read_text(encoding="utf-8"))
     return res.exit_status

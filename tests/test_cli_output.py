@@ -183,3 +183,13 @@ def test_dir_of_the_package_is_its_public_api():
         assert helper not in names and not hasattr(fjr_mj, helper), helper
     for name in fjr_mj.__all__:  # each listed name resolves
         assert getattr(fjr_mj, name) is not None, name
+
+
+def test_front_json_prints_front_json_and_nothing_else_on_stdout(tmp_path, capsys):
+    scn = tmp_path / "front.yaml"
+    scn.write_text(FRONT)
+    out = tmp_path / "out"
+    assert main(["front", str(scn), "--out", str(out), "--workers", "1", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out) == json.loads((out / "front.json").read_text())
+    assert "wrote" in captured.err
