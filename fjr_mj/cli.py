@@ -1,7 +1,8 @@
 """The ``fjr-mj`` command line: run scenarios, list what is built in, benchmark.
 
 Commands: ``run SCENARIO --out DIR`` (``--workers N | --executor WHERE``, ``--resume |
---overwrite``, ``--batch-size N``, ``--duration S``, ``--no-recording``), ``check``, ``list``,
+--overwrite``, ``--batch-size N``, ``--duration S``, ``--no-recording``, ``--table
+auto|full|aggregate``, ``--json``), ``check``, ``list``,
 ``view``, ``bench [hji|sweep]``, ``report DIR`` and ``reproduce``; ``fjr-mj COMMAND --help``
 and the README say more. Exit status: 0 when every run completed or diverged (a diverged run
 is a result), 1 when a run crashed with an internal error, writing the outputs failed part
