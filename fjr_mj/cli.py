@@ -1,7 +1,8 @@
 """The ``fjr-mj`` command line: run scenarios, list what is built in, benchmark.
 
 Commands: ``run SCENARIO --out DIR`` (``--workers N | --executor WHERE``, ``--resume |
---overwrite``, ``--batch-size N``, ``--duration S``, ``--no-recording``), ``check``, ``list``,
+--overwrite``, ``--batch-size N``, ``--duration S``, ``--no-recording``, ``--table
+auto|full|aggregate``, ``--json``), ``check``, ``list``,
 ``view``, ``bench [hji|sweep]``, ``report DIR`` and ``reproduce``; ``fjr-mj COMMAND --help``
 and the README say more. Exit status: 0 when every run completed or diverged (a diverged run
 is a result), 1 when a run crashed with an internal error, writing the outputs failed part
@@ -122,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="runs whose full time series recording.rrd keeps (default 30; every run's metrics "
         "are kept)",
     )
-    r.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+    _add_output_arguments(r)
 
     from fjr_mj.front_run import add_arguments as _front_arguments
 
@@ -211,6 +212,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rr.add_argument("--quiet", action="store_true", help="no progress, no claim summary")
     return p
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    """``fjr-mj run``'s options for what it prints: --quiet, --table, --json."""
+    p.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+    p.add_argument(
+        "--table",
+        default="auto",
+        choices=("auto", "full", "rows", "aggregate"),
+        help="the table printed: one row per run ('full' or 'rows'), or the status counts and "
+        "each metric's median / 5 %% / 95 %% / worst ('aggregate'); default 'auto': rows up to "
+        "20 runs, the aggregate above",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print summary.json's content on stdout and nothing else there (the table and "
+        "messages go to stderr), for scripts",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -408,7 +428,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from fjr_mj import workflow
     from fjr_mj.executors import open_executor, parse_executor
     from fjr_mj.scenario import validate_out_path
-    from fjr_mj.sweep import default_workers, format_table
+    from fjr_mj.sweep import default_workers
+    from fjr_mj.table import format_runs
 
     problem = _run_args_problem(args)
     if problem is not None:
@@ -440,10 +461,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
             res = workflow.run(
                 scn, specs, out, context, executor=executor, workers=n, nthread=threads, **common
             )
-    if not args.quiet:
-        print(format_table(res.records))
+    if not args.quiet:  # with --json, stdout holds the summary only
+        print(format_runs(res.records, args.table), file=sys.stderr if args.json else sys.stdout)
     _say_outcome(args, res, out, len(specs))
+    if args.json:
+        _print_summary(out)
     return res.exit_status
+
+
+def _print_summary(out: Path) -> None:
+    """``--json``: summary.json's text on stdout, as written (nothing when the sweep stopped
+    before writing one)."""
+    try:
+        text = (out / "summary.json").read_text(encoding="utf-8")
+    except OSError as e:
+        print(f"--json: no summary to print ({e.strerror or e})", file=sys.stderr)
+        return
+    sys.stdout.write(text)
+    sys.stdout.flush()
 
 
 def _say_where(scn: Any, specs: Sequence[Any], dask: Any, workers: int) -> None:
