@@ -7,6 +7,7 @@ finite; its errors keep their key path as data (:func:`add_validation_errors`).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import typing
 from collections.abc import Mapping, Sequence
@@ -53,6 +54,7 @@ __all__ = [
     "MetricsSpec",
     "settings_model",
     "add_validation_errors",
+    "did_you_mean",
 ]
 
 #: Physics steps per run (duration_s / timestep_s) at most: 1e7 is 5000 s at 0.5 ms.
@@ -476,6 +478,13 @@ def _model_at(loc: KeyPath, data: Any) -> type[BaseModel] | None:
     return _SECTION_MODELS.get(".".join(keys))
 
 
+def did_you_mean(key: Any, names: Sequence[str]) -> str:
+    """``"; did you mean target_deg"`` for the valid name closest to ``key`` (difflib's ratio
+    at least 0.6), else ``""``."""
+    close = difflib.get_close_matches(str(key), list(names), n=1) if names else []
+    return f"; did you mean {close[0]}" if close else ""
+
+
 def _count(n: int, one: str, many: str) -> str:
     return f"{n} {one if n == 1 else many}"
 
@@ -521,7 +530,7 @@ def add_validation_errors(
                 model = _model_at(loc[:-1], data)
                 names = [f.alias or n for n, f in model.model_fields.items()] if model else []
             valid = f"; {valid_label}: {', '.join(names)}" if names else ""
-            problems.add(path, f"{unknown_key}{valid}")
+            problems.add(path, f"{unknown_key}{did_you_mean(loc[-1], names)}{valid}")
             continue
         if kind == "missing":
             problems.add(path, "required key is missing")
