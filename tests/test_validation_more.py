@@ -72,3 +72,43 @@ def test_no_suggestion_when_nothing_is_close(tmp_path):
     msg = _error(tmp_path, BASE + "zzzzzz: 1\n")
     assert "zzzzzz: unknown key; valid keys:" in msg
     assert "did you mean" not in msg
+
+
+# ---- 2. one parameter given two ways ------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (
+            BASE + "overrides:\n  link.mass: 1.0\n  link[1].mass: 2.0\n",
+            'F:8:3: overrides["link[1].mass"]: conflicts with overrides["link.mass"]: both '
+            "give link[1].mass; give each parameter one way only",
+        ),
+        (
+            BASE + "overrides:\n  link[2].mass: 1.0\n  link[02].mass: 2.0\n",
+            'F:8:3: overrides["link[02].mass"]: conflicts with overrides["link[2].mass"]: '
+            "both give link[2].mass",
+        ),
+        (
+            BASE + "sweep:\n  scale: {link.mass: [0.5, 2]}\n  set: {link.mass: [1, 2]}\n",
+            'F:8:9: sweep.set["link.mass"]: conflicts with sweep.scale["link.mass"]: both give '
+            "link.mass",
+        ),
+        (
+            BASE + "sweep:\n  scale:\n    link.mass: [0.5, 2]\n    link[2].mass: [1, 3]\n",
+            'F:9:5: sweep.scale["link[2].mass"]: conflicts with sweep.scale["link.mass"]: both '
+            "give link[2].mass",
+        ),
+    ],
+)
+def test_one_parameter_given_two_ways_is_a_conflict(tmp_path, text, expected):
+    assert expected in _error(tmp_path, text)
+
+
+def test_distinct_joints_and_fields_are_no_conflict(tmp_path):
+    text = BASE + "overrides:\n  link[1].mass: 1.0\n  link[2].mass: 0.9\n  motor.inertia: 0.01\n"
+    path = tmp_path / "ok.yaml"
+    path.write_text(text)
+    nominal = load_scenario(path).resolution.nominal
+    assert [lk.mass for lk in nominal.links] == [1.0, 0.9]

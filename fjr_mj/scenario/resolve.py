@@ -28,7 +28,7 @@ from fjr_mj.reference import (
     SmoothStepReference,
     StepReference,
 )
-from fjr_mj.scenario.problems import Problems, show
+from fjr_mj.scenario.problems import KeyPath, Problems, key_text, show
 from fjr_mj.scenario.schema import (
     MAX_RUNS,
     Label,
@@ -168,6 +168,35 @@ def _nullable(name: str) -> bool:
 _NULLABLE_TEXT = "null only for optional parameters such as motor.voltage_limit"
 
 
+def _conflicts(named: Sequence[tuple[KeyPath, str]], n: int, problems: Problems) -> bool:
+    """Report each parameter given two ways (``link.mass`` and ``link[1].mass``, or
+    ``link[1].mass`` and ``link[01].mass``) at its later spelling; whether any was.
+
+    ``named``: (key path, parameter name) pairs; names that do not parse are skipped (they
+    are reported on their own).
+    """
+    seen: list[tuple[KeyPath, str, int | None, str]] = []
+    found = False
+    for path, name in named:
+        try:
+            group, idx, fld = parse_name(name, n)
+        except ParameterError:
+            continue
+        for p0, g0, i0, f0 in seen:
+            if (g0, f0) == (group, fld) and (i0 is None or idx is None or i0 == idx):
+                both = idx if idx is not None else i0
+                joint = f"{group}.{fld}" if both is None else f"{group}[{both + 1}].{fld}"
+                problems.add(
+                    path,
+                    f"conflicts with {key_text(p0)}: both give {joint}; give each parameter "
+                    "one way only",
+                )
+                found = True
+                break
+        seen.append((path, group, idx, fld))
+    return found
+
+
 def _overrides(scn: Scenario, base: RobotParams, problems: Problems) -> RobotParams | None:
     good = True
     for k, v in scn.overrides.items():
@@ -178,7 +207,8 @@ def _overrides(scn: Scenario, base: RobotParams, problems: Problems) -> RobotPar
         elif v is None and not _nullable(k):
             problems.add(("overrides", k), f"expected a number, got None ({_NULLABLE_TEXT})")
             good = False
-    if not good:
+    named = [(("overrides", k), k) for k in scn.overrides]
+    if _conflicts(named, scn.n_links, problems) or not good:
         return None
     try:
         return base.with_values(scn.overrides)
@@ -596,6 +626,7 @@ def _sweep_axes(scn: Scenario, problems: Problems) -> list[tuple[str, str, tuple
                 problems.add(path, f"expected numbers, got {show(vals)} ({_NULLABLE_TEXT})")
             else:
                 axes.append((kind, k, tuple(vals)))
+    _conflicts([(("sweep", kind, k), k) for kind, k, _ in axes], scn.n_links, problems)
     if not axes and not problems.has(("sweep",)):
         problems.add(("sweep",), "expected at least one key under sweep.scale or sweep.set")
     return axes
