@@ -112,3 +112,43 @@ def test_distinct_joints_and_fields_are_no_conflict(tmp_path):
     path.write_text(text)
     nominal = load_scenario(path).resolution.nominal
     assert [lk.mass for lk in nominal.links] == [1.0, 0.9]
+
+
+# ---- 3. labels and names fit the file system and are valid Unicode ------------------------
+
+
+def test_a_label_too_long_for_the_npz_file_name_is_refused(tmp_path):
+    # The id is "000-<label>-90deg": 4 + 251 + 6 = 261 characters, over the 251 that
+    # '<id>.npz' (4 more bytes) must keep to fit in 255.
+    text = BASE.replace("kd: 5}", "kd: 5, label: " + "a" * 251 + "}")
+    msg = _error(tmp_path, text)
+    assert msg.startswith("F:3:31: controllers[0].label: makes a run id of 261 characters")
+    assert "must fit a file name of 255 bytes" in msg
+
+
+def test_the_longest_id_that_fits_is_accepted(tmp_path):
+    # "000-" + label + "-90deg": 4 + L + 6 = 251 at L = 241.
+    path = tmp_path / "ok.yaml"
+    path.write_text(BASE.replace("kd: 5}", "kd: 5, label: " + "a" * 241 + "}"))
+    (spec,) = expand(load_scenario(path))
+    assert len(f"{spec.id}.npz".encode()) == 255
+
+
+def test_a_lone_surrogate_in_the_name_is_refused_with_its_key_path(tmp_path):
+    msg = _error(tmp_path, BASE + 'name: "ab\\ud800"\n')
+    assert msg == (
+        "F:6:1: name: expected valid Unicode text, got a lone surrogate '\\ud800' at character 3"
+    )
+    assert "lone surrogate" in _doc_error(description="x\udfff")
+    msg.encode("utf-8")  # the message itself can be printed
+
+
+def test_a_surrogate_in_a_key_is_printed_escaped():
+    msg = _doc_error(overrides={"link.\ud800": 1.0})
+    msg.encode("utf-8")
+    assert 'overrides["link.\\ud800"]' in msg
+
+
+def test_a_name_over_255_bytes_is_refused():
+    assert "name: expected at most 255 bytes of UTF-8, got 256" in _doc_error(name="é" * 128)
+    expand(parse_scenario({**DOC, "name": "é" * 127 + "a"}))  # 255 bytes: fine

@@ -158,6 +158,43 @@ Point = tuple[tuple[str, str, Any], ...]
 Sample = tuple[int | None, Pairs]
 
 
+#: A run id's characters at most: ``<id>.npz`` must fit a file name (255 bytes on common file
+#: systems); ids are ASCII (:func:`_safe`).
+MAX_ID_CHARS = 255 - len(".npz")
+
+
+def _check_id_length(loaded: Loaded, specs: list[RunSpec], grid: list[Point]) -> None:
+    """Refuse ids too long for a file name, at the key whose text is the longest part of the
+    longest id (a controller's label, the reference's targets, a sweep key and its values).
+
+    Raises:
+        ScenarioError: the longest id is over :data:`MAX_ID_CHARS`.
+    """
+    if not specs:
+        return
+    long = max(specs, key=lambda r: len(r.id))
+    if len(long.id) <= MAX_ID_CHARS:
+        return
+    scn = loaded.scenario
+    ctrl = next(c for c in loaded.resolution.controllers if c.label == long.controller_label)
+    label_key = "label" if "label" in scn.controllers[ctrl.index] else "type"
+    parts: list[tuple[int, tuple[Any, ...]]] = [
+        (len(long.controller_label), ("controllers", ctrl.index, label_key)),
+        (len(long.reference.label), ("reference",)),
+    ]
+    for kind, nm, _ in grid[0] if grid else ():
+        width = max(len(t) for pt in grid for t in _point_text(pt) if t.startswith(f"{nm}="))
+        parts.append((width, ("sweep", kind, nm)))
+    where = max(parts, key=lambda p: p[0])[1]
+    problems = loaded.problems()
+    problems.add(
+        where,
+        f"makes a run id of {len(long.id)} characters ({long.id[:40]}...); '<id>.npz' must fit "
+        f"a file name of 255 bytes (ids of at most {MAX_ID_CHARS} characters): shorten it",
+    )
+    problems.raise_if_any()
+
+
 def _grid(res: Any) -> list[Point]:
     """The sweep points: every combination of the axes' values, ``(kind, name, value)`` each."""
     return [
@@ -255,4 +292,5 @@ def expand(scenario: Loaded | Scenario) -> list[RunSpec]:
                 integrator=scn.integrator, seed=res.mc_seed, metric_settings=metric_settings,
             )
         )  # fmt: skip
+    _check_id_length(loaded, specs, grid)
     return specs

@@ -30,8 +30,8 @@ def key_text(path: Iterable[Any]) -> str:
             out += f"[{p}]"
         elif _IDENT.match(str(p)):
             out += ("." if out else "") + str(p)
-        else:
-            out += f'["{p}"]'
+        else:  # a lone surrogate is written as its escape, so the message can be printed
+            out += '["' + str(p).encode("utf-8", "backslashreplace").decode("utf-8") + '"]'
     return out or "(top level)"
 
 

@@ -20,6 +20,7 @@ from pydantic import (
     Field,
     Tag,
     ValidationError,
+    ValidationInfo,
     WrapValidator,
     create_model,
     field_validator,
@@ -34,6 +35,8 @@ from fjr_mj.scenario.problems import KeyPath, Problems, show
 from fjr_mj.simulator import steps_per_control
 
 __all__ = [
+    "MAX_NAME_BYTES",
+    "MAX_DESCRIPTION_CHARS",
     "MAX_PHYSICS_STEPS",
     "MAX_CONTROL_SAMPLES",
     "MAX_RUNS",
@@ -62,6 +65,10 @@ MAX_PHYSICS_STEPS = 10_000_000
 #: Logged control samples per run (duration_s / control_dt_s) at most: 1e6 is 1000 s at 1 ms,
 #: about 64 MB of arrays for one link.
 MAX_CONTROL_SAMPLES = 1_000_000
+#: A scenario name's UTF-8 bytes at most (a file name's limit on common file systems).
+MAX_NAME_BYTES = 255
+#: A description's characters at most.
+MAX_DESCRIPTION_CHARS = 10_000
 #: Runs per scenario (controllers × targets × sweep points × Monte Carlo samples) at most:
 #: their specs are built before anything runs (about 3 KB and 0.3 ms each).
 MAX_RUNS = 20_000
@@ -406,6 +413,24 @@ class Scenario(_Base):
         if out:
             raise PydanticCustomError("timing", "timing", {"problems": out})
         return self
+
+    @field_validator("name", "description")
+    @classmethod
+    def _text(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return v
+        try:
+            size = len(v.encode("utf-8"))
+        except UnicodeEncodeError as e:
+            raise ValueError(
+                f"expected valid Unicode text, got a lone surrogate {v[e.start]!r} at character "
+                f"{e.start + 1}"
+            ) from None
+        if info.field_name == "name" and size > MAX_NAME_BYTES:
+            raise ValueError(f"expected at most {MAX_NAME_BYTES} bytes of UTF-8, got {size}")
+        if len(v) > MAX_DESCRIPTION_CHARS:
+            raise ValueError(f"expected at most {MAX_DESCRIPTION_CHARS} characters, got {len(v)}")
+        return v
 
     @field_validator("integrator")
     @classmethod
