@@ -152,3 +152,50 @@ def test_a_surrogate_in_a_key_is_printed_escaped():
 def test_a_name_over_255_bytes_is_refused():
     assert "name: expected at most 255 bytes of UTF-8, got 256" in _doc_error(name="é" * 128)
     expand(parse_scenario({**DOC, "name": "é" * 127 + "a"}))  # 255 bytes: fine
+
+
+# ---- 4. integers bounded by size ----------------------------------------------------------
+
+HUGE = "1" * 5000  # Python refuses to convert a decimal string of more than 4300 digits
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (BASE + f"seed: {HUGE}\n", "F:6:1: seed: an integer of 5000 digits; expected at most 1000"),
+        (
+            BASE.replace("duration_s: 1", f"duration_s: {HUGE}"),
+            "F:5:1: duration_s: an integer of 5000 digits",
+        ),
+        (
+            BASE.replace("links: 2", f"links: {HUGE}"),
+            "F:1:9: model.links: an integer of 5000 digits",
+        ),
+        (
+            BASE + f"monte_carlo: {{samples: {HUGE}}}\n",
+            "F:6:15: monte_carlo.samples: an integer of 5000 digits",
+        ),
+        (
+            BASE + "overrides: {" + "1" * 1001 + ": 1}\n",
+            "F:6:13: overrides: a key that is an integer of 1001 digits",
+        ),
+        (BASE + "seed: 9223372036854775808\n", "F:6:1: seed: expected a value less than or equal"),
+    ],
+)
+def test_huge_integers_are_clean_errors(tmp_path, text, expected):
+    assert expected in _error(tmp_path, text)
+
+
+def test_huge_integers_from_python_data_are_clean_errors():
+    for key in ("seed", "duration_s"):
+        msg = _doc_error(**{key: 10**5000})
+        assert f"{key}: expected a number within the float range" in msg
+    assert "model.links: expected a value less than or equal to 7" in _doc_error(
+        model={"links": 10**100}
+    )
+
+
+def test_the_largest_seed_is_accepted(tmp_path):
+    path = tmp_path / "ok.yaml"
+    path.write_text(BASE + "seed: 9223372036854775807\n")
+    assert load_scenario(path).scenario.seed == 2**63 - 1

@@ -33,6 +33,7 @@ __all__ = [
     "MAX_FILE_BYTES",
     "MAX_DEPTH",
     "MAX_NODES",
+    "MAX_INT_DIGITS",
     "read_yaml",
     "load_scenario",
     "parse_scenario",
@@ -46,7 +47,24 @@ MAX_DEPTH = 32
 #: Values (scalars, lists, mappings) in a file at most, counted with aliases expanded.
 MAX_NODES = 100_000
 
+#: Digits of a decimal integer at most (Python refuses to convert more than 4300; the
+#: largest integer a scenario takes, a seed below 2**63, has 19; integers beyond the float
+#: range, 309 digits, are refused after reading, by the value they are given to).
+MAX_INT_DIGITS = 1000
+
 Positions = dict[KeyPath, tuple[int, int]]
+
+_INT = re.compile(r"[-+]?[0-9][0-9_]*")
+
+
+def _long_int(e: Any) -> str | None:
+    """Why a plain scalar is refused as an integer of too many digits (None: it is not)."""
+    if not isinstance(e, ev.ScalarEvent) or e.style is not None or e.tag is not None:
+        return None
+    digits = len(e.value.lstrip("+-").replace("_", ""))
+    if digits > MAX_INT_DIGITS and _INT.fullmatch(e.value):
+        return f"an integer of {digits} digits; expected at most {MAX_INT_DIGITS} digits"
+    return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -185,6 +203,8 @@ def _scan(text: str, problems: Problems) -> Positions:
         if isinstance(e, ev.AliasEvent) and alias is None:
             stop(top.path if top else (), mark, f"unknown alias *{e.anchor}")
         if top is not None and top.mapping and top.want_key:
+            if _long_int(e) is not None:
+                stop(top.path, mark, f"a key that is {_long_int(e)}")
             if isinstance(e, ev.ScalarEvent) or (alias is not None and not alias[1]):
                 key = e.value if isinstance(e, ev.ScalarEvent) else alias[2]  # type: ignore[index]
                 path = top.path + (key,)
@@ -212,6 +232,10 @@ def _scan(text: str, problems: Problems) -> Positions:
             path = top.path + (top.index,)
             top.index += 1
         positions.setdefault(path, (mark.line + 1, mark.column + 1))
+        if _long_int(e) is not None:  # at its key, as the schema's problems are
+            line, col = positions[path]
+            problems.add_problem(Problem(path, str(_long_int(e)), line, col))
+            raise _Stop
         count += alias[0] if alias is not None else 1
         if count > MAX_NODES:
             stop(path, mark, f"more than {MAX_NODES} values (aliases expanded); too large")

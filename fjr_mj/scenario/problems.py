@@ -37,6 +37,8 @@ def key_text(path: Iterable[Any]) -> str:
 
 def show(x: Any) -> str:
     """A short repr for messages."""
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) >= 10**80:
+        return f"an integer of {len(str(abs(x)))} digits" if abs(x) < 10**4000 else "a huge integer"
     s = repr(x)
     return s if len(s) <= 80 else s[:77] + "..."
 

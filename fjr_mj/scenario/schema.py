@@ -36,6 +36,7 @@ from fjr_mj.simulator import steps_per_control
 
 __all__ = [
     "MAX_NAME_BYTES",
+    "MAX_SEED",
     "MAX_DESCRIPTION_CHARS",
     "MAX_PHYSICS_STEPS",
     "MAX_CONTROL_SAMPLES",
@@ -65,6 +66,8 @@ MAX_PHYSICS_STEPS = 10_000_000
 #: Logged control samples per run (duration_s / control_dt_s) at most: 1e6 is 1000 s at 1 ms,
 #: about 64 MB of arrays for one link.
 MAX_CONTROL_SAMPLES = 1_000_000
+#: Seeds at most (2**63 - 1: they are stored as JSON integers and fit a signed 64-bit one).
+MAX_SEED = 2**63 - 1
 #: A scenario name's UTF-8 bytes at most (a file name's limit on common file systems).
 MAX_NAME_BYTES = 255
 #: A description's characters at most.
@@ -273,7 +276,7 @@ class MonteCarloSpec(_Base):
     """``monte_carlo``: samples uniform within each parameter's relative tolerance."""
 
     samples: int = Field(ge=1)
-    seed: int | None = Field(None, ge=0)
+    seed: int | None = Field(None, ge=0, le=MAX_SEED)
     tolerances: dict[str, Tolerance] | None = None
 
 
@@ -374,7 +377,7 @@ class Scenario(_Base):
     calibrate: CalibrateSpec | None = None
     front: FrontSpec | None = None
     metrics: MetricsSpec = MetricsSpec()
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
 
     @model_validator(mode="after")
     def _timing(self) -> Scenario:
