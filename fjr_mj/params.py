@@ -50,6 +50,25 @@ def _check_positive(obj: Any, group: str, names: tuple[str, ...]) -> None:
             raise ParameterError(f"{group}.{name}: expected a positive number, got {v!r}")
 
 
+#: A link's mass at least, kg: MuJoCo refuses moving bodies below mjMINVAL = 1e-15 kg (it
+#: compiles 1e-15 and refuses 9.9e-16); the bound keeps nine orders of margin (1 mg).
+MIN_LINK_MASS_KG = 1e-6
+#: A link's length at least, m: MuJoCo refuses a geom whose fromto points are closer than
+#: mjEPS = 1e-6 m (it refuses 1e-7 m, compiles 1e-6 m); the bound is ten times that.
+MIN_LINK_LENGTH_M = 1e-5
+
+
+def _check_at_least(obj: Any, group: str, bounds: dict[str, float]) -> None:
+    """Lower bounds the simulator (MuJoCo) needs, beyond positivity."""
+    for name, low in bounds.items():
+        v = getattr(obj, name)
+        if not v >= low:
+            raise ParameterError(
+                f"{group}.{name}: expected at least {low:g} (the smallest value the simulator "
+                f"accepts, with a margin), got {v!r}"
+            )
+
+
 def _check_nonnegative(obj: Any, group: str, names: tuple[str, ...]) -> None:
     for name in names:
         v = getattr(obj, name)
@@ -78,6 +97,7 @@ class LinkParams:
     def __post_init__(self) -> None:
         _check_finite(self, "link")
         _check_positive(self, "link", ("mass", "inertia", "length"))
+        _check_at_least(self, "link", {"mass": MIN_LINK_MASS_KG, "length": MIN_LINK_LENGTH_M})
         _check_nonnegative(self, "link", ("com", "viscous"))
         # Relative slack 1e-12 admits I = m lc² typed exactly (round-off in the product).
         if self.inertia < self.mass * self.com**2 * (1 - 1e-12):

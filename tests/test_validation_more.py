@@ -199,3 +199,37 @@ def test_the_largest_seed_is_accepted(tmp_path):
     path = tmp_path / "ok.yaml"
     path.write_text(BASE + "seed: 9223372036854775807\n")
     assert load_scenario(path).scenario.seed == 2**63 - 1
+
+
+# ---- 5. physical values MuJoCo accepts ----------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (
+            BASE + "overrides: {link.mass: 1.0e-300}\n",
+            'F:6:13: overrides["link.mass"]: link[1].mass: expected at least 1e-06',
+        ),
+        (
+            BASE + 'overrides: {"link[2].length": 1.0e-9}\n',
+            'overrides["link[2].length"]: link[2].length: expected at least 1e-05',
+        ),
+        (BASE + "sweep:\n  set: {link.mass: [1, 1.0e-300]}\n", "F:6:1: sweep: point"),
+    ],
+)
+def test_values_below_what_mujoco_compiles_are_refused(tmp_path, text, expected):
+    msg = _error(tmp_path, text)
+    assert expected in msg
+    assert "expected at least" in msg
+
+
+def test_the_bounds_themselves_compile_in_mujoco():
+    # The bounds are MuJoCo's own floors times a margin: a model at the bounds compiles.
+    from fjr_mj.model import build_model
+    from fjr_mj.params import MIN_LINK_LENGTH_M, MIN_LINK_MASS_KG, preset
+
+    p = preset("paper_sec6", 2).with_values(
+        {"link.mass": MIN_LINK_MASS_KG, "link.com": 0.0, "link.length": MIN_LINK_LENGTH_M}
+    )
+    assert build_model(p).nbody > 0
