@@ -336,3 +336,30 @@ def test_the_command_line_exits_2_with_file_line_and_column(tmp_path, capsys, ex
     assert re.search(rf"{re.escape(str(path))}:[678]:\d+: ", err), err
     assert "Traceback" not in err
     assert list(tmp_path.iterdir()) == [path]  # nothing written
+
+
+#: YAML fragments appended to a valid file: syntax, tags, anchors, odd numbers and characters.
+_TOKENS = st.sampled_from(
+    ["seed", "name", "duration_s", "links", "model", "overrides", "link.mass", ":", " ", "\n",
+     "  ", "\t", "{", "}", "[", "]", ",", "-", "?", "|", ">", "#", "'", '"', "1", "1e-300",
+     "0x1F", "0o7", "1_000", "+1", "-0", ".inf", ".nan", "~", "null", "true", "2001-12-14",
+     "!!int", "!!binary", "!!python/object", "&a", "*a", "<<", "%YAML 1.1", "---", "...",
+     "\\ud800", "\\x00", "é", "\u2028", "\ufeff", "1" * 1200]
+)  # fmt: skip
+
+
+@hypothesis.settings(
+    max_examples=100,
+    deadline=None,
+    database=None,
+    suppress_health_check=[hypothesis.HealthCheck.function_scoped_fixture],
+)
+@hypothesis.given(st.lists(_TOKENS, max_size=15))
+def test_any_yaml_text_validates_or_is_refused_as_a_scenario_error(tmp_path, tokens):
+    path = tmp_path / "scn.yaml"
+    path.write_text(BASE.replace("duration_s: 1", "duration_s: 0.01") + "".join(tokens) + "\n")
+    try:
+        expand(load_scenario(path))
+    except ScenarioError as e:
+        str(e).encode("utf-8")
+        assert str(e).startswith(str(path))
