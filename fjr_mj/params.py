@@ -9,6 +9,7 @@ enter and the paper's values: docs/design.md, sections 'Conventions' and 'Physic
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -244,6 +245,11 @@ def canonical_names() -> list[str]:
 _NAME_RE = re.compile(r"^(?P<group>[a-z_]+)(\[(?P<index>-?\d+)\])?\.(?P<field>[a-z_0-9]+)$")
 
 
+def _did_you_mean(word: str, names: Any) -> str:
+    close = difflib.get_close_matches(word, list(names), n=1)
+    return f"; did you mean {close[0]}" if close else ""
+
+
 def parse_name(name: str, n_links: int | None = None) -> tuple[str, int | None, str]:
     """Split ``link[2].mass`` into ("link", 1, "mass") (0-based index; None = every joint).
 
@@ -259,12 +265,14 @@ def parse_name(name: str, n_links: int | None = None) -> tuple[str, int | None, 
     group, index, fld = m["group"], m["index"], m["field"]
     if group not in GROUPS:
         raise ParameterError(
-            f"parameter name {name!r}: unknown group {group!r}; valid groups: {', '.join(GROUPS)}"
+            f"parameter name {name!r}: unknown group {group!r}{_did_you_mean(group, GROUPS)}; "
+            f"valid groups: {', '.join(GROUPS)}"
         )
     valid = [f.name for f in fields(GROUPS[group])]
     if fld not in valid:
         raise ParameterError(
-            f"parameter name {name!r}: unknown field {fld!r} of {group!r}; "
+            f"parameter name {name!r}: unknown field {fld!r} of {group!r}"
+            f"{_did_you_mean(fld, valid)}; "
             f"valid fields: {', '.join(valid)}"
         )
     idx: int | None = None

@@ -99,7 +99,9 @@ def test_parse_name() -> None:
     assert parse_name("link.mass") == ("link", None, "mass")
     assert parse_name("link[2].mass", 3) == ("link", 1, "mass")
     assert parse_name("world.gravity") == ("world", None, "gravity")
-    with pytest.raises(ParameterError, match="unknown group 'lnk'; valid groups: link, joint"):
+    with pytest.raises(
+        ParameterError, match="unknown group 'lnk'; did you mean link; valid groups: link, joint"
+    ):
         parse_name("lnk.mass")
     with pytest.raises(
         ParameterError, match="unknown field 'weight' of 'link'; valid fields: mass"

@@ -256,3 +256,22 @@ def test_the_command_line_exits_2_with_file_line_and_column(tmp_path, capsys, ex
     assert re.search(rf"{re.escape(str(path))}:[678]:\d+: ", err), err
     assert "Traceback" not in err
     assert list(tmp_path.iterdir()) == [path]  # nothing written
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (BASE.replace("type: pd", "type: pdd"), "unknown controller type 'pdd'; did you mean pd;"),
+        (BASE.replace("type: step", "type: stpe"), "unknown type 'stpe'; did you mean step;"),
+        (
+            BASE + "overrides: {link.mas: 1.0}\n",
+            "unknown field 'mas' of 'link'; did you mean mass; valid fields:",
+        ),
+        (
+            BASE + "overrides: {lnk.mass: 1.0}\n",
+            "unknown group 'lnk'; did you mean link; valid groups:",
+        ),
+    ],
+)
+def test_unknown_types_and_parameter_names_get_the_closest_name(tmp_path, text, expected):
+    assert expected in _error(tmp_path, text)

@@ -38,6 +38,7 @@ from fjr_mj.scenario.schema import (
     SmoothStepSpec,
     StepSpec,
     add_validation_errors,
+    did_you_mean,
     settings_model,
 )
 from fjr_mj.simulator import Impact, Load
@@ -241,8 +242,10 @@ def _controller(
         return None
     tname = entry["type"]
     if not isinstance(tname, str) or tname not in CONTROLLERS:
+        hint = did_you_mean(tname, list(CONTROLLERS)) if isinstance(tname, str) else ""
         problems.add(
-            path + ("type",), f"unknown controller type {show(tname)}; valid types: {valid_types}"
+            path + ("type",),
+            f"unknown controller type {show(tname)}{hint}; valid types: {valid_types}",
         )
         return None
     ctype = CONTROLLERS[tname]

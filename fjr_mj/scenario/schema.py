@@ -564,10 +564,9 @@ def add_validation_errors(
             problems.add(path, "required key is missing")
             continue
         if kind == "union_tag_invalid":
-            problems.add(
-                path + ("type",),
-                f"unknown type {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}",
-            )
+            tag, tags = ctx.get("tag"), str(ctx.get("expected_tags", ""))
+            hint = did_you_mean(tag, [t.strip(" '") for t in tags.split(",")])
+            problems.add(path + ("type",), f"unknown type {tag!r}{hint}; expected one of {tags}")
             continue
         if kind == "union_tag_not_found":
             tags = ", ".join(map(repr, REFERENCE_MODELS))
