@@ -30,13 +30,15 @@ def key_text(path: Iterable[Any]) -> str:
             out += f"[{p}]"
         elif _IDENT.match(str(p)):
             out += ("." if out else "") + str(p)
-        else:
-            out += f'["{p}"]'
+        else:  # a lone surrogate is written as its escape, so the message can be printed
+            out += '["' + str(p).encode("utf-8", "backslashreplace").decode("utf-8") + '"]'
     return out or "(top level)"
 
 
 def show(x: Any) -> str:
     """A short repr for messages."""
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) >= 10**80:
+        return f"an integer of {len(str(abs(x)))} digits" if abs(x) < 10**4000 else "a huge integer"
     s = repr(x)
     return s if len(s) <= 80 else s[:77] + "..."
 

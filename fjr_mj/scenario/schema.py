@@ -7,6 +7,7 @@ finite; its errors keep their key path as data (:func:`add_validation_errors`).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import typing
 from collections.abc import Mapping, Sequence
@@ -19,6 +20,7 @@ from pydantic import (
     Field,
     Tag,
     ValidationError,
+    ValidationInfo,
     WrapValidator,
     create_model,
     field_validator,
@@ -33,6 +35,9 @@ from fjr_mj.scenario.problems import KeyPath, Problems, show
 from fjr_mj.simulator import steps_per_control
 
 __all__ = [
+    "MAX_NAME_BYTES",
+    "MAX_SEED",
+    "MAX_DESCRIPTION_CHARS",
     "MAX_PHYSICS_STEPS",
     "MAX_CONTROL_SAMPLES",
     "MAX_RUNS",
@@ -53,6 +58,7 @@ __all__ = [
     "MetricsSpec",
     "settings_model",
     "add_validation_errors",
+    "did_you_mean",
 ]
 
 #: Physics steps per run (duration_s / timestep_s) at most: 1e7 is 5000 s at 0.5 ms.
@@ -60,6 +66,12 @@ MAX_PHYSICS_STEPS = 10_000_000
 #: Logged control samples per run (duration_s / control_dt_s) at most: 1e6 is 1000 s at 1 ms,
 #: about 64 MB of arrays for one link.
 MAX_CONTROL_SAMPLES = 1_000_000
+#: Seeds at most (2**63 - 1: they are stored as JSON integers and fit a signed 64-bit one).
+MAX_SEED = 2**63 - 1
+#: A scenario name's UTF-8 bytes at most (a file name's limit on common file systems).
+MAX_NAME_BYTES = 255
+#: A description's characters at most.
+MAX_DESCRIPTION_CHARS = 10_000
 #: Runs per scenario (controllers × targets × sweep points × Monte Carlo samples) at most:
 #: their specs are built before anything runs (about 3 KB and 0.3 ms each).
 MAX_RUNS = 20_000
@@ -264,7 +276,7 @@ class MonteCarloSpec(_Base):
     """``monte_carlo``: samples uniform within each parameter's relative tolerance."""
 
     samples: int = Field(ge=1)
-    seed: int | None = Field(None, ge=0)
+    seed: int | None = Field(None, ge=0, le=MAX_SEED)
     tolerances: dict[str, Tolerance] | None = None
 
 
@@ -365,7 +377,7 @@ class Scenario(_Base):
     calibrate: CalibrateSpec | None = None
     front: FrontSpec | None = None
     metrics: MetricsSpec = MetricsSpec()
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
 
     @model_validator(mode="after")
     def _timing(self) -> Scenario:
@@ -404,6 +416,24 @@ class Scenario(_Base):
         if out:
             raise PydanticCustomError("timing", "timing", {"problems": out})
         return self
+
+    @field_validator("name", "description")
+    @classmethod
+    def _text(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return v
+        try:
+            size = len(v.encode("utf-8"))
+        except UnicodeEncodeError as e:
+            raise ValueError(
+                f"expected valid Unicode text, got a lone surrogate {v[e.start]!r} at character "
+                f"{e.start + 1}"
+            ) from None
+        if info.field_name == "name" and size > MAX_NAME_BYTES:
+            raise ValueError(f"expected at most {MAX_NAME_BYTES} bytes of UTF-8, got {size}")
+        if len(v) > MAX_DESCRIPTION_CHARS:
+            raise ValueError(f"expected at most {MAX_DESCRIPTION_CHARS} characters, got {len(v)}")
+        return v
 
     @field_validator("integrator")
     @classmethod
@@ -476,6 +506,13 @@ def _model_at(loc: KeyPath, data: Any) -> type[BaseModel] | None:
     return _SECTION_MODELS.get(".".join(keys))
 
 
+def did_you_mean(key: Any, names: Sequence[str]) -> str:
+    """``"; did you mean target_deg"`` for the valid name closest to ``key`` (difflib's ratio
+    at least 0.6), else ``""``."""
+    close = difflib.get_close_matches(str(key), list(names), n=1) if names else []
+    return f"; did you mean {close[0]}" if close else ""
+
+
 def _count(n: int, one: str, many: str) -> str:
     return f"{n} {one if n == 1 else many}"
 
@@ -521,16 +558,15 @@ def add_validation_errors(
                 model = _model_at(loc[:-1], data)
                 names = [f.alias or n for n, f in model.model_fields.items()] if model else []
             valid = f"; {valid_label}: {', '.join(names)}" if names else ""
-            problems.add(path, f"{unknown_key}{valid}")
+            problems.add(path, f"{unknown_key}{did_you_mean(loc[-1], names)}{valid}")
             continue
         if kind == "missing":
             problems.add(path, "required key is missing")
             continue
         if kind == "union_tag_invalid":
-            problems.add(
-                path + ("type",),
-                f"unknown type {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}",
-            )
+            tag, tags = ctx.get("tag"), str(ctx.get("expected_tags", ""))
+            hint = did_you_mean(tag, [t.strip(" '") for t in tags.split(",")])
+            problems.add(path + ("type",), f"unknown type {tag!r}{hint}; expected one of {tags}")
             continue
         if kind == "union_tag_not_found":
             tags = ", ".join(map(repr, REFERENCE_MODELS))
