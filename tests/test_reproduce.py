@@ -56,6 +56,7 @@ EXPECTED_KEYS = {
     "fig11_motor_inertia": {"runs", "bounded", "settled", "worst_settling_s"},
     "fig12_stiffness": {"runs", "bounded", "settled", "worst_settling_s"},
     "mc_tolerances": {"runs", "bounded", "settled", "worst_settling_s"},
+    "load_removed": {"load_Nm", "residual_max_deg_fl_hinf@90", "residual_rate_deg_s_fl_hinf@90"},
 }  # fmt: skip
 
 

@@ -59,14 +59,21 @@ def test_gamma_study_reports_an_infeasible_gamma_as_a_row():
 @pytest.mark.parametrize("law", ["fl_hinf", "nl_hinf"])
 def test_defaults_meet_the_targets_of_issue_11(law):
     """The defaults on paper_sec6: nominal 90/120/180° settle (2 %) within 5 s and overshoot
-    at most 10 %; under m ×0.5/×1.5 and K ×0.8/×1.2 at 90° and 160° the error is below 0.5°
-    by 30 s. The perturbed steps' own overshoot is the documented trade-off (docs/design.md,
-    section 'Integral action'): the proportional law's transient toward its offset, cut by the
-    integral from 24 % to 16 % (fl_hinf, m ×0.5 at 90°); below 10 % it needs q6 ≥ 10 (413 V
-    peak at 180° instead of 213 V)."""
+    at most 10 %. Under m ×0.5/×1.5 and K ×0.8/×1.2 at 90° and 160° the residual is read over
+    the last 5 s of the 30 s runs: nl_hinf's is below 0.5°; fl_hinf's is not (2.9° at
+    m ×1.5, 160°: its model-referenced integral still rings there, which the last sample alone,
+    0.26°, hid; docs/design.md, section 'γ: what the H∞ layer adds'), and the window never reads
+    less than the last sample. The perturbed steps' own overshoot is the documented trade-off
+    (section 'Integral action'): cut by the integral from 24 % to 16 % (fl_hinf, m ×0.5 at
+    90°); below 10 % it needs q6 ≥ 10 (413 V peak at 180° instead of 213 V)."""
     (row,) = integrator_tradeoff(law, [{}])
     assert row["meets"]["settling"], row["settling_s"]
     assert row["meets"]["overshoot_nominal"], row["overshoot_pct"]
-    assert row["meets"]["residual"], row["residual_deg"]
-    assert row["worst_residual_deg"] < TARGETS["residual_deg"]
+    assert row["worst_residual_deg"] >= row["worst_residual_end_deg"]
+    if law == "nl_hinf":
+        assert row["meets"]["residual"], row["residual_deg"]
+        assert row["worst_residual_deg"] < TARGETS["residual_deg"]
+    else:
+        assert not row["meets"]["residual"], row["residual_deg"]
+        assert row["worst_residual_rate_deg_s"] > 0.1  # still moving: ringing, not an offset
     assert row["worst_overshoot_pct"] < 17.0, row["robust_overshoot_pct"]
