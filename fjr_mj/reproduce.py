@@ -48,7 +48,14 @@ from fjr_mj.report import (
     poles_zeros_hz,
     time_to_fraction,
 )
-from fjr_mj.sensitivity import flip_text, flips_for, knife_edge, load_flips, pulse_flips
+from fjr_mj.sensitivity import (
+    effort_matched_flips,
+    flip_text,
+    flips_for,
+    knife_edge,
+    load_flips,
+    pulse_flips,
+)
 from fjr_mj.stats import clopper_pearson
 
 __all__ = [
@@ -1226,6 +1233,11 @@ def evaluate_claims(runs_root: str | Path) -> list[Claim]:
             entries.append({"scenario": folder, "setting": label, **e})
         own = entries[0]
         flips = tuple(flips_for(key, own["measured"], own["verdict"], _RULE_CONSTANTS))
+        if key == "fig7_voltage" and own["measured"]:
+            front = load_fronts(root).get("fronts_steps")
+            if front is not None:
+                flips += tuple(effort_matched_flips(front, rel=COMPARE_REL,
+                                                    reported=own["verdict"]))
         if key == "load_removed" and "load_Nm" in own["measured"]:
             flips += tuple(load_flips(studies.get("load_size", {}).get("rows") or [],
                                       used_nm=own["measured"]["load_Nm"]))

@@ -352,3 +352,46 @@ def load_flips(rows: Sequence[Mapping[str, Any]], *, used_nm: float) -> list[dic
     loads = [float(r["load_Nm"]) for r in rows]
     f = _threshold("constant load, N m", used_nm, (min(loads), max(loads)), at, loads)
     return [f.to_json()]
+
+
+def effort_matched_flips(front: Any, *, rel: float, reported: str,
+                         proposal: str = "fl_hinf",
+                         comparator: str = "nl_hinf") -> list[dict[str, Any]]:
+    """Claim 5 (Fig. 7: the comparator's voltage alternates more, with larger peaks) judged at
+    matched effort on the steps' front (:class:`fjr_mj.front.Front`): at the geometric middle
+    of the two laws' common range of one effort measure, the other two measures of each law
+    are read off its curve (:func:`fjr_mj.front_compare.curve_at`, log-log) and compared with
+    the claim's own rule (more by ``rel``). One alternative rule per matching: peak-matched
+    (only the variation can differ), energy-matched, TV-matched (only the peak can differ)."""
+    from fjr_mj.front_compare import curve_at
+
+    try:
+        p, c = front.curve(proposal), front.curve(comparator)
+    except KeyError:
+        return []
+    out = []
+    axes = {"peak": "peak_voltage_V:worst", "energy": "voltage_energy_V2s:mean",
+            "TV": "voltage_tv_V:mean"}  # fmt: skip
+    for name, x in axes.items():
+        spans = []
+        for cv in (p, c):
+            xs = [q.values.get(x) for q in cv.points if q.usable and q.values.get(x)]
+            spans.append((min(xs), max(xs)) if xs else None)
+        if None in spans or max(s[0] for s in spans) > min(s[1] for s in spans):
+            continue
+        mid = math.sqrt(max(s[0] for s in spans) * min(s[1] for s in spans))
+        val = {}
+        for k in ("peak", "TV"):
+            if k == name:
+                continue
+            vp, vc = curve_at(p, x, mid, axes[k]), curve_at(c, x, mid, axes[k])
+            if vp is None or vc is None:
+                break
+            val[k] = vc > vp * (1 + rel)
+        else:
+            more_tv, more_pk = val.get("TV", False), val.get("peak", False)
+            v = HOLDS if more_tv and more_pk else PARTLY if more_tv or more_pk else FAILS
+            unit = {"peak": "V", "energy": "V² s", "TV": "V"}[name]
+            out.append(_alt(f"{name}-matched effort on the steps' front (at {mid:.3g} {unit})",
+                            v, reported).to_json())
+    return out

@@ -68,3 +68,30 @@ def test_a_flip_inside_its_range_is_a_knife_edge_in_words():
     assert knife_edge([f]) == [want]
     assert knife_edge([{**f, "inside": False, "flips_at": 3.0}]) == []
     assert "never flips" in flip_text({**f, "flips_at": None, "inside": False})
+
+
+def _front_point(k: int, peak: float, energy: float, tv: float):
+    from fjr_mj.front import FrontPoint
+
+    return FrontPoint(k=k, factor=1.0 + k, knob_value=k, run_ids=(), statuses=(), marks=(),
+                      values={"peak_voltage_V:worst": peak, "voltage_energy_V2s:mean": energy,
+                              "voltage_tv_V:mean": tv}, tasks=())  # fmt: skip
+
+
+def test_claim_5_at_each_effort_matching_read_off_a_hand_made_front():
+    from fjr_mj.front import Front, FrontCurve
+    from fjr_mj.sensitivity import effort_matched_flips
+
+    # proposal: TV = peak, energy = 10 peak; comparator: TV = 2 peak, energy = 40 peak (log-log
+    # straight lines). At equal peak the comparator varies twice as much (PARTLY: more TV,
+    # equal peak); at equal energy it peaks at a quarter and varies half as much (FAILS); at
+    # equal TV it peaks at half (FAILS).
+    def curve(label, tv, en):
+        pts = tuple(_front_point(k, p, en * p, tv * p) for k, p in enumerate((10.0, 1000.0)))
+        return FrontCurve(label, label, "r", "r", False, pts)
+
+    front = Front("t", (), "peak_voltage_V:worst", "iae_rad_s:mean",
+                  (curve("fl_hinf", 1.0, 10.0), curve("nl_hinf", 2.0, 40.0)))
+    got = {f["rule"].split("-")[0]: f["verdict"]
+           for f in effort_matched_flips(front, rel=0.05, reported="DOES NOT HOLD")}
+    assert got == {"peak": "PARTLY", "energy": "DOES NOT HOLD", "TV": "DOES NOT HOLD"}
