@@ -86,6 +86,10 @@ SLOW_IN_DEFAULT_RUN = (
     "tests/test_calibration.py::test_every_controller_hits_the_target_within_the_tolerance",
     "tests/test_simulator.py::test_single_link_matches_independent_ode[friction_on_impact_1ms]",
     "tests/test_linear.py::test_measured_frequency_response",
+    # the baselines' longest closed loops (12 s, 8 s); their loop poles, load balances and
+    # batch rows stay in the default run
+    "tests/test_pid.py::test_removes_mismatch_and_load_without_overshoot_kick",
+    "tests/test_lqr_integral.py::test_n_link_model_integral_removes_mismatch",
     # the quick reproduction fixture (~10 s); test_reproduction_committed.py renders and
     # re-judges the committed report in the default run
     "tests/test_reproduce.py::test_output_layout",
