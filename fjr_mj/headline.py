@@ -177,15 +177,15 @@ def _per_task(front: Front, effort: str, metric: str) -> list[tuple[str, str | N
     return out
 
 
+def _floor(curve: FrontCurve, effort: str) -> float | None:
+    """A curve's lowest reachable effort: the least over its usable knob values."""
+    xs = [x for p in curve.points if p.usable and (x := p.values.get(effort)) is not None]
+    return min(xs) if xs else None
+
+
 def _floors(front: Front, effort: str) -> list[str]:
-    """Each curve's lowest reachable effort (its usable points)."""
-    out = []
-    for c in front.curves:
-        xs = [p.values.get(effort) for p in c.points if p.usable]
-        xs = [x for x in xs if x is not None]
-        if xs:
-            out.append(f"`{c.label}` {_g(min(xs))}")
-    return out
+    """Each curve's lowest reachable effort, as text."""
+    return [f"`{c.label}` {_g(f)}" for c in front.curves if (f := _floor(c, effort)) is not None]
 
 
 def _gap(front: Front, m: Match) -> str:
@@ -214,12 +214,7 @@ def _series_floor(front: Front, effort: str) -> str:
     if PROPOSAL not in labels or two is None:
         return ""
 
-    def floor(c: FrontCurve) -> float | None:
-        xs = [p.values.get(effort) for p in c.points if p.usable]
-        xs = [x for x in xs if x is not None]
-        return min(xs) if xs else None
-
-    f4, f2 = floor(labels[PROPOSAL]), floor(labels[two])
+    f4, f2 = _floor(labels[PROPOSAL], effort), _floor(labels[two], effort)
     if f4 is None or f2 is None or f4 <= 1.5 * f2:
         return ""
     return (f" `{PROPOSAL}` cannot go below {_g(f4)} V however its knob is set, while the same "
