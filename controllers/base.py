@@ -20,6 +20,7 @@ import numpy as np
 from fjr_mj.errors import ParameterError
 
 __all__ = [
+    "cached_design",
     "Measurement",
     "ReferenceSample",
     "Controller",
@@ -154,6 +155,22 @@ class BatchController(Protocol):
     def info(self) -> dict[str, Any]:
         """JSON-ready settings and design data, written into the run's meta."""
         ...
+
+
+#: Set-point designs a controller keeps before its cache is cleared.
+DESIGN_CACHE_SIZE = 256
+
+
+def cached_design(cache: dict[Any, Any], key: Any, build: Any) -> Any:
+    """``cache[key]``, built by ``build()`` on a miss; the cache is cleared when it holds more
+    than :data:`DESIGN_CACHE_SIZE` designs (the set-point caches of ``lqr`` and ``pid``)."""
+    hit = cache.get(key)
+    if hit is None:
+        hit = build()
+        if len(cache) > DESIGN_CACHE_SIZE:
+            cache.clear()
+        cache[key] = hit
+    return hit
 
 
 def _check_nsim(nsim: Any) -> int:

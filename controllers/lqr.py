@@ -30,6 +30,7 @@ from fjr_mj.controllers.base import (
     BatchMeasurement,
     BatchReference,
     RowGroups,
+    cached_design,
 )
 from fjr_mj.controllers.chain import (
     gravity_jacobian,
@@ -311,12 +312,7 @@ class LQRController(BatchControllerBase):
         """The :class:`LQRDesign` at the set-point q_d (cached)."""
         q_d = np.asarray(q_d, dtype=float).reshape(self.n)
         key = self._key(q_d)
-        hit = self._cache.get(key)
-        if hit is None:
-            hit = self._design(q_d)
-            if len(self._cache) > 256:
-                self._cache.clear()
-            self._cache[key] = hit
+        hit = cached_design(self._cache, key, lambda: self._design(q_d))
         self._last = key
         return hit
 
